@@ -1,0 +1,83 @@
+"""`cfrs`: one command with subcommands, each taking one config dataclass."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from cfrs.configuration import ConfigError, add_arguments, build
+
+
+def _surfaces(args: argparse.Namespace) -> int:
+    from cfrs.experiments import surfaces
+
+    config = build(surfaces.SurfacesConfig, args)
+    for path in surfaces.run(config):
+        print(path)
+    return 0
+
+
+def _fuzzy_eval(args: argparse.Namespace) -> int:
+    from cfrs.experiments import fuzzy_csv
+
+    config = build(fuzzy_csv.FuzzyEvalConfig, args)
+    n = fuzzy_csv.run(config)
+    print(f"wrote {n} rows to {config.output}")
+    return 0
+
+
+def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
+    from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
+    from cfrs.experiments.surfaces import SurfacesConfig
+
+    return {
+        "surfaces": (
+            "render control surfaces and membership functions (Figs. 5-7)",
+            SurfacesConfig,
+            _surfaces,
+        ),
+        "fuzzy eval": ("evaluate a rule base on a CSV of cost terms", FuzzyEvalConfig, _fuzzy_eval),
+    }
+
+
+def make_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cfrs",
+        description="Cascaded fuzzy reward systems for deep-RL path planning (Zhao et al. 2024).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    groups: dict[str, Any] = {}
+    for name, (help_text, cls, func) in _commands().items():
+        words = name.split()
+        target = sub
+        if len(words) == 2:
+            if words[0] not in groups:
+                group = sub.add_parser(words[0], help=f"{words[0]} tools")
+                groups[words[0]] = group.add_subparsers(
+                    dest="subcommand", required=True, metavar="SUBCOMMAND"
+                )
+            target = groups[words[0]]
+        p = target.add_parser(words[-1], help=help_text, description=cls.__doc__)
+        add_arguments(p, cls)
+        p.set_defaults(func=func)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = make_parser()
+    args = parser.parse_args(argv)
+    func = args.func
+    del args.func, args.command
+    if hasattr(args, "subcommand"):
+        del args.subcommand
+    try:
+        return func(args)
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"cfrs: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,189 @@
+"""Config dataclasses <-> command line <-> TOML, the CleanRL `Args` way.
+
+Every subcommand takes one dataclass. Each field becomes ``--field-name``; its help text is the
+docstring written under the field. ``--config FILE.toml`` supplies values first and the command
+line overrides them; `to_toml` writes the resolved config back (runs store it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import inspect
+import textwrap
+import tomllib
+import types
+import typing
+from itertools import pairwise
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A config file or value that does not fit its dataclass."""
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstrings written under each field of a dataclass (attribute docstrings)."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+        except (OSError, TypeError):
+            continue
+        body = tree.body[0].body  # type: ignore[attr-defined]
+        for node, nxt in pairwise(body):
+            if (
+                isinstance(node, ast.AnnAssign)
+                and isinstance(node.target, ast.Name)
+                and isinstance(nxt, ast.Expr)
+                and isinstance(nxt.value, ast.Constant)
+                and isinstance(nxt.value.value, str)
+            ):
+                docs[node.target.id] = " ".join(nxt.value.value.split())
+    return docs
+
+
+def _unwrap(tp: Any) -> tuple[Any, bool]:
+    """(inner type, optional?) for `X | None`."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], True
+    return tp, False
+
+
+def _convert(name: str, tp: Any, value: Any) -> Any:
+    inner, optional = _unwrap(tp)
+    if value is None or (optional and isinstance(value, str) and value.lower() in ("", "none")):
+        if optional:
+            return None
+        raise ConfigError(f"{name}: a value is required")
+    origin = typing.get_origin(inner)
+    if origin is Literal:
+        choices = typing.get_args(inner)
+        if value not in choices:
+            raise ConfigError(f"{name}: {value!r} is not one of {', '.join(map(str, choices))}")
+        return value
+    if origin in (tuple, list):
+        (item,) = set(typing.get_args(inner)) - {Ellipsis} or {str}
+        items = value.split(",") if isinstance(value, str) else value
+        if not isinstance(items, list | tuple):
+            raise ConfigError(f"{name}: expected a list, got {value!r}")
+        return tuple(_convert(name, item, v) for v in items)
+    if inner is bool:
+        if isinstance(value, bool):
+            return value
+        if str(value).lower() in ("1", "true", "yes", "on"):
+            return True
+        if str(value).lower() in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{name}: expected true or false, got {value!r}")
+    if inner in (int, float):
+        if isinstance(value, bool):
+            raise ConfigError(f"{name}: expected a number, got {value!r}")
+        try:
+            number = inner(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{name}: expected {inner.__name__}, got {value!r}") from None
+        if inner is int and isinstance(value, float) and value != number:
+            raise ConfigError(f"{name}: expected an integer, got {value!r}")
+        return number
+    if inner is Path:
+        return Path(value)
+    if inner is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name}: expected a string, got {value!r}")
+        return value
+    raise ConfigError(f"{name}: unsupported config type {inner!r}")
+
+
+def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One ``--flag`` per field, all defaulting to 'not given' so TOML values can show through."""
+    docs = field_docs(cls)
+    hints = typing.get_type_hints(cls)
+    parser.add_argument("--config", type=Path, help="TOML file of values (flags override it)")
+    for f in dataclasses.fields(cls):
+        default = f.default if f.default is not dataclasses.MISSING else None
+        help_text = docs.get(f.name, "")
+        inner, _ = _unwrap(hints[f.name])
+        if typing.get_origin(inner) is Literal:
+            help_text += f" One of: {', '.join(map(str, typing.get_args(inner)))}."
+        parser.add_argument(
+            "--" + f.name.replace("_", "-"),
+            dest=f.name,
+            default=argparse.SUPPRESS,
+            metavar=f.name.upper(),
+            help=f"{help_text} (default: {default})",
+        )
+
+
+def build(cls: type[T], args: argparse.Namespace | dict[str, Any]) -> T:
+    """The dataclass from ``--config`` (if given) overlaid with explicit flags."""
+    given = dict(vars(args) if isinstance(args, argparse.Namespace) else args)
+    values: dict[str, Any] = {}
+    config_path = given.pop("config", None)
+    if config_path is not None:
+        values.update(load_toml(cls, config_path))
+    names = {f.name for f in dataclasses.fields(cls)}
+    values.update({k: v for k, v in given.items() if k in names})
+    return from_dict(cls, values)
+
+
+def from_dict(cls: type[T], values: dict[str, Any], source: str = "config") -> T:
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - names)
+    if unknown:
+        raise ConfigError(f"{source}: unknown fields {unknown}; known: {sorted(names)}")
+    converted = {k: _convert(f"{source}: {k}", hints[k], v) for k, v in values.items()}
+    try:
+        return cls(**converted)
+    except TypeError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_toml(cls: type[T], path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text("utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ConfigError(f"{path}: unknown fields {unknown}; known: {sorted(names)}")
+    return data
+
+
+def to_toml(config: Any) -> str:
+    """Resolved config as TOML (None values are written as comments)."""
+    docs = field_docs(type(config))
+    lines = [f"# {type(config).__name__}"]
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if f.name in docs:
+            lines.append(f"# {docs[f.name]}")
+        if value is None:
+            lines.append(f"# {f.name} = (unset)")
+        else:
+            lines.append(f"{f.name} = {_toml_value(value)}")
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    text = str(value)
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
