@@ -1,0 +1,117 @@
+"""The paper's cost terms (Section 3.1, Eqs. 2-4) and their normalisation to [0, 1].
+
+Raw quantities come from the environment (metres, radians, degrees); this module turns them into
+the three fuzzy inputs. Each normalisation is smooth and monotone, as Section 3.1 asks of a cost:
+
+- ``r_pos`` = e / (e + pos_scale), e = e_pos + rotation_weight * e_rot (rad). Eq. 2 is the bare
+  position error; it has no orientation term although the success test (Section 5) demands
+  < 3 degrees, so we fold the orientation error in with a documented weight (0 reproduces Eq. 2
+  literally). e / (e + s) keeps a gradient at any distance (unlike tanh), is 0.5 at e = s and
+  resolves the last centimetres (10 mm -> 0.038 for s = 0.25 m).
+- ``r_lim`` = 1 - exp(-sum_i exp(-(hi_i - q_i)(q_i - lo_i) / sigma^2)), Eq. 3 inside a smooth
+  saturation: Eq. 3's sum lies in (0, 6] and one joint at its limit already gives 1, so the sum
+  saturates at 1 - 1/e = 0.63 for one joint at a limit, 0.86 for two. Outside [lo, hi] the
+  product is negative and the cost rises past that, towards 1.
+- ``r_aff`` = 1 / (1 + exp((d_min - d_safe) / delta)), Eq. 4 unchanged: already in (0, 1),
+  0.5 at d_min = d_safe.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+@dataclass(frozen=True)
+class CostParams:
+    """Parameters of the three cost terms."""
+
+    pos_scale: float = 0.25
+    """Pose error (m) at which r_pos = 0.5."""
+    rotation_weight: float = 0.1
+    """Metres of position error one radian of orientation error counts as (0: Eq. 2 as printed)."""
+    sigma: float = 1.0
+    """Eq. 3 growth parameter (rad): the joint-range cost's boundary layer."""
+    d_safe: float = 0.05
+    """Eq. 4 safe distance (m)."""
+    delta: float = 0.01
+    """Eq. 4 growth parameter (m)."""
+
+    def __post_init__(self) -> None:
+        for name in ("pos_scale", "sigma", "delta"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"CostParams.{name} must be a positive number, got {value}")
+        for name in ("rotation_weight", "d_safe"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"CostParams.{name} must be >= 0, got {value}")
+
+
+class CostTerms(NamedTuple):
+    """Raw errors and the normalised fuzzy inputs of one step (all floats)."""
+
+    e_pos: float
+    """TCP position error (m), Eq. 2."""
+    e_rot: float
+    """Largest absolute Euler-angle error (deg)."""
+    r_pos: float
+    r_lim: float
+    r_aff: float
+    d_min: float
+    """True distance (m) from the arm (and carried spool) to the nearest other object."""
+    e_pose: float
+    """Pose error (m): e_pos + rotation_weight * e_rot (rad); what r_pos and URS see."""
+
+
+def position_cost(e_pos: ArrayLike, e_rot_deg: ArrayLike, params: CostParams) -> np.ndarray:
+    e = np.asarray(e_pos, dtype=float) + params.rotation_weight * np.deg2rad(e_rot_deg)
+    return e / (e + params.pos_scale)
+
+
+def joint_range_cost(
+    q: ArrayLike, low: ArrayLike, high: ArrayLike, params: CostParams
+) -> np.ndarray:
+    """Eq. 3 over the last axis (the joints), saturated smoothly into [0, 1)."""
+    q = np.asarray(q, dtype=float)
+    exponent = -(np.asarray(high) - q) * (q - np.asarray(low)) / params.sigma**2
+    inner = np.exp(np.minimum(exponent, 700.0))  # far outside the range: saturate, no overflow
+    return 1.0 - np.exp(-inner.sum(axis=-1))
+
+
+def safety_cost(d_min: ArrayLike, params: CostParams) -> np.ndarray:
+    """Eq. 4; the exponent is clipped so that far-away objects do not overflow."""
+    z = np.clip((np.asarray(d_min, dtype=float) - params.d_safe) / params.delta, -700.0, 700.0)
+    return 1.0 / (1.0 + np.exp(z))
+
+
+class CostModel:
+    """Per-step cost terms in plain Python (the env's hot path); agrees with the array forms."""
+
+    def __init__(self, params: CostParams, joint_low: ArrayLike, joint_high: ArrayLike):
+        self.params = params
+        self.low = [float(v) for v in np.asarray(joint_low)]
+        self.high = [float(v) for v in np.asarray(joint_high)]
+        if len(self.low) != len(self.high) or any(
+            lo >= hi for lo, hi in zip(self.low, self.high, strict=True)
+        ):
+            raise ValueError("joint safe range: every low must be below its high")
+        self._inv_sigma2 = 1.0 / params.sigma**2
+
+    def __call__(self, e_pos: float, e_rot_deg: float, q, d_min: float) -> CostTerms:
+        p = self.params
+        e = e_pos + p.rotation_weight * math.radians(e_rot_deg)
+        r_pos = e / (e + p.pos_scale)
+        total = 0.0
+        for qi, lo, hi in zip(q, self.low, self.high, strict=True):
+            total += math.exp(min(-(hi - qi) * (qi - lo) * self._inv_sigma2, 700.0))
+        r_lim = 1.0 - math.exp(-total)
+        z = (d_min - p.d_safe) / p.delta
+        r_aff = 1.0 / (1.0 + math.exp(min(max(z, -700.0), 700.0)))
+        return CostTerms(
+            float(e_pos), float(e_rot_deg), r_pos, r_lim, r_aff, float(d_min), float(e)
+        )

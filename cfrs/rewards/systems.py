@@ -1,0 +1,151 @@
+"""The three reward systems of the ablation (Section 5.3): URS, UFRS and CFRS.
+
+- ``urs``: the unique reward system, Eq. 2: r = -e per step, e the pose error in metres
+  (e_pos plus `CostParams.rotation_weight` times the orientation error), with the terminal terms
+  below.
+- ``ufrs``: one fuzzy rule base for the whole path (default: Table 3, the mid-course rules).
+- ``cfrs``: the cascade of Tables 2-4, blended by `PhaseSchedule` (cfrs.fuzzy.cascade).
+
+From fuzzy goodness to a per-step reward. The fuzzy output F lies in [0, 1]; paying F itself
+would pay an agent to stand still (2000 steps x F > any finite success bonus). Two documented
+shapings, both of which make stalling worse than reaching the goal:
+
+- ``offset`` (default): r = F - 1 in [-1, 0]. Every step not yet done costs 1 - F, so finishing
+  sooner is always better, and a better state costs less per step. Same scale as URS.
+- ``potential``: r = gamma F(s') - F(s), potential-based shaping (Ng, Harada and Russell 1999):
+  standing still earns (gamma - 1) F <= 0, the optimal policy of the terminal reward is unchanged.
+
+Terminal terms, identical for all three systems: + `success_bonus` when the segment succeeds,
+- `collision_penalty` on a collision. The default inference form is ``weighted`` (Eq. 7):
+the paper's min + centroid form is not monotone in the costs (zero cost earns less than some
+worse states) and never leaves [0.083, 0.917]; ``form="centroid"`` keeps it available.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+from cfrs.fuzzy import (
+    PHASES,
+    CascadedSystem,
+    PhaseSchedule,
+    ScalarCascade,
+    ScalarEvaluator,
+    load_phase,
+)
+from cfrs.rewards.costs import CostTerms
+
+RewardKind = Literal["urs", "ufrs", "cfrs"]
+REWARD_KINDS: tuple[str, ...] = ("urs", "ufrs", "cfrs")
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """How cost terms become the per-step reward."""
+
+    kind: RewardKind = "cfrs"
+    """urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade of Tables 2-4)."""
+    form: Literal["weighted", "centroid"] = "weighted"
+    """Fuzzy inference form: weighted (Eq. 7, monotone) or centroid (min + centroid, Sec. 3.2)."""
+    shaping: Literal["offset", "potential"] = "offset"
+    """offset: r = F - 1; potential: r = gamma F(s') - F(s). Neither pays stalling."""
+    gamma: float = 0.99
+    """Discount used by the potential shaping (match the learner's)."""
+    success_bonus: float = 10.0
+    """Added on the step a segment succeeds."""
+    collision_penalty: float = 10.0
+    """Subtracted on the step a collision ends the episode."""
+    ufrs_phase: Literal["start", "avoid", "align"] = "avoid"
+    """The single rule base UFRS uses for the whole path."""
+    objective_weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    """The paper's C1, C2, C3 for r_aff, r_lim, r_pos (importance weights in [0, 1])."""
+    schedule: PhaseSchedule = field(default_factory=PhaseSchedule)
+    """CFRS phase schedule (thresholds and blend widths)."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in REWARD_KINDS:
+            raise ValueError(f"unknown reward {self.kind!r}; choose one of {list(REWARD_KINDS)}")
+        if self.form not in ("weighted", "centroid"):
+            raise ValueError(f"reward form must be 'weighted' or 'centroid', got {self.form!r}")
+        if self.shaping not in ("offset", "potential"):
+            raise ValueError(f"shaping must be 'offset' or 'potential', got {self.shaping!r}")
+        if self.ufrs_phase not in PHASES:
+            raise ValueError(f"ufrs_phase must be one of {list(PHASES)}, got {self.ufrs_phase!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
+        if self.success_bonus < 0 or self.collision_penalty < 0:
+            raise ValueError("success_bonus and collision_penalty must be >= 0")
+        if len(self.objective_weights) != 3:
+            raise ValueError("objective_weights takes three values (C1, C2, C3)")
+
+
+class RewardSystem:
+    """Stateful per-episode reward: ``reset`` at the segment's start, then one call per step.
+
+    Each call returns the scalar reward and a dict of every term (logged by the env).
+    """
+
+    def __init__(self, config: RewardConfig):
+        self.config = config
+        c1, c2, c3 = config.objective_weights
+        weights: Mapping[str, float] = {"r_aff": c1, "r_lim": c2, "r_pos": c3}
+        if config.kind == "cfrs":
+            self._cascade = ScalarCascade(
+                CascadedSystem.paper(config.schedule), config.form, weights
+            )
+        elif config.kind == "ufrs":
+            self._single = ScalarEvaluator(load_phase(config.ufrs_phase), config.form, weights)
+        self._previous_goodness: float | None = None
+        self._start_error = 1.0
+
+    def reset(self, terms: CostTerms) -> None:
+        """Remember the segment's starting error (for progress) and the shaping potential."""
+        self._start_error = max(terms.e_pos, 1e-6)
+        self._previous_goodness = self.goodness(terms)[0]
+
+    def progress(self, terms: CostTerms) -> float:
+        return min(max(1.0 - terms.e_pos / self._start_error, 0.0), 1.0)
+
+    def goodness(self, terms: CostTerms) -> tuple[float, dict[str, float]]:
+        """Fuzzy goodness F in [0, 1] (for URS: -e, the raw Eq. 2 value) and its terms."""
+        kind = self.config.kind
+        if kind == "urs":
+            return -terms.e_pose, {}
+        x = (terms.r_aff, terms.r_lim, terms.r_pos)
+        if kind == "ufrs":
+            r_t, f = self._single(*x)
+            return f, {"r_t": r_t}
+        f, w, per_phase = self._cascade(
+            *x, progress=self.progress(terms), goal_distance=terms.e_pos
+        )
+        out = {f"w_{p}": wp for p, wp in zip(PHASES, w, strict=True)}
+        out["r_t"] = sum(wp * o[0] for wp, o in zip(w, per_phase, strict=True))
+        return f, out
+
+    def __call__(
+        self, terms: CostTerms, success: bool, collision: bool
+    ) -> tuple[float, dict[str, float]]:
+        cfg = self.config
+        f, parts = self.goodness(terms)
+        if cfg.kind == "urs":
+            step = -terms.e_pose  # Eq. 2, with CostParams.rotation_weight's orientation term
+        elif cfg.shaping == "offset":
+            step = f - 1.0
+        else:
+            previous = f if self._previous_goodness is None else self._previous_goodness
+            step = cfg.gamma * f - previous
+        self._previous_goodness = f
+        terminal = (cfg.success_bonus if success else 0.0) - (
+            cfg.collision_penalty if collision else 0.0
+        )
+        parts.update(
+            {
+                "fuzzy": f if cfg.kind != "urs" else 0.0,
+                "step": step,
+                "terminal": terminal,
+                "progress": self.progress(terms),
+            }
+        )
+        return step + terminal, parts

@@ -1,0 +1,221 @@
+"""The scripted planner's building blocks: step bounds, straight TCP lines, IK branch
+consistency, the beam detour, and path following with a simulated joint-delta env."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from cfrs.envs import kinematics as kin
+from cfrs.envs import planner
+
+HOME = np.array([0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0])
+DOWN = kin.tool_down_rotation(math.pi / 2)  # the home orientation
+A = np.array([-0.55, -0.25, 0.90])
+B = np.array([-0.25, -0.55, 0.90])
+# A synthetic beam across the direct line A -> B: x - y = 0 +- 0.02, z in [0.85, 0.95].
+BEAM_TOP = 0.95
+
+
+def in_beam(p: np.ndarray) -> np.ndarray:
+    across = np.abs(p[..., 0] - p[..., 1]) <= 0.02
+    return across & (p[..., 2] >= 0.85) & (p[..., 2] <= BEAM_TOP)
+
+
+def distance_to_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=-1)
+
+
+@pytest.fixture
+def q_a() -> np.ndarray:
+    q = kin.ik_nearest(A, DOWN, HOME)
+    assert q is not None
+    return q
+
+
+# ---------------------------------------------------------------------------------------------
+# joint_path
+# ---------------------------------------------------------------------------------------------
+
+
+def test_joint_path_step_bound_and_exact_endpoints():
+    rng = np.random.default_rng(0)
+    q_list = rng.uniform(-2, 2, size=(5, 6))
+    q_list[2] = q_list[1]  # a repeated configuration adds no rows
+    max_step = 0.05
+    path = planner.joint_path(q_list, max_step)
+    steps = np.abs(np.diff(path, axis=0))
+    assert steps.max() <= max_step + 1e-15
+    # Every given configuration appears exactly, in order, and each segment uses the fewest steps.
+    rows = [0]
+    for k in range(1, 5):
+        span = np.abs(q_list[k] - q_list[k - 1]).max()
+        rows.append(rows[-1] + math.ceil(span / max_step))
+    np.testing.assert_array_equal(path[rows], q_list)
+    assert len(path) == rows[-1] + 1
+    # Rows of one segment are equally spaced on the joint-space line.
+    seg = path[rows[0] : rows[1] + 1]
+    np.testing.assert_allclose(
+        np.diff(seg, axis=0), np.diff(seg, axis=0)[:1].repeat(len(seg) - 1, 0)
+    )
+
+
+def test_joint_path_exact_multiple_and_single_configuration():
+    q0 = np.zeros(6)
+    q1 = np.full(6, 0.3)
+    path = planner.joint_path([q0, q1], 0.1)
+    assert len(path) == 4  # 0.3 / 0.1 = 3 steps, not 4 from rounding
+    assert planner.joint_path([q0], 0.1).shape == (1, 6)
+    with pytest.raises(ValueError):
+        planner.joint_path([q0, q1], 0.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# cartesian_path
+# ---------------------------------------------------------------------------------------------
+
+
+def test_cartesian_path_follows_the_straight_line(q_a):
+    max_step = 0.02
+    path = planner.cartesian_path(q_a, B, DOWN, step_m=0.01, max_step=max_step)
+    np.testing.assert_array_equal(path[0], q_a)
+    pos, R = kin.forward(path)
+    assert distance_to_segment(pos, A, B).max() < 1e-3
+    np.testing.assert_allclose(pos[-1], B, atol=1e-10)
+    assert kin.max_euler_error_deg(R[-1], DOWN) < 1e-8
+    assert np.max(kin.max_euler_error_deg(R, DOWN)) < 0.1  # orientation held along the way
+    assert np.abs(np.diff(path, axis=0)).max() <= max_step + 1e-15
+    # Without densifying, the rows are exact IK solutions of points on the line.
+    rows = planner.cartesian_path(q_a, B, DOWN, step_m=0.01)
+    assert len(rows) == math.ceil(np.linalg.norm(B - A) / 0.01) + 1
+    assert distance_to_segment(kin.forward(rows)[0], A, B).max() < 1e-9
+    assert len(set(kin.ik_branch(rows).tolist())) == 1
+
+
+def test_cartesian_vertical_descent_and_orientation_slerp(q_a):
+    goal = A - np.array([0.0, 0.0, 0.15])  # into the spool core
+    R_goal = kin.tool_down_rotation(math.pi / 2 + 0.3)
+    path = planner.cartesian_path(q_a, goal, R_goal, step_m=0.005, max_step=0.01)
+    pos, R = kin.forward(path)
+    assert np.abs(pos[:, :2] - A[:2]).max() < 1e-3
+    assert np.all(np.diff(pos[:, 2]) <= 1e-9)  # monotone descent
+    np.testing.assert_allclose(pos[-1], goal, atol=1e-10)
+    np.testing.assert_allclose(R[-1], R_goal, atol=1e-10)
+    # The yaw turns at a constant rate, the tool axis stays vertical.
+    np.testing.assert_allclose(R[:, :, 2], np.broadcast_to([0, 0, -1], (len(R), 3)), atol=1e-4)
+
+
+def test_cartesian_path_unreachable_raises(q_a):
+    with pytest.raises(kin.UnreachableError):
+        planner.cartesian_path(q_a, np.array([1.5, 0.0, 0.9]), DOWN, step_m=0.02)
+
+
+# ---------------------------------------------------------------------------------------------
+# plan_via_points and the beam detour
+# ---------------------------------------------------------------------------------------------
+
+
+def test_plan_via_points_keeps_the_start_branch(q_a):
+    points = planner.detour_waypoints(A, B, clearance_height=1.05)
+    waypoints = [(p, DOWN) for p in points]
+    plan = planner.plan_via_points(q_a, waypoints)
+    assert len(plan) == len(waypoints) + 1
+    np.testing.assert_array_equal(plan[0], q_a)
+    assert {kin.ik_branch(q) for q in plan} == {kin.ik_branch(q_a)}
+    for q, (p, R) in zip(plan[1:], waypoints, strict=True):
+        pos, Rq = kin.forward(q)
+        np.testing.assert_allclose(pos, p, atol=1e-10)
+        np.testing.assert_allclose(Rq, R, atol=1e-10)
+    # Consecutive configurations are close: no branch flips, no 2 pi wraps.
+    assert max(np.abs(b - a).max() for a, b in itertools.pairwise(plan)) < 1.0
+    same = planner.plan_via_points(q_a, waypoints, q_ref="start")
+    for q1, q2 in zip(plan, same, strict=True):
+        np.testing.assert_allclose(q1, q2, atol=1e-12)
+
+
+def test_plan_via_points_other_branch_when_allowed(q_a):
+    # Blocking the start branch: with keep_branch the plan fails, without it it switches.
+    start_branch = kin.ik_branch(q_a)
+
+    def is_free(q):
+        return kin.ik_branch(q) != start_branch
+
+    with pytest.raises(kin.UnreachableError, match="via point 0"):
+        planner.plan_via_points(q_a, [(B, DOWN)], is_free=is_free)
+    plan = planner.plan_via_points(q_a, [(B, DOWN)], is_free=is_free, keep_branch=False)
+    assert kin.ik_branch(plan[1]) != start_branch
+    with pytest.raises(kin.UnreachableError):
+        planner.plan_via_points(q_a, [(B, DOWN), (np.array([2.0, 0, 0.8]), DOWN)])
+    with pytest.raises(ValueError):
+        planner.plan_via_points(q_a, [(B, DOWN)], q_ref="nearest")
+
+
+def test_straight_path_hits_the_beam_and_the_detour_clears_it(q_a):
+    straight = planner.cartesian_path(q_a, B, DOWN, step_m=0.01, max_step=0.02)
+    assert in_beam(kin.forward(straight)[0]).any()
+    points = planner.detour_waypoints(A, B, clearance_height=BEAM_TOP + 0.05)
+    detour = planner.waypoint_path(q_a, [(p, DOWN) for p in points], 0.02, step_m=0.01)
+    pos, _ = kin.forward(detour)
+    assert not in_beam(pos).any()
+    np.testing.assert_allclose(pos[-1], B, atol=1e-10)
+    assert np.abs(np.diff(detour, axis=0)).max() <= 0.02 + 1e-15
+    assert pos[:, 2].max() == pytest.approx(BEAM_TOP + 0.05, abs=1e-9)
+    # Joined in joint space instead, the path still reaches the goal within the step bound.
+    joint = planner.waypoint_path(q_a, [(p, DOWN) for p in points], 0.02)
+    np.testing.assert_allclose(kin.forward(joint[-1])[0], B, atol=1e-10)
+    assert np.abs(np.diff(joint, axis=0)).max() <= 0.02 + 1e-15
+
+
+def test_detour_waypoints():
+    start, goal = np.array([0.1, 0.2, 0.9]), np.array([-0.3, 0.4, 0.85])
+    points = planner.detour_waypoints(start, goal, 1.1)
+    np.testing.assert_allclose(points, [[0.1, 0.2, 1.1], [-0.3, 0.4, 1.1], [-0.3, 0.4, 0.85]])
+    assert len(planner.detour_waypoints(start, goal, 0.9)) == 2  # already at the height
+    with pytest.raises(ValueError):
+        planner.detour_waypoints(start, goal, 0.88)
+
+
+# ---------------------------------------------------------------------------------------------
+# PathFollower
+# ---------------------------------------------------------------------------------------------
+
+
+def test_path_follower_tracks_the_path_one_row_per_step(q_a):
+    max_step = 0.02
+    path = planner.waypoint_path(
+        q_a, [(p, DOWN) for p in planner.detour_waypoints(A, B, 1.0)], max_step
+    )
+    follower = planner.PathFollower(path, max_step)
+    q = path[0].copy()
+    for t in range(1, len(path)):
+        action = follower(q)
+        assert np.abs(action).max() <= 1.0
+        q = q + action * max_step  # an ideal joint-delta env
+        np.testing.assert_allclose(q, path[t], atol=1e-12)
+    assert follower.done(q)
+    np.testing.assert_allclose(follower(q), 0.0, atol=1e-10)
+
+
+def test_path_follower_waits_for_a_lagging_arm_and_scales_large_moves():
+    max_step = 0.05
+    path = planner.joint_path([np.zeros(6), np.array([1.0, -0.5, 0.2, 0, 0, 0])], max_step)
+    follower = planner.PathFollower(path, max_step)
+    q = np.zeros(6)
+    for _ in range(200):
+        action = follower(q)
+        assert np.abs(action).max() <= 1.0 + 1e-12
+        q = q + 0.5 * action * max_step  # the arm achieves half of each command
+        if follower.done(q, tol=1e-6):
+            break
+    assert follower.done(q, tol=1e-6)
+    # A target far away: the action is scaled uniformly, keeping the direction.
+    far = planner.PathFollower(np.array([np.zeros(6), np.array([1.0, 0.5, 0, 0, 0, 0])]), 0.1)
+    action = far(np.zeros(6))
+    np.testing.assert_allclose(action, [1.0, 0.5, 0, 0, 0, 0])
+    far.reset()
+    assert far.index == 0
