@@ -80,8 +80,9 @@ def test_scalar_cascade_equals_batched(cascade, form):
     batch = cascade.evaluate(x, prog, dist, form=form)
     sc = ScalarCascade(cascade, form)
     for k in range(n):
-        reward, w, _ = sc(*(x[name][k] for name in cascade.inputs), progress=prog[k],
-                          goal_distance=dist[k])  # fmt: skip
+        reward, w, _ = sc(
+            *(x[name][k] for name in cascade.inputs), progress=prog[k], goal_distance=dist[k]
+        )
         assert abs(reward - batch.reward[k]) < 1e-12
         np.testing.assert_allclose(w, batch.weights[k], atol=1e-14)
 

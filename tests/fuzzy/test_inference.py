@@ -23,8 +23,9 @@ pytest.importorskip("skfuzzy")
 def _single_layer(system: FuzzySystem, index: int) -> FuzzySystem:
     layer = system.layers[index]
     names = (layer.rows, layer.columns, layer.output)
-    return FuzzySystem(f"{system.name}-{layer.name}", {n: system.variables[n] for n in names},
-                       (layer,))  # fmt: skip
+    return FuzzySystem(
+        f"{system.name}-{layer.name}", {n: system.variables[n] for n in names}, (layer,)
+    )
 
 
 @pytest.mark.parametrize("phase", PHASES)
@@ -270,5 +271,6 @@ def test_discrete_centroid_helper_matches_evaluate():
     s = load_phase("start")
     peaks = np.array(s.variables["reward"].partition.peaks)
     h = np.array([[0.0, 0.2, 0.7, 0.0, 0.1]])
-    assert centroid_discrete(h, peaks, 100001)[0] == pytest.approx(centroid_exact(h, peaks)[0],
-                                                                   abs=1e-9)  # fmt: skip
+    assert centroid_discrete(h, peaks, 100001)[0] == pytest.approx(
+        centroid_exact(h, peaks)[0], abs=1e-9
+    )

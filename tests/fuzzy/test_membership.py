@@ -35,9 +35,15 @@ def test_partition_default_peaks_at_quarters():
 
 
 @pytest.mark.parametrize(
-    "peaks", [(0.5, 0.25, 0.75), (0.0, 0.5, 0.75), (0.25, 0.5, 1.0), (0.25, 0.25, 0.75),
-              (0.25, float("nan"), 0.75)]
-)  # fmt: skip
+    "peaks",
+    [
+        (0.5, 0.25, 0.75),
+        (0.0, 0.5, 0.75),
+        (0.25, 0.5, 1.0),
+        (0.25, 0.25, 0.75),
+        (0.25, float("nan"), 0.75),
+    ],
+)
 def test_invalid_interior_peaks_name_the_variable(peaks):
     with pytest.raises(ValueError, match=r"r_lim.*0 < p1 < p2 < p3 < 1"):
         TriangularPartition.from_interior(peaks, "r_lim")
