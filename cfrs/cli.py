@@ -28,11 +28,25 @@ def _fuzzy_eval(args: argparse.Namespace) -> int:
     return 0
 
 
+def _eval(args: argparse.Namespace) -> int:
+    from cfrs.experiments import evaluate
+
+    config = build(evaluate.EvalConfig, args)
+    return evaluate.main(config)
+
+
+def _render(args: argparse.Namespace) -> int:
+    from cfrs.experiments import render
+
+    config = build(render.RenderConfig, args)
+    return render.main(config)
+
+
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
     from cfrs.experiments.surfaces import SurfacesConfig
 
-    return {
+    commands = {
         "surfaces": (
             "render control surfaces and membership functions (Figs. 5-7)",
             SurfacesConfig,
@@ -40,6 +54,28 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
         ),
         "fuzzy eval": ("evaluate a rule base on a CSV of cost terms", FuzzyEvalConfig, _fuzzy_eval),
     }
+    # Commands whose modules need MuJoCo are listed only when those modules exist.
+    try:
+        from cfrs.experiments.evaluate import EvalConfig
+
+        commands["eval"] = (
+            "run episodes of a policy and write success/collision rates",
+            EvalConfig,
+            _eval,
+        )
+    except ImportError:
+        pass
+    try:
+        from cfrs.experiments.render import RenderConfig
+
+        commands["render"] = (
+            "write camera images and a video of a seeded scene",
+            RenderConfig,
+            _render,
+        )
+    except ImportError:
+        pass
+    return commands
 
 
 def make_parser() -> argparse.ArgumentParser:

@@ -34,7 +34,7 @@ class CostParams:
     """Pose error (m) at which r_pos = 0.5."""
     rotation_weight: float = 0.1
     """Metres of position error one radian of orientation error counts as (0: Eq. 2 as printed)."""
-    sigma: float = 1.0
+    sigma: float = 0.5
     """Eq. 3 growth parameter (rad): the joint-range cost's boundary layer."""
     d_safe: float = 0.05
     """Eq. 4 safe distance (m)."""

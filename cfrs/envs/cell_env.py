@@ -1,0 +1,355 @@
+"""`TextileCellEnv`: the paper's textile work cell as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from cfrs.envs import kinematics as kin
+from cfrs.envs import tasks
+from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout, sample_layout
+from cfrs.envs.simulation import Simulation
+from cfrs.fuzzy import PHASES, PhaseSchedule
+from cfrs.rewards import CostModel, CostParams, RewardConfig, RewardSystem
+
+ObsMode = Literal["state", "rgbd"]
+STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
+    ("q", 6, "joint angles (rad)"),
+    ("dq", 6, "joint velocities (rad/s)"),
+    ("tcp_pos", 3, "TCP position in the world (m)"),
+    ("tcp_rot6", 6, "TCP rotation: first two columns of the rotation matrix"),
+    ("goal_pos", 3, "goal TCP position of the current stage (m)"),
+    ("goal_rot6", 6, "goal TCP rotation: first two columns"),
+    ("goal_delta", 3, "goal_pos - tcp_pos (m)"),
+    ("e_pos", 1, "position error (m)"),
+    ("e_rot", 1, "largest Euler-angle error / 180 deg"),
+    ("d_min", 1, "distance to the nearest obstacle or cell part (m, capped at 0.5)"),
+    ("nearest_dir", 3, "unit vector from the arm towards that nearest point"),
+    ("stage", 3, "one-hot: reach, transfer, return"),
+    ("phase", 3, "CFRS phase weights: start, avoid, align"),
+    ("carrying", 1, "1 while the spool is attached to the claw"),
+    ("progress", 1, "fraction of the current stage's distance covered, in [0, 1]"),
+)
+STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
+SUCCESS_DISTANCE = 0.010
+"""Success: TCP within 10 mm of the target ..."""
+SUCCESS_ANGLE_DEG = 3.0
+"""... and largest Euler-angle error under 3 degrees (Section 5)."""
+DEPTH_SCALE = 1000.0
+"""rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
+
+
+def state_layout() -> dict[str, slice]:
+    """Index range of every named part of the state vector."""
+    out, start = {}, 0
+    for name, n, _ in STATE_FIELDS:
+        out[name] = slice(start, start + n)
+        start += n
+    return out
+
+
+class TextileCellEnv(gym.Env):
+    """Path planning of a UR5 with a spool claw in a textile work cell (Zhao et al. 2024).
+
+    ## Description
+    A table on the arm's right holds a red yarn spool (20 cm x 20 cm, hollow core) and
+    `n_obstacles` boxes (32 x 22 x 12 cm); a platform on the left is where the spool goes; a
+    horizontal beam above the table's inner edge blocks the straight path from the start A to
+    the pre-grasp pose B; a humanoid stands nearby; three Kinect-like cameras watch. The policy
+    commands the arm's joints; grasp and placement are scripted skills run in the physics
+    (`cfrs.envs.tasks`). `segment` picks the paper's segment: 1 reach (A -> B), 2 transfer
+    (B -> C, carrying the spool), 3 return (C -> A), or 0 the full task chaining all three.
+
+    ## Action space
+    `Box(-1, 1, (6,), float32)`: per joint (shoulder_pan, shoulder_lift, elbow, wrist_1,
+    wrist_2, wrist_3) a change of the position-servo target of `action * max_joint_step` rad
+    (default 0.05 rad). Targets accumulate (a zero action holds the target) and are clipped to
+    the joint limits. One env step is `frame_skip` physics steps of `physics_dt` (default
+    10 x 4 ms = 40 ms, 25 Hz). Actions outside [-1, 1] are clipped; NaN or a wrong shape
+    raises ValueError.
+
+    ## Observation space
+    `obs_mode="state"`: `Box(-inf, inf, (47,), float32)`, the baseline's hand-crafted state,
+    fields in order (`STATE_FIELDS`, index ranges from `state_layout()`): q (6, rad), dq (6,
+    rad/s), tcp_pos (3, m), tcp_rot6 (6), goal_pos (3, m), goal_rot6 (6), goal_delta (3, m),
+    e_pos (1, m), e_rot (1, deg/180), d_min (1, m), nearest_dir (3), stage one-hot (3),
+    phase weights (3), carrying (1), progress (1).
+    `obs_mode="rgbd"`: `Dict` with `rgb` uint8 (3, H, W, 3), `depth` uint16 (3, H, W) in mm
+    (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
+    one-hot. With `renderer="raycast"` (no OpenGL) there is no `rgb`.
+
+    ## Rewards
+    `reward="urs"` (Eq. 2), `"ufrs"` (one rule base) or `"cfrs"` (the cascade), from
+    `cfrs.rewards` (`reward_config` for everything else). Per-step info: e_pos (m), e_rot
+    (deg), r_pos, r_lim, d_min (m), r_aff, collision, is_success, phase (dominant CFRS phase),
+    stage, reward_terms (dict).
+
+    ## Starting state
+    `reset(seed)` samples a layout (`cfrs.envs.layout.sample_layout`): spool in Region 1,
+    placement in Region 2, start within 3 cm of A per axis, `n_obstacles` boxes, and puts the
+    arm at rest where the segment begins.
+
+    ## Episode end
+    Terminated on success of the (last) stage, on any collision of the arm, claw or carried
+    spool (self-collisions included), on a failed skill, or when the physics becomes unstable
+    (info["physics_unstable"]). Truncated after 2000 steps (`max_episode_steps`).
+
+    ## Arguments
+    segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
+    camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
+    max_joint_step, frame_skip, physics_dt, reward_config, cost_params, render_mode.
+
+    ## Version history
+    v0: first version.
+    """
+
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(
+        self,
+        segment: Literal["full", "reach", "transfer", "return"] = "reach",
+        obs_mode: ObsMode = "state",
+        reward: Literal["urs", "ufrs", "cfrs"] = "cfrs",
+        n_obstacles: int = 3,
+        camera_width: int = 640,
+        camera_height: int = 480,
+        renderer: Literal["egl", "raycast"] = "egl",
+        depth_noise: bool = False,
+        max_joint_step: float = 0.05,
+        frame_skip: int = 10,
+        physics_dt: float = 0.004,
+        reward_config: RewardConfig | None = None,
+        cost_params: CostParams | None = None,
+        render_mode: str | None = None,
+    ):
+        if segment not in tasks.SEGMENTS:
+            raise ValueError(f"unknown segment {segment!r}; one of {list(tasks.SEGMENTS)}")
+        if obs_mode not in ("state", "rgbd"):
+            raise ValueError(f"obs_mode must be 'state' or 'rgbd', got {obs_mode!r}")
+        if renderer not in ("egl", "raycast"):
+            raise ValueError(f"renderer must be 'egl' or 'raycast', got {renderer!r}")
+        if not (isinstance(n_obstacles, int | np.integer) and 0 <= n_obstacles <= MAX_OBSTACLES):
+            raise ValueError(
+                f"n_obstacles must be an integer in 0..{MAX_OBSTACLES}, got {n_obstacles!r}"
+            )
+        for name, value in (("camera_width", camera_width), ("camera_height", camera_height)):
+            if not (isinstance(value, int | np.integer) and 8 <= value <= 4096):
+                raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
+        if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
+            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        if not 0.0 < max_joint_step <= 0.5:
+            raise ValueError(f"max_joint_step must be in (0, 0.5] rad, got {max_joint_step}")
+        if not 0.0 < physics_dt <= 0.01:
+            raise ValueError(f"physics_dt must be in (0, 0.01] s, got {physics_dt}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if reward_config is None:
+            reward_config = RewardConfig(kind=reward)
+        elif reward_config.kind != reward:
+            raise ValueError(f"reward={reward!r} but reward_config.kind={reward_config.kind!r}")
+
+        self.segment = segment
+        self.obs_mode = obs_mode
+        self.n_obstacles = int(n_obstacles)
+        self.camera_width, self.camera_height = int(camera_width), int(camera_height)
+        self.renderer = renderer
+        self.depth_noise = depth_noise
+        self.max_joint_step = float(max_joint_step)
+        self.frame_skip = int(frame_skip)
+        self.render_mode = render_mode
+        self.reward_config = reward_config
+        self.cost_params = cost_params or CostParams()
+        self.stages = tasks.STAGES if segment == "full" else (segment,)
+
+        self.sim = Simulation(CELL)
+        self.sim.model.opt.timestep = physics_dt
+        self.costs = CostModel(self.cost_params, tasks.SAFE_LOW, tasks.SAFE_HIGH)
+        self.rewards = RewardSystem(reward_config)
+        self.schedule: PhaseSchedule = reward_config.schedule
+        self._low, self._high = self.sim.joint_low.copy(), self.sim.joint_high.copy()
+
+        self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
+        if obs_mode == "state":
+            self.observation_space = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
+        else:
+            h, w = self.camera_height, self.camera_width
+            parts: dict[str, spaces.Space] = {}
+            if renderer == "egl":
+                parts["rgb"] = spaces.Box(0, 255, (3, h, w, 3), np.uint8)
+            parts["depth"] = spaces.Box(0, np.iinfo(np.uint16).max, (3, h, w), np.uint16)
+            parts["joints"] = spaces.Box(-2 * math.pi, 2 * math.pi, (6,), np.float32)
+            parts["stage"] = spaces.Box(0.0, 1.0, (3,), np.float32)
+            self.observation_space = spaces.Dict(parts)
+
+        self.layout: Layout | None = None
+        self._stage_index = 0
+        self._target = np.zeros(6)
+        self.goal = None
+        """The current stage's target TCP pose (`layout.Pose`)."""
+        self._last: dict[str, Any] = {}
+
+    # ---- episode --------------------------------------------------------------------------
+
+    @property
+    def stage(self) -> str:
+        return self.stages[self._stage_index]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        layout = options.get("layout")
+        if layout is None:
+            layout = sample_layout(self.np_random, self.n_obstacles, CELL)
+        self.layout = layout
+        self._stage_index = 0
+        tasks.start_state(self.sim, layout, self.stage)
+        self._begin_stage()
+        obs, info = self._observe(reward_terms={}, collision=False, success=False)
+        info["layout_seed"] = seed
+        return obs, info
+
+    def _begin_stage(self) -> None:
+        self.goal = tasks.goal_pose(self.layout, self.stage)
+        self._target = self.sim.qpos_arm()
+        self._measure()
+        self.rewards.reset(self._last["terms"])
+
+    def _measure(self) -> None:
+        """Everything the observation, the reward and info need, computed once per step."""
+        sim = self.sim
+        pos, rot = sim.tcp_pose()
+        q = sim.qpos_arm()
+        e_pos = float(np.linalg.norm(self.goal.pos - pos))
+        e_rot = float(kin.max_euler_error_deg(rot, self.goal.rot))
+        prox = sim.min_distance()
+        terms = self.costs(e_pos, e_rot, q, prox.distance)
+        self._last = {"pos": pos, "rot": rot, "q": q, "prox": prox, "terms": terms}
+
+    def step(self, action):
+        if self.layout is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (6,):
+            raise ValueError(f"action must have shape (6,), got {action.shape}")
+        if not np.isfinite(action).all():
+            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
+        action = np.clip(action, -1.0, 1.0)
+        self._target = np.clip(self._target + action * self.max_joint_step, self._low, self._high)
+        status = self.sim.step(self._target, self.frame_skip)
+        extra: dict[str, Any] = {}
+        if status.unstable:
+            extra.update(physics_unstable=True, failure=f"physics: {status.reason}")
+            tasks.start_state(self.sim, self.layout, self.stage)  # keep the state finite
+        self._measure()
+        terms = self._last["terms"]
+        report = self.sim.collisions()
+        collision = report.in_collision and not status.unstable
+        if collision:
+            extra["collision_pairs"] = report.pairs
+        reached = terms.e_pos < SUCCESS_DISTANCE and terms.e_rot < SUCCESS_ANGLE_DEG
+        reached = reached and not collision and not status.unstable
+        last_stage = self._stage_index == len(self.stages) - 1
+        reward, parts = self.rewards(terms, success=reached, collision=collision or status.unstable)
+        terminated = collision or status.unstable
+        success = False
+        if reached:
+            extra["stage_completed"] = self.stage
+            if last_stage:
+                success = terminated = True
+            else:
+                skill = tasks.grasp if self.stage == "reach" else tasks.place
+                result = skill(self.sim, self.layout, self.frame_skip)
+                extra["skill"] = {
+                    "name": skill.__name__,
+                    "ok": result.ok,
+                    "reason": result.reason,
+                    "steps": result.steps,
+                }
+                if result.ok:
+                    self._stage_index += 1
+                    self._begin_stage()
+                else:
+                    terminated = True
+                    extra["failure"] = f"{skill.__name__} failed: {result.reason}"
+        obs, info = self._observe(parts, collision, success)
+        info.update(extra)
+        return obs, float(reward), bool(terminated), False, info
+
+    # ---- observations ---------------------------------------------------------------------
+
+    def _phase_weights(self) -> np.ndarray:
+        t = self._last["terms"]
+        return self.schedule.weights(self.rewards.progress(t), t.e_pos, t.r_aff)
+
+    def _observe(self, reward_terms: dict, collision: bool, success: bool):
+        last, t = self._last, self._last["terms"]
+        weights = np.asarray(self._phase_weights())
+        stage_hot = np.zeros(3, np.float32)
+        stage_hot[tasks.STAGES.index(self.stage)] = 1.0
+        info = {
+            "e_pos": t.e_pos,
+            "e_rot": t.e_rot,
+            "r_pos": t.r_pos,
+            "r_lim": t.r_lim,
+            "d_min": t.d_min,
+            "r_aff": t.r_aff,
+            "collision": bool(collision),
+            "is_success": bool(success),
+            "phase": PHASES[int(np.argmax(weights))],
+            "stage": self.stage,
+            "nearest": last["prox"].object,
+            "reward_terms": dict(reward_terms),
+        }
+        if self.obs_mode == "state":
+            return self._state_vector(stage_hot, weights), info
+        return self._images(stage_hot), info
+
+    def _state_vector(self, stage_hot: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        last, t = self._last, self._last["terms"]
+        prox = last["prox"]
+        goal = self.goal
+        return np.concatenate(
+            [
+                last["q"],
+                self.sim.qvel_arm(),
+                last["pos"],
+                last["rot"][:, :2].T.ravel(),
+                goal.pos,
+                goal.rot[:, :2].T.ravel(),
+                goal.pos - last["pos"],
+                [t.e_pos, t.e_rot / 180.0, t.d_min],
+                prox.direction,
+                stage_hot,
+                weights,
+                [float(self.sim.spool_attached), self.rewards.progress(t)],
+            ]
+        ).astype(np.float32)
+
+    def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
+        rng = self.np_random if self.depth_noise else None
+        w, h = self.camera_width, self.camera_height
+        out: dict[str, np.ndarray] = {}
+        if self.renderer == "egl":
+            rgb, depth = self.sim.render_rgbd(w, h, rng)
+            out["rgb"] = rgb
+        else:
+            depth = self.sim.raycast_depth(w, h, rng)
+        out["depth"] = np.round(np.clip(depth, 0.0, 65.535) * DEPTH_SCALE).astype(np.uint16)
+        out["joints"] = self._last["q"].astype(np.float32)
+        out["stage"] = stage_hot
+        return out
+
+    # ---- rendering ------------------------------------------------------------------------
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        rgb, _ = self.sim.render_rgbd(640, 480, None, kinect=False)
+        return rgb[0]
+
+    def close(self) -> None:
+        self.sim.close()

@@ -1,0 +1,726 @@
+"""MuJoCo simulation of the textile work cell: the only module of cfrs that imports mujoco.
+
+``Simulation`` owns one ``MjModel`` (``assets/cell.xml``, loaded from package data) and one
+``MjData``. Every name is resolved to an id once, in the constructor. The task and the env
+classes talk to the simulator only through this class.
+
+Geom sets (resolved once)
+    ``arm``       the UR5 link geoms (shoulder_link ... wrist_3_link)
+    ``claw``      the palm and the three fingers (bodies flange, claw_finger_*)
+    ``spool``     the twelve wall boxes of the yarn spool
+    ``obstacle``  one box per obstacle body; only the first ``layout.n_obstacles`` are active
+    ``env``       floor, table, platform, beam and posts, humanoid (distances and contacts)
+    ``mount``     pedestal and UR5 base housing (contacts only: the arm stands on them)
+
+Distances (``min_distance``)
+    From arm + claw (+ the spool while attached) to active obstacles + env. The free spool is
+    the grasp target, not an obstacle, and is left out; so is the mount, and so is the
+    shoulder link (a cylinder about the pan axis, at a fixed distance from everything). Exact distances come
+    from ``mj_geomDistance``; a NumPy lower bound per pair (bounding sphere of the arm geom
+    against the oriented box, sphere or plane of the other geom) orders the pairs, and pairs
+    are evaluated in that order until the bound exceeds the best distance so far
+    (branch and bound: the result is the exact minimum over all pairs, capped at ``cutoff``).
+
+Contacts (``collisions``)
+    A contact counts when it involves an arm or claw geom (or the attached spool) and
+    penetrates (``dist < 0``). Adjacent links and the fingers among themselves are excluded in
+    the MJCF; contacts between the claw and the attached spool are not counted. Self-contacts
+    between non-adjacent links count.
+
+Stepping
+    ``step`` sets the six position-servo targets (and the claw), runs ``n_substeps`` physics
+    steps of 2 ms, then recomputes kinematics and contacts for the state it ends in, so every
+    query after ``step`` describes the final state. MuJoCo's auto-reset is disabled in the
+    MJCF: a diverged state is reported in ``StepInfo`` instead.
+
+Rendering
+    ``render_rgbd`` uses ``mujoco.Renderer`` (OpenGL; set ``MUJOCO_GL=egl`` before importing
+    mujoco on a headless machine), created lazily so that a ``Simulation`` can be built in a
+    forked worker before any GL context exists. ``raycast_depth`` gives the same depth
+    without OpenGL, casting one ray per pixel with ``mj_multiRay``.
+"""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+
+from cfrs.envs.cameras import CAMERAS, intrinsics, kinect_depth, pixel_rays
+from cfrs.envs.layout import CELL, MAX_OBSTACLES, TOOL_DOWN, CellSpec, Layout
+
+__all__ = [
+    "ARM_BODIES",
+    "CLAW_CLOSED",
+    "CLAW_OPEN",
+    "JOINT_NAMES",
+    "CollisionReport",
+    "GraspResult",
+    "IKResult",
+    "Proximity",
+    "Simulation",
+    "StepInfo",
+    "model_path",
+]
+
+#: Arm joints (and their position actuators), base to flange.
+JOINT_NAMES: tuple[str, ...] = (
+    "shoulder_pan",
+    "shoulder_lift",
+    "elbow",
+    "wrist_1",
+    "wrist_2",
+    "wrist_3",
+)
+#: Bodies of the UR5 links, base to flange.
+ARM_BODIES: tuple[str, ...] = (
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
+CLAW_BODIES: tuple[str, ...] = ("flange", "claw_finger_0", "claw_finger_1", "claw_finger_2")
+#: Static bodies that count in distances, with the label reported for them.
+ENV_BODIES: tuple[str, ...] = ("table", "platform", "beam", "humanoid")
+MOUNT_BODIES: tuple[str, ...] = ("pedestal", "ur5_base")
+#: Claw actuator targets (radial finger travel, m).
+CLAW_CLOSED = 0.0
+CLAW_OPEN = 0.0115
+#: Where unused obstacles wait: far from everything, above the floor.
+_PARK = np.array([10.0, 10.0, 1.0])
+_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+)
+
+
+def model_path() -> resources.abc.Traversable:
+    """Location of the cell's top-level MJCF file in the installed package."""
+    return resources.files("cfrs.envs") / "assets" / "cell.xml"
+
+
+class StepInfo(NamedTuple):
+    """What happened during ``Simulation.step``."""
+
+    unstable: bool
+    """The physics diverged (NaN/inf state or a MuJoCo bad-qacc/qpos/qvel warning)."""
+    reason: str
+    """Why it counts as unstable ('' when stable)."""
+
+
+class Proximity(NamedTuple):
+    """Nearest approach of the arm (+ claw, + carried spool) to the rest of the cell."""
+
+    distance: float
+    """Signed distance (m; negative when penetrating), capped at the cutoff."""
+    object: str
+    """What is nearest: 'obstacle_3', 'beam', 'table', 'platform', 'humanoid', 'floor';
+    '' when nothing is within the cutoff."""
+    arm_geom: str
+    """Name of the arm-side geom of the nearest pair ('' when none)."""
+    env_geom: str
+    """Name of the other geom of the nearest pair ('' when none)."""
+    direction: np.ndarray
+    """Unit vector from the arm point towards the object point (zeros when none or when
+    the two points coincide)."""
+    arm_point: np.ndarray
+    """Nearest point on the arm side (nan when none)."""
+    object_point: np.ndarray
+    """Nearest point on the object (nan when none)."""
+
+
+class CollisionReport(NamedTuple):
+    """Penetrating contacts of the arm, claw or carried spool."""
+
+    in_collision: bool
+    pairs: tuple[tuple[str, str], ...]
+    """Geom-name pairs, the arm-side geom first."""
+
+
+class GraspResult(NamedTuple):
+    """Outcome of ``attach_spool`` / ``release_spool``."""
+
+    ok: bool
+    reason: str
+    """Why it failed ('' on success)."""
+
+
+class IKResult(NamedTuple):
+    """Result of ``Simulation.solve_ik``."""
+
+    q: np.ndarray
+    """Arm joint angles (6,), rad."""
+    converged: bool
+    pos_error: float
+    """TCP position error (m)."""
+    rot_error: float
+    """TCP orientation error (rad, rotation angle)."""
+    iterations: int
+
+
+def _rotation_vector(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vector of a rotation matrix."""
+    cos = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
+    angle = math.acos(cos)
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-9:
+        return 0.5 * w
+    if math.pi - angle < 1e-6:
+        # Near pi: axis from the diagonal.
+        axis = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
+        i = int(np.argmax(axis))
+        axis = (R[i] + R[:, i]) / (4.0 * axis[i] if axis[i] > 0 else 1.0)
+        axis[i] = np.sqrt(max((R[i, i] + 1.0) / 2.0, 0.0))
+        return angle * axis / np.linalg.norm(axis)
+    return angle / (2.0 * math.sin(angle)) * w
+
+
+class Simulation:
+    """The work cell in MuJoCo: reset to a layout, step, query distances, contacts, grasp,
+    render.
+
+    Args:
+        spec: cell dimensions (must be the ones the MJCF was built with; the default).
+    """
+
+    def __init__(self, spec: CellSpec = CELL) -> None:
+        self.spec = spec
+        with resources.as_file(model_path()) as path:
+            self.model = mujoco.MjModel.from_xml_path(str(path))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+
+        # ---- joints, actuators, sites -------------------------------------------------------
+        jids = [m.joint(n).id for n in JOINT_NAMES]
+        self.arm_qpos_adr = np.array([m.jnt_qposadr[j] for j in jids])
+        self.arm_dof_adr = np.array([m.jnt_dofadr[j] for j in jids])
+        self.arm_actuators = np.array([m.actuator(n).id for n in JOINT_NAMES])
+        self.joint_low = m.jnt_range[jids, 0].copy()
+        self.joint_high = m.jnt_range[jids, 1].copy()
+        self.claw_actuator = m.actuator("claw").id
+        self.claw_qpos_adr = np.array(
+            [m.jnt_qposadr[m.joint(f"claw_finger_{k}").id] for k in range(3)]
+        )
+        self.tcp_site = m.site("tcp").id
+        spool_joint = m.joint("spool_free").id
+        self.spool_body = m.body("spool").id
+        self.spool_qpos_adr = int(m.jnt_qposadr[spool_joint])
+        self.spool_dof_adr = int(m.jnt_dofadr[spool_joint])
+        self.flange_body = m.body("flange").id
+        self.grasp_eq = m.equality("grasp").id
+        self.obstacle_mocap = np.array(
+            [m.body_mocapid[m.body(f"obstacle_{i}").id] for i in range(MAX_OBSTACLES)]
+        )
+        self.place_mocap = int(m.body_mocapid[m.body("place_target").id])
+        self.camera_ids = tuple(m.camera(c.name).id for c in CAMERAS)
+        self.camera_names = tuple(c.name for c in CAMERAS)
+
+        # ---- geom sets ----------------------------------------------------------------------
+        def body_geoms(names: tuple[str, ...]) -> np.ndarray:
+            ids = [m.body(n).id for n in names]
+            return np.flatnonzero(np.isin(m.geom_bodyid, ids) & (m.geom_contype > 0))
+
+        self.arm_geoms = body_geoms(ARM_BODIES)
+        # The shoulder's only geom is a cylinder about the pan axis: its distance to anything
+        # never changes, so it is left out of the distances (not of the contacts).
+        self.distance_arm_geoms = body_geoms(ARM_BODIES[1:])
+        self.claw_geoms = body_geoms(CLAW_BODIES)
+        self.spool_geoms = body_geoms(("spool",))
+        # The contact hull and feet: what the carried spool brings into the distances.
+        self.spool_hull_geoms = self.spool_geoms[m.geom_contype[self.spool_geoms] == 16]
+        self.obstacle_geoms = np.array([m.geom(f"obstacle_{i}").id for i in range(MAX_OBSTACLES)])
+        self.mount_geoms = body_geoms(MOUNT_BODIES)
+        self.floor_geom = m.geom("floor").id
+        self.env_geoms = np.concatenate([[self.floor_geom], body_geoms(ENV_BODIES)])
+        labels = [m.body(int(b)).name for b in m.geom_bodyid]
+        labels[self.floor_geom] = "floor"
+        self._geom_label = tuple(labels)
+        self._geom_names = tuple(m.geom(i).name for i in range(m.ngeom))
+
+        # Contacts that count, with and without an attached spool (ngeom x ngeom, symmetric).
+        ng = m.ngeom
+        robot = np.zeros(ng, bool)
+        robot[self.arm_geoms] = True
+        robot[self.claw_geoms] = True
+        free = np.zeros((ng, ng), bool)
+        free[robot, :] = True
+        free[:, robot] = True
+        attached = free.copy()
+        attached[self.spool_geoms, :] = True
+        attached[:, self.spool_geoms] = True
+        attached[np.ix_(self.claw_geoms, self.spool_geoms)] = False
+        attached[np.ix_(self.spool_geoms, self.claw_geoms)] = False
+        attached[np.ix_(self.spool_geoms, self.spool_geoms)] = False
+        self._counts_free, self._counts_attached = free, attached
+        self._robot_geom = robot
+
+        # Distance pruning: robot side as bounding spheres, the other side as oriented boxes.
+        self._robot_free = np.concatenate([self.distance_arm_geoms, self.claw_geoms])
+        self._robot_attached = np.concatenate([self._robot_free, self.spool_hull_geoms])
+        self._rbound_free = m.geom_rbound[self._robot_free].copy()
+        self._rbound_attached = m.geom_rbound[self._robot_attached].copy()
+        self._obb_half = self._bounding_box_half_sizes()
+        self._fromto = np.zeros(6)
+
+        self._ik_data = mujoco.MjData(m)
+        self._jacp = np.zeros((3, m.nv))
+        self._jacr = np.zeros((3, m.nv))
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._scene_option = mujoco.MjvOption()
+        self._ray_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._attached = False
+        self._n_active = 0
+        self._env_active = self.env_geoms
+        self.reset_to_qpos0()
+
+    # ---- state ------------------------------------------------------------------------------
+
+    def reset_to_qpos0(self) -> None:
+        """The model's reference state (arm at q = 0, no obstacles), mostly for tests."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.mocap_pos[self.obstacle_mocap] = _PARK + np.arange(MAX_OBSTACLES)[:, None] * [
+            0.5,
+            0.0,
+            0.0,
+        ]
+        self._set_eq(False)
+        mujoco.mj_forward(self.model, self.data)
+        self._set_active(0)
+        self._cache_obstacle_boxes()
+
+    def _set_active(self, n: int) -> None:
+        """Activate the first ``n`` obstacles (call after their poses are set and forwarded)."""
+        self._n_active = n
+        self._env_active = np.concatenate([self.env_geoms, self.obstacle_geoms[:n]])
+
+    def _bounding_box_half_sizes(self) -> np.ndarray:
+        """Half sizes (ngeom, 3) of each geom's bounding box in its own frame (planes: a
+        slab 1 m thick under the surface, 2 km wide)."""
+        m = self.model
+        size = m.geom_size
+        half = np.empty((m.ngeom, 3))
+        for g in range(m.ngeom):
+            t, (a, b, c) = m.geom_type[g], size[g]
+            if t == mujoco.mjtGeom.mjGEOM_BOX:
+                half[g] = (a, b, c)
+            elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+                half[g] = (a, a, b + a)
+            elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+                half[g] = (a, a, b)
+            elif t == mujoco.mjtGeom.mjGEOM_PLANE:
+                half[g] = (1e3, 1e3, 0.5)
+            else:
+                r = m.geom_rbound[g]
+                half[g] = (r, r, r)
+        return half
+
+    def _cache_obstacle_boxes(self) -> None:
+        """World boxes of the active "other" geoms (static between resets), arranged for
+        ``distance_lower_bounds``: one matrix product takes every robot point into every
+        box frame."""
+        m, d = self.model, self.data
+        other = self._env_active
+        R = d.geom_xmat[other].reshape(-1, 3, 3).copy()
+        c = d.geom_xpos[other].copy()
+        plane = m.geom_type[other] == mujoco.mjtGeom.mjGEOM_PLANE
+        c[plane] -= 0.5 * R[plane, :, 2]  # the slab's centre lies under the surface
+        # local = R^T (p - c): rows of RT stacked, offsets R^T c.
+        self._obb_RT = np.ascontiguousarray(R.transpose(0, 2, 1).reshape(-1, 3).T)
+        self._obb_off = np.einsum("bji,bj->bi", R, c).ravel()
+        self._obb_h = self._obb_half[other].ravel()
+        self._n_other = len(other)
+
+    def _set_eq(self, active: bool) -> None:
+        self.data.eq_active[self.grasp_eq] = active
+        self._attached = active
+
+    def reset(self, layout: Layout, q_arm: np.ndarray, claw: float = CLAW_CLOSED) -> None:
+        """Put the spool, the obstacles and the placement marker where ``layout`` says, set
+        the arm to ``q_arm`` at rest (servo targets = ``q_arm``), release any grasp, forward."""
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        s = layout.spec
+        n = layout.n_obstacles
+        if n > MAX_OBSTACLES:
+            raise ValueError(f"layout has {n} obstacles, the model has {MAX_OBSTACLES}")
+        q_arm = np.asarray(q_arm, dtype=float)
+        d.qpos[self.arm_qpos_adr] = q_arm
+        d.ctrl[self.arm_actuators] = q_arm
+        d.qpos[self.claw_qpos_adr] = claw
+        d.ctrl[self.claw_actuator] = claw
+        d.qpos[self.spool_qpos_adr : self.spool_qpos_adr + 7] = [*layout.spool_center, 1, 0, 0, 0]
+        obs = layout.obstacles
+        z = s.table_z + 0.5 * s.obstacle_size[2]
+        pos = _PARK + np.arange(MAX_OBSTACLES)[:, None] * [0.5, 0.0, 0.0]
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (MAX_OBSTACLES, 1))
+        if n:
+            pos[:n] = np.column_stack([obs[:, :2], np.full(n, z)])
+            quat[:n] = np.column_stack(
+                [np.cos(obs[:, 2] / 2), np.zeros(n), np.zeros(n), np.sin(obs[:, 2] / 2)]
+            )
+        d.mocap_pos[self.obstacle_mocap] = pos
+        d.mocap_quat[self.obstacle_mocap] = quat
+        d.mocap_pos[self.place_mocap] = [*layout.place_xy, s.platform_z + 0.0005]
+        self._set_eq(False)
+        mujoco.mj_forward(m, d)
+        self._set_active(n)
+        self._cache_obstacle_boxes()
+
+    def set_arm(self, q_arm: np.ndarray) -> None:
+        """Teleport the arm to ``q_arm`` at rest (targets = ``q_arm``) and update kinematics
+        and contacts; the rest of the state is kept. A carried spool follows only after the
+        next ``step`` (the weld pulls it)."""
+        self.data.qpos[self.arm_qpos_adr] = q_arm
+        self.data.qvel[self.arm_dof_adr] = 0.0
+        self.data.ctrl[self.arm_actuators] = q_arm
+        self._update_position()
+
+    def _update_position(self) -> None:
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_collision(self.model, self.data)
+
+    def step(
+        self, ctrl_targets: np.ndarray, n_substeps: int = 20, claw: float | None = None
+    ) -> StepInfo:
+        """Set the arm's servo targets (rad, clipped to the joint limits) and, if given, the
+        claw target, then advance ``n_substeps`` physics steps."""
+        m, d = self.model, self.data
+        d.ctrl[self.arm_actuators] = np.clip(ctrl_targets, self.joint_low, self.joint_high)
+        if claw is not None:
+            d.ctrl[self.claw_actuator] = claw
+        before = [d.warning[w].number for w in _WARNINGS]
+        mujoco.mj_step(m, d, nstep=n_substeps)
+        self._update_position()
+        for w, b in zip(_WARNINGS, before, strict=True):
+            if d.warning[w].number > b:
+                return StepInfo(True, f"MuJoCo warning {mujoco.mjtWarning(w).name}")
+        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            return StepInfo(True, "non-finite state")
+        return StepInfo(False, "")
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def qpos_arm(self) -> np.ndarray:
+        return self.data.qpos[self.arm_qpos_adr].copy()
+
+    def qvel_arm(self) -> np.ndarray:
+        return self.data.qvel[self.arm_dof_adr].copy()
+
+    def tcp_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """TCP position (3,) and rotation matrix (3, 3) (columns: tool axes) in the world."""
+        return (
+            self.data.site_xpos[self.tcp_site].copy(),
+            self.data.site_xmat[self.tcp_site].reshape(3, 3).copy(),
+        )
+
+    def spool_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Spool centre (3,) and rotation matrix (3, 3)."""
+        b = self.spool_body
+        return self.data.xpos[b].copy(), self.data.xmat[b].reshape(3, 3).copy()
+
+    @property
+    def n_obstacles(self) -> int:
+        return self._n_active
+
+    @property
+    def spool_attached(self) -> bool:
+        return self._attached
+
+    # ---- grasp ------------------------------------------------------------------------------
+
+    def grasp_check(self, max_tilt_deg: float = 10.0) -> GraspResult:
+        """Whether the claws are inside the spool's core: the TCP within the core radius of
+        the spool axis, between the spool's bottom and top, and the tool axis within
+        ``max_tilt_deg`` of the spool axis (pointing into the spool from its top)."""
+        s = self.spec
+        tcp, R = self.tcp_pose()
+        c, Rs = self.spool_pose()
+        axis = Rs[:, 2]
+        rel = tcp - c
+        h = float(rel @ axis)
+        radial = float(np.linalg.norm(rel - h * axis))
+        tilt = math.degrees(math.acos(np.clip(-R[:, 2] @ axis, -1.0, 1.0)))
+        if radial > s.spool_core_radius:
+            return GraspResult(
+                False,
+                f"TCP is {radial:.4f} m from the spool axis (core radius {s.spool_core_radius} m)",
+            )
+        if h > 0.5 * s.spool_height:
+            return GraspResult(
+                False, f"TCP is {h - 0.5 * s.spool_height:.4f} m above the spool top"
+            )
+        if h < -0.5 * s.spool_height:
+            return GraspResult(False, "TCP is below the spool bottom")
+        if tilt > max_tilt_deg:
+            return GraspResult(
+                False, f"tool axis is {tilt:.1f} deg from the spool axis (max {max_tilt_deg})"
+            )
+        return GraspResult(True, "")
+
+    def attach_spool(self) -> GraspResult:
+        """Weld the spool to the claw in its current relative pose, if the claws are in the
+        core (``grasp_check``)."""
+        if self._attached:
+            return GraspResult(False, "spool already attached")
+        check = self.grasp_check()
+        if not check.ok:
+            return check
+        m, d = self.model, self.data
+        # Weld data: anchor (3), relative pose of body2 in body1 (pos 3, quat 4), torquescale.
+        f, sp = self.flange_body, self.spool_body
+        Rf = d.xmat[f].reshape(3, 3)
+        relpos = Rf.T @ (d.xpos[sp] - d.xpos[f])
+        qf_inv = np.empty(4)
+        mujoco.mju_negQuat(qf_inv, d.xquat[f])
+        relquat = np.empty(4)
+        mujoco.mju_mulQuat(relquat, qf_inv, d.xquat[sp])
+        m.eq_data[self.grasp_eq, 0:3] = 0.0
+        m.eq_data[self.grasp_eq, 3:6] = relpos
+        m.eq_data[self.grasp_eq, 6:10] = relquat
+        m.eq_data[self.grasp_eq, 10] = 1.0
+        self._set_eq(True)
+        return GraspResult(True, "")
+
+    def release_spool(self) -> GraspResult:
+        """Deactivate the grasp weld."""
+        if not self._attached:
+            return GraspResult(False, "no spool attached")
+        self._set_eq(False)
+        return GraspResult(True, "")
+
+    # ---- distances and contacts -------------------------------------------------------------
+
+    def _robot_side(self) -> tuple[np.ndarray, np.ndarray]:
+        if self._attached:
+            return self._robot_attached, self._rbound_attached
+        return self._robot_free, self._rbound_free
+
+    def distance_lower_bounds(self) -> np.ndarray:
+        """Lower bounds (n_robot, n_other) of the distance of every pair that
+        ``min_distance`` considers: the robot geom's bounding sphere against the other
+        geom's bounding box (exact for boxes, conservative otherwise)."""
+        robot, r = self._robot_side()
+        local = self.data.geom_xpos[robot] @ self._obb_RT
+        local -= self._obb_off
+        np.abs(local, out=local)
+        local -= self._obb_h
+        np.maximum(local, 0.0, out=local)
+        local *= local
+        out = local.reshape(len(robot), self._n_other, 3).sum(axis=2)
+        np.sqrt(out, out=out)
+        out -= r[:, None]
+        return out
+
+    def min_distance(self, cutoff: float = 0.5) -> Proximity:
+        """Exact minimum distance from the arm, claw and carried spool to the obstacles and
+        the static cell (see the module docstring), capped at ``cutoff`` (m)."""
+        m, d = self.model, self.data
+        robot, _ = self._robot_side()
+        other = self._env_active
+        lb = self.distance_lower_bounds().ravel()
+        fromto = self._fromto
+        best, pair, best_ft = cutoff, None, None
+        n_other = self._n_other
+        cand = np.flatnonzero(lb < cutoff)
+        for k in cand[np.argsort(lb[cand])].tolist():
+            if lb[k] >= best:
+                break
+            g1, g2 = int(robot[k // n_other]), int(other[k % n_other])
+            dist = mujoco.mj_geomDistance(m, d, g1, g2, best, fromto)
+            if dist < best:
+                best, pair, best_ft = dist, (g1, g2), fromto.copy()
+        if pair is None:
+            nan = np.full(3, np.nan)
+            return Proximity(float(cutoff), "", "", "", np.zeros(3), nan, nan)
+        a, b = best_ft[:3], best_ft[3:]
+        v = b - a
+        norm = math.sqrt(float(v @ v))
+        direction = v / norm if norm > 1e-12 else np.zeros(3)
+        if best < 0.0:
+            direction = -direction  # penetrating: the arm point lies inside the object
+        return Proximity(
+            float(best),
+            self._geom_label[pair[1]],
+            self._geom_names[pair[0]],
+            self._geom_names[pair[1]],
+            direction,
+            a,
+            b,
+        )
+
+    def brute_force_min_distance(self, cutoff: float = 0.5) -> tuple[float, str, str]:
+        """``min_distance`` without pruning (every pair through ``mj_geomDistance``); for
+        tests and benchmarks."""
+        best, names = cutoff, ("", "")
+        for g1 in self._robot_side()[0]:
+            for g2 in self._env_active:
+                dist = mujoco.mj_geomDistance(self.model, self.data, int(g1), int(g2), cutoff, None)
+                if dist < best:
+                    best, names = dist, (self._geom_names[g1], self._geom_names[g2])
+        return float(best), *names
+
+    def collisions(self) -> CollisionReport:
+        """Penetrating contacts of the arm, claw or carried spool (see module docstring)."""
+        d = self.data
+        n = d.ncon
+        if n == 0:
+            return CollisionReport(False, ())
+        geom = d.contact.geom[:n]
+        dist = d.contact.dist[:n]
+        counts = self._counts_attached if self._attached else self._counts_free
+        hit = counts[geom[:, 0], geom[:, 1]] & (dist < 0.0)
+        if not hit.any():
+            return CollisionReport(False, ())
+        carried = self._robot_geom.copy()
+        if self._attached:
+            carried[self.spool_geoms] = True
+        pairs = []
+        for g1, g2 in geom[hit]:
+            if not carried[g1]:
+                g1, g2 = g2, g1
+            pairs.append((self._geom_names[g1], self._geom_names[g2]))
+        return CollisionReport(True, tuple(pairs))
+
+    # ---- inverse kinematics -----------------------------------------------------------------
+
+    def solve_ik(
+        self,
+        pos: np.ndarray,
+        rot: np.ndarray = TOOL_DOWN,
+        q0: np.ndarray | None = None,
+        *,
+        max_iter: int = 200,
+        pos_tol: float = 1e-6,
+        rot_tol: float = 1e-5,
+        damping: float = 1e-3,
+        max_step: float = 0.2,
+    ) -> IKResult:
+        """Damped-least-squares IK of the TCP pose on a scratch copy of the model (the
+        simulation state is untouched), from ``q0`` (default: the current arm angles).
+        Each iteration's joint step is scaled to at most ``max_step`` (rad); joint limits
+        are enforced by clipping."""
+        m, d = self.model, self._ik_data
+        q = self.qpos_arm() if q0 is None else np.array(q0, dtype=float)
+        pos = np.asarray(pos, dtype=float)
+        rot = np.asarray(rot, dtype=float)
+        dofs = self.arm_dof_adr
+        J = np.empty((6, 6))
+        for it in range(1, max_iter + 1):
+            d.qpos[self.arm_qpos_adr] = q
+            mujoco.mj_kinematics(m, d)
+            e_p = pos - d.site_xpos[self.tcp_site]
+            e_r = _rotation_vector(rot @ d.site_xmat[self.tcp_site].reshape(3, 3).T)
+            ep, er = float(np.linalg.norm(e_p)), float(np.linalg.norm(e_r))
+            if ep < pos_tol and er < rot_tol:
+                return IKResult(q, True, ep, er, it)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.tcp_site)
+            J[:3], J[3:] = self._jacp[:, dofs], self._jacr[:, dofs]
+            e = np.concatenate([e_p, e_r])
+            dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), e)
+            step = float(np.max(np.abs(dq)))
+            if step > max_step:
+                dq *= max_step / step
+            q = np.clip(q + dq, self.joint_low, self.joint_high)
+        return IKResult(q, False, ep, er, max_iter)
+
+    # ---- cameras ----------------------------------------------------------------------------
+
+    def _renderer(self, width: int, height: int) -> mujoco.Renderer:
+        r = self._renderers.get((width, height))
+        if r is None:
+            r = mujoco.Renderer(self.model, height=height, width=width)
+            for flag in (
+                mujoco.mjtRndFlag.mjRND_SHADOW,
+                mujoco.mjtRndFlag.mjRND_REFLECTION,
+                mujoco.mjtRndFlag.mjRND_SKYBOX,
+            ):
+                r.scene.flags[flag] = False
+            self._renderers[(width, height)] = r
+        return r
+
+    def render_rgbd(
+        self,
+        width: int = 640,
+        height: int = 480,
+        rng: np.random.Generator | None = None,
+        *,
+        kinect: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """RGB (3, H, W, 3) uint8 and metric z-depth (3, H, W) float32 of the three cameras,
+        with OpenGL. ``kinect=True`` applies the Kinect depth model (range clipping to
+        0.5-4.5 m, and noise and missing pixels when ``rng`` is given,
+        ``cameras.kinect_depth``); ``kinect=False`` returns the renderer's true depth."""
+        r = self._renderer(width, height)
+        rgb = np.empty((len(self.camera_ids), height, width, 3), np.uint8)
+        depth = np.empty((len(self.camera_ids), height, width), np.float32)
+        for k, cam in enumerate(self.camera_ids):
+            r.update_scene(self.data, camera=cam, scene_option=self._scene_option)
+            r.render(out=rgb[k])
+            r.enable_depth_rendering()
+            r.render(out=depth[k])
+            r.disable_depth_rendering()
+        if kinect:
+            depth = kinect_depth(depth, rng)
+        return rgb, depth
+
+    def raycast_depth(
+        self,
+        width: int,
+        height: int,
+        rng: np.random.Generator | None = None,
+        *,
+        geomgroup: str = "visual",
+        kinect: bool = True,
+        max_range: float = 10.0,
+    ) -> np.ndarray:
+        """Metric z-depth (3, H, W) float32 of the three cameras without OpenGL: one
+        ``mj_multiRay`` per camera through the pixel centres of its pinhole model.
+        ``geomgroup='visual'`` sees what the renderer draws (groups 0-2), ``'collision'``
+        only collidable geoms (group 0). Misses read 0 (``kinect=True``) or ``max_range``."""
+        m, d = self.model, self.data
+        groups = {"visual": [1, 1, 1, 0, 0, 0], "collision": [1, 0, 0, 0, 0, 0]}[geomgroup]
+        group = np.array(groups, np.uint8)
+        out = np.empty((len(self.camera_ids), height, width), np.float32)
+        n = width * height
+        geomid = np.empty(n, np.int32)
+        dist = np.empty(n, np.float64)
+        for k, (cam, spec) in enumerate(zip(self.camera_ids, CAMERAS, strict=True)):
+            key = (width, height, k)
+            local = self._ray_cache.get(key)
+            if local is None:
+                if abs(spec.fovy - m.cam_fovy[cam]) > 1e-9:
+                    raise ValueError(f"{spec.name}: fovy differs between MJCF and cameras.py")
+                local = pixel_rays(width, height, spec.fovy).reshape(-1, 3)
+                self._ray_cache[key] = local
+            R = d.cam_xmat[cam].reshape(3, 3)
+            vec = np.ascontiguousarray(local @ R.T).ravel()
+            mujoco.mj_multiRay(
+                m, d, d.cam_xpos[cam], vec, group, 1, -1, geomid, dist, None, n, max_range
+            )
+            # Rays have unit forward component, so the ray parameter is the z-depth.
+            dist[geomid < 0] = max_range
+            out[k] = dist.reshape(height, width)
+        if kinect:
+            out = kinect_depth(np.where(out >= max_range, 0.0, out), rng)
+        return out
+
+    def camera_intrinsics(self, width: int, height: int) -> tuple:
+        """Kinect intrinsics (fx, fy, cx, cy) of every camera at this resolution."""
+        return tuple(
+            intrinsics(width, height, float(self.model.cam_fovy[c])) for c in self.camera_ids
+        )
+
+    def close(self) -> None:
+        """Free the GL contexts (the simulation itself stays usable)."""
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()

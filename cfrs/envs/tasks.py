@@ -1,0 +1,203 @@
+"""The task in segments (Section 4): goals, start states, and the scripted grasp and placement.
+
+Segments
+    ``reach`` (1)     A -> B: from near the start A to the pre-grasp pose B above the spool.
+    ``transfer`` (2)  B -> C: carrying the spool, to the placement pose C above Region 2.
+    ``return`` (3)    C -> A: after the placement (claws withdrawn), back to A.
+    ``full`` (0)      reach, grasp, transfer, place, return in one episode.
+
+Skills (run in the physics, not by the policy)
+    grasp: from B descend vertically 0.20 m until the TCP is at the spool's centre (the claws
+    0.10 m inside the core), expand the claws, weld the spool to the claw (an equality
+    constraint that engages only when `Simulation.grasp_check` finds the claws inside the core),
+    lift back to B. place: from C lower the spool by its clearance onto the platform, release
+    the weld, retract the claws, lift `RETREAT_HEIGHT` so the claws leave the core. Every
+    failure (an unreachable pose, a contact on the way, the claws not in the core) is returned
+    with its reason; the env ends the episode and reports it.
+
+Every configuration is on one IK branch (`REFERENCE_BRANCH`), the one the arm reaches A, B and
+C in without touching the beam, and starts from `HOME_Q`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from cfrs.envs import kinematics as kin
+from cfrs.envs.layout import TOOL_DOWN, Layout, Pose
+from cfrs.envs.planner import cartesian_path
+from cfrs.envs.simulation import CLAW_CLOSED, CLAW_OPEN, Simulation
+
+SEGMENTS: tuple[str, ...] = ("full", "reach", "transfer", "return")
+"""Segment names by the paper's numbering: 0 is the full task, 1-3 its segments."""
+STAGES: tuple[str, ...] = ("reach", "transfer", "return")
+"""The stages a full episode goes through."""
+
+REFERENCE_BRANCH = 2
+"""IK branch of every configuration (kinematics.IK_BRANCHES: shoulder +, wrist -, elbow +)."""
+HOME_Q = np.array([3.40, -1.63, 1.69, -1.63, -1.57, -1.31])
+"""Reference configuration near A (TCP about (0.40, 0.20, 1.05), tool down)."""
+HOME_Q.setflags(write=False)
+
+SAFE_LOW = np.array([0.0, -math.pi, 0.2, -2 * math.pi + 0.3, -math.pi + 0.2, -2 * math.pi + 0.3])
+SAFE_HIGH = np.array([2 * math.pi, 0.0, math.pi - 0.1, 2 * math.pi - 0.3, -0.2, 2 * math.pi - 0.3])
+"""Safe motion range of Eq. 3 [theta_min, theta_max] per joint (rad): inside the hardware
+limits, the elbow away from the stretched-arm singularity (q3 = 0) and the wrist away from its
+singularity (q5 = 0), on the reference branch; shoulder lift keeps the upper arm above the
+shoulder; the pan stays within one turn."""
+SAFE_LOW.setflags(write=False)
+SAFE_HIGH.setflags(write=False)
+
+RETREAT_HEIGHT = 0.20
+"""How far the TCP rises after the placement (claws fully out of the core, 0.10 m spare)."""
+PLACE_DROP = 0.003
+"""Height (m) from which the placement releases the spool onto the platform."""
+SKILL_STEP_M = 0.004
+"""TCP advance per control step during the scripted skills (m; 0.1 m/s at 25 Hz)."""
+
+
+class SkillResult(NamedTuple):
+    ok: bool
+    reason: str
+    steps: int
+    """Control steps the skill took (not counted against the episode's step limit)."""
+
+
+def configuration(pose: Pose, q_ref: np.ndarray | None = None) -> np.ndarray:
+    """Joint angles of a TCP pose on the reference branch, nearest `q_ref` (default HOME_Q).
+
+    Raises `kinematics.UnreachableError` naming the pose when it cannot be reached.
+    """
+    q_ref = HOME_Q if q_ref is None else q_ref
+    q = kin.ik_nearest(pose.pos, pose.rot, q_ref, branches={REFERENCE_BRANCH})
+    if q is None:
+        raise kin.UnreachableError(f"TCP pose at {np.round(pose.pos, 3).tolist()} is unreachable")
+    return q
+
+
+def goal_pose(layout: Layout, stage: str) -> Pose:
+    """The target TCP pose of a stage."""
+    if stage == "reach":
+        return layout.pregrasp_pose()
+    if stage == "transfer":
+        return layout.place_pose()
+    if stage == "return":
+        return layout.start_pose()
+    raise ValueError(f"unknown stage {stage!r}; one of {list(STAGES)}")
+
+
+def retreat_pose(layout: Layout) -> Pose:
+    """Where the TCP is after the placement: `RETREAT_HEIGHT` above C, tool down."""
+    c = layout.place_pose()
+    return Pose(c.pos + np.array([0.0, 0.0, RETREAT_HEIGHT - layout.spec.place_clearance]), c.rot)
+
+
+def start_state(sim: Simulation, layout: Layout, stage: str) -> None:
+    """Reset the simulation to where a stage begins (arm at rest, spool where it belongs)."""
+    if stage == "reach":
+        sim.reset(layout, configuration(layout.start_pose()))
+        return
+    if stage == "transfer":
+        # Grasped spool at B: the TCP at the spool's centre, spool welded to the claw.
+        b = layout.pregrasp_pose()
+        q_b = configuration(b)
+        sim.reset(layout, q_b, claw=CLAW_OPEN)
+        spool_qpos = sim.spool_qpos_adr
+        sim.data.qpos[spool_qpos : spool_qpos + 7] = [*b.pos, 1.0, 0.0, 0.0, 0.0]
+        sim.set_arm(q_b)
+        grasp = sim.attach_spool()
+        if not grasp.ok:  # cannot happen for a consistent layout; say so loudly if it does
+            raise RuntimeError(f"transfer start: could not attach the spool: {grasp.reason}")
+        return
+    if stage == "return":
+        # Spool standing on the platform at C, claws withdrawn above it.
+        q = configuration(retreat_pose(layout))
+        sim.reset(layout, q)
+        s = layout.spec
+        spool_qpos = sim.spool_qpos_adr
+        centre = [*layout.place_xy, s.platform_z + 0.5 * s.spool_height]
+        sim.data.qpos[spool_qpos : spool_qpos + 7] = [*centre, 1.0, 0.0, 0.0, 0.0]
+        sim.set_arm(q)
+        return
+    raise ValueError(f"unknown stage {stage!r}; one of {list(STAGES)}")
+
+
+def _follow(sim: Simulation, path: np.ndarray, n_substeps: int, claw: float) -> SkillResult:
+    for k, q in enumerate(path):
+        status = sim.step(q, n_substeps, claw=claw)
+        if status.unstable:
+            return SkillResult(False, f"physics unstable: {status.reason}", k + 1)
+        report = sim.collisions()
+        if report.in_collision:
+            return SkillResult(False, f"contact {report.pairs[0]}", k + 1)
+    return SkillResult(True, "", len(path))
+
+
+def _vertical(sim: Simulation, dz: float) -> np.ndarray:
+    pos, _ = sim.tcp_pose()
+    return cartesian_path(sim.qpos_arm(), pos + np.array([0.0, 0.0, dz]), TOOL_DOWN, SKILL_STEP_M)
+
+
+def _settle(sim: Simulation, n_substeps: int, claw: float, steps: int = 5) -> SkillResult:
+    q = sim.data.ctrl[sim.arm_actuators].copy()
+    return _follow(sim, np.repeat(q[None], steps, axis=0), n_substeps, claw)
+
+
+def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
+    """Descend into the core, expand, attach, lift back to B (see module docstring)."""
+    s = layout.spec
+    total = 0
+    try:
+        down = _vertical(sim, -(s.pregrasp_height + s.grasp_depth))
+    except kin.UnreachableError as exc:
+        return SkillResult(False, f"grasp descent unreachable: {exc}", 0)
+    for path, claw in ((down, CLAW_CLOSED), (None, CLAW_OPEN)):
+        result = (
+            _follow(sim, path, n_substeps, claw)
+            if path is not None
+            else _settle(sim, n_substeps, claw)
+        )
+        total += result.steps
+        if not result.ok:
+            return SkillResult(False, f"grasp: {result.reason}", total)
+    attached = sim.attach_spool()
+    if not attached.ok:
+        return SkillResult(False, f"grasp: {attached.reason}", total)
+    try:
+        up = _vertical(sim, s.pregrasp_height + s.grasp_depth)
+    except kin.UnreachableError as exc:
+        return SkillResult(False, f"grasp lift unreachable: {exc}", total)
+    result = _follow(sim, up, n_substeps, CLAW_OPEN)
+    total += result.steps
+    return SkillResult(result.ok, f"grasp lift: {result.reason}" if not result.ok else "", total)
+
+
+def place(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
+    """Lower to just above the platform, release, retract the claws, lift clear of the core."""
+    s = layout.spec
+    total = 0
+    try:  # stop PLACE_DROP short of contact: the spool then settles onto the platform
+        down = _vertical(sim, -(s.place_clearance - PLACE_DROP))
+    except kin.UnreachableError as exc:
+        return SkillResult(False, f"placement unreachable: {exc}", 0)
+    result = _follow(sim, down, n_substeps, CLAW_OPEN)
+    total += result.steps
+    if not result.ok:
+        return SkillResult(False, f"placement: {result.reason}", total)
+    released = sim.release_spool()
+    if not released.ok:
+        return SkillResult(False, f"placement: {released.reason}", total)
+    result = _settle(sim, n_substeps, CLAW_CLOSED)
+    total += result.steps
+    if not result.ok:
+        return SkillResult(False, f"release: {result.reason}", total)
+    try:
+        up = _vertical(sim, RETREAT_HEIGHT)
+    except kin.UnreachableError as exc:
+        return SkillResult(False, f"retreat unreachable: {exc}", total)
+    result = _follow(sim, up, n_substeps, CLAW_CLOSED)
+    total += result.steps
+    return SkillResult(result.ok, f"retreat: {result.reason}" if not result.ok else "", total)
