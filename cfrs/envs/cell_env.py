@@ -281,13 +281,13 @@ class TextileCellEnv(gym.Env):
 
     # ---- observations ---------------------------------------------------------------------
 
-    def _phase_weights(self) -> np.ndarray:
+    def _phase_weights(self) -> tuple[float, float, float]:
         t = self._last["terms"]
-        return self.schedule.weights(self.rewards.progress(t), t.e_pos, t.r_aff)
+        return self.schedule.weights_scalar(self.rewards.progress(t), t.e_pos, t.r_aff)
 
     def _observe(self, reward_terms: dict, collision: bool, success: bool):
         last, t = self._last, self._last["terms"]
-        weights = np.asarray(self._phase_weights())
+        weights = self._phase_weights()
         stage_hot = np.zeros(3, np.float32)
         stage_hot[tasks.STAGES.index(self.stage)] = 1.0
         info = {
@@ -299,7 +299,7 @@ class TextileCellEnv(gym.Env):
             "r_aff": t.r_aff,
             "collision": bool(collision),
             "is_success": bool(success),
-            "phase": PHASES[int(np.argmax(weights))],
+            "phase": PHASES[max(range(3), key=weights.__getitem__)],
             "stage": self.stage,
             "nearest": last["prox"].object,
             "reward_terms": dict(reward_terms),

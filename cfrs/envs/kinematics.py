@@ -246,8 +246,24 @@ def max_euler_error_deg(R_current: np.ndarray, R_target: np.ndarray) -> np.ndarr
     The paper's orientation success test is ``max_euler_error_deg(...) < 3``. Batched over
     leading dimensions; returns a float for single rotations.
     """
+    R_current = np.asarray(R_current, dtype=float)
+    R_target = np.asarray(R_target, dtype=float)
+    if R_current.shape == (3, 3) and R_target.shape == (3, 3):
+        return _max_euler_error_single(R_current.T @ R_target)
     error = np.degrees(np.max(np.abs(euler_xyz(_relative(R_current, R_target))), axis=-1))
     return float(error) if error.ndim == 0 else error
+
+
+def _max_euler_error_single(R: np.ndarray) -> float:
+    """`max_euler_error_deg` of one relative rotation in float arithmetic (the per-step path)."""
+    r = R.tolist()
+    cos_pitch = math.hypot(r[0][0], r[1][0])
+    if cos_pitch < _GIMBAL_TOL:
+        return float(np.degrees(np.max(np.abs(euler_xyz(R)))))
+    pitch = math.atan2(-r[2][0], cos_pitch)
+    roll = math.atan2(r[2][1], r[2][2])
+    yaw = math.atan2(r[1][0], r[0][0])
+    return math.degrees(max(abs(roll), abs(pitch), abs(yaw)))
 
 
 def rotation_log(R: np.ndarray) -> np.ndarray:

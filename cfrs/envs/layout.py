@@ -2,12 +2,12 @@
 
 This module is the single source of truth for the numbers of the cell (Zhao et al. 2024,
 Section 4 and Fig. 8). The MJCF files under ``assets/`` repeat them, and
-``tests/envs/test_layout.py`` checks that the compiled model matches this module.
+``tests/envs/test_simulation.py`` checks that the compiled model matches this module.
 
 World frame
     Floor at z = 0, +z up. The UR5 base (DH frame 0) sits at ``ARM_BASE`` on a pedestal,
     with identity rotation. The table with the spool and the box obstacles is on the arm's
-    right (-y), the placement platform on its left (+y), the beam above the table's inner edge.
+    right (-y), the placement platform on its left (+y), the beam between pedestal and table.
 
 Final numbers (m)
     =====================  ==================================================================
@@ -26,16 +26,20 @@ Final numbers (m)
                            and y, +-0.02 m in z
     =====================  ==================================================================
 
+    The table is larger than a first sketch of 1.1 x 0.8 m: ten 0.32 x 0.22 m boxes, the
+    spool's keep-out and the margins do not fit on that (random placement jams at about
+    four boxes there; on 1.5 x 0.95 m scattering places seven and packing ten).
+
 Grasp geometry
     The tool points down at A, B and C: tool z = world -z, tool x = world +x (``TOOL_DOWN``).
-    The claw's fingertips end at the TCP. Grasped, the claws reach ``GRASP_DEPTH`` = 0.10 m
+    The claw's fingertips end at the TCP. Grasped, the claws reach ``grasp_depth`` = 0.10 m
     into the core, i.e. the TCP sits on the spool axis 0.10 m below the spool top: at the
     spool's centre. Hence
-      * B (pre-grasp): TCP on the spool axis, ``PREGRASP_HEIGHT`` = 0.10 m above the spool
+      * B (pre-grasp): TCP on the spool axis, ``pregrasp_height`` = 0.10 m above the spool
         top: z = 0.75 + 0.20 + 0.10 = 1.05;
       * grasp: TCP at the spool centre, z = 0.85 (a vertical descent of 0.20 m from B);
       * C (placement): TCP where a carried spool's centre is when the spool hovers
-        ``PLACE_CLEARANCE`` = 0.01 m above the platform: z = 0.60 + 0.10 + 0.01 = 0.71.
+        ``place_clearance`` = 0.01 m above the platform: z = 0.60 + 0.10 + 0.01 = 0.71.
 
 Why the beam is where it is
     The straight TCP line A -> B must hit the beam, yet B and the whole vertical descent

@@ -13,13 +13,14 @@ Geom sets (resolved once)
     ``mount``     pedestal and UR5 base housing (contacts only: the arm stands on them)
 
 Distances (``min_distance``)
-    From arm + claw (+ the spool while attached) to active obstacles + env. The free spool is
-    the grasp target, not an obstacle, and is left out; so is the mount, and so is the
-    shoulder link (a cylinder about the pan axis, at a fixed distance from everything). Exact distances come
-    from ``mj_geomDistance``; a NumPy lower bound per pair (bounding sphere of the arm geom
-    against the oriented box, sphere or plane of the other geom) orders the pairs, and pairs
-    are evaluated in that order until the bound exceeds the best distance so far
-    (branch and bound: the result is the exact minimum over all pairs, capped at ``cutoff``).
+    From arm + claw (+ the spool's contact hull while attached) to the active obstacles and
+    ``env``. Left out: the free spool (the grasp target, not an obstacle), the mount, and the
+    shoulder link (a cylinder about the pan axis, at a fixed distance from everything).
+    Exact distances come from ``mj_geomDistance``. A NumPy lower bound per pair (the arm
+    geom's bounding sphere against the other geom's oriented bounding box, one matrix
+    product for all pairs) orders the pairs, which are evaluated in that order until the
+    bound exceeds the best distance so far (branch and bound: the result is the exact
+    minimum over all pairs, capped at ``cutoff``); typically 2-6 exact evaluations.
 
 Contacts (``collisions``)
     A contact counts when it involves an arm or claw geom (or the attached spool) and
@@ -49,13 +50,14 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from cfrs.envs.cameras import CAMERAS, intrinsics, kinect_depth, pixel_rays
+from cfrs.envs.cameras import CAMERAS, Intrinsics, intrinsics, kinect_depth, pixel_rays
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, TOOL_DOWN, CellSpec, Layout
 
 __all__ = [
     "ARM_BODIES",
     "CLAW_CLOSED",
     "CLAW_OPEN",
+    "HOME_Q",
     "JOINT_NAMES",
     "CollisionReport",
     "GraspResult",
@@ -88,11 +90,25 @@ CLAW_BODIES: tuple[str, ...] = ("flange", "claw_finger_0", "claw_finger_1", "cla
 #: Static bodies that count in distances, with the label reported for them.
 ENV_BODIES: tuple[str, ...] = ("table", "platform", "beam", "humanoid")
 MOUNT_BODIES: tuple[str, ...] = ("pedestal", "ur5_base")
+#: Arm angles (rad) with the TCP at the nominal start A, (0.40, 0.20, 1.05), tool down
+#: (``layout.TOOL_DOWN``), elbow up: the branch (shoulder +1, wrist -1, elbow +1) of
+#: ``kinematics.ik_all``. The whole task is reachable on this branch without collision.
+HOME_Q = np.array(
+    [
+        -2.924502339259538,
+        -1.6938441777081863,
+        1.7669382930152524,
+        -1.643890442101963,
+        -1.5707963267948966,
+        -1.3537060124646416,
+    ]
+)
+HOME_Q.setflags(write=False)
 #: Claw actuator targets (radial finger travel, m).
 CLAW_CLOSED = 0.0
 CLAW_OPEN = 0.0115
-#: Where unused obstacles wait: far from everything, above the floor.
-_PARK = np.array([10.0, 10.0, 1.0])
+#: Where unused obstacles wait: far from everything, above the floor, 0.5 m apart.
+_PARK = np.array([10.0, 10.0, 1.0]) + np.arange(MAX_OBSTACLES)[:, None] * [0.5, 0.0, 0.0]
 _WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADQPOS,
@@ -127,8 +143,9 @@ class Proximity(NamedTuple):
     env_geom: str
     """Name of the other geom of the nearest pair ('' when none)."""
     direction: np.ndarray
-    """Unit vector from the arm point towards the object point (zeros when none or when
-    the two points coincide)."""
+    """Unit vector from the arm point towards the object point: moving the arm point along
+    it decreases the signed distance fastest (when penetrating, the opposite of the way
+    out). Zeros when nothing is within the cutoff or the two points coincide."""
     arm_point: np.ndarray
     """Nearest point on the arm side (nan when none)."""
     object_point: np.ndarray
@@ -165,20 +182,14 @@ class IKResult(NamedTuple):
 
 
 def _rotation_vector(R: np.ndarray) -> np.ndarray:
-    """Axis-angle vector of a rotation matrix."""
-    cos = np.clip(0.5 * (np.trace(R) - 1.0), -1.0, 1.0)
-    angle = math.acos(cos)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-9:
-        return 0.5 * w
-    if math.pi - angle < 1e-6:
-        # Near pi: axis from the diagonal.
-        axis = np.sqrt(np.maximum((np.diag(R) + 1.0) / 2.0, 0.0))
-        i = int(np.argmax(axis))
-        axis = (R[i] + R[:, i]) / (4.0 * axis[i] if axis[i] > 0 else 1.0)
-        axis[i] = np.sqrt(max((R[i, i] + 1.0) / 2.0, 0.0))
-        return angle * axis / np.linalg.norm(axis)
-    return angle / (2.0 * math.sin(angle)) * w
+    """Rotation vector (axis times angle, angle in [0, pi]) of a rotation matrix."""
+    quat = np.empty(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R).ravel())
+    if quat[0] < 0.0:
+        quat = -quat
+    vec = np.empty(3)
+    mujoco.mju_quat2Vel(vec, quat, 1.0)
+    return vec
 
 
 class Simulation:
@@ -273,7 +284,7 @@ class Simulation:
         self._jacr = np.zeros((3, m.nv))
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_option = mujoco.MjvOption()
-        self._ray_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._ray_cache: dict[tuple[int, int, int], np.ndarray] = {}
         self._attached = False
         self._n_active = 0
         self._env_active = self.env_geoms
@@ -284,11 +295,7 @@ class Simulation:
     def reset_to_qpos0(self) -> None:
         """The model's reference state (arm at q = 0, no obstacles), mostly for tests."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.mocap_pos[self.obstacle_mocap] = _PARK + np.arange(MAX_OBSTACLES)[:, None] * [
-            0.5,
-            0.0,
-            0.0,
-        ]
+        self.data.mocap_pos[self.obstacle_mocap] = _PARK
         self._set_eq(False)
         mujoco.mj_forward(self.model, self.data)
         self._set_active(0)
@@ -340,9 +347,20 @@ class Simulation:
         self.data.eq_active[self.grasp_eq] = active
         self._attached = active
 
-    def reset(self, layout: Layout, q_arm: np.ndarray, claw: float = CLAW_CLOSED) -> None:
+    def reset(
+        self,
+        layout: Layout,
+        q_arm: np.ndarray = HOME_Q,
+        *,
+        claw: float = CLAW_CLOSED,
+        grasped: bool = False,
+    ) -> None:
         """Put the spool, the obstacles and the placement marker where ``layout`` says, set
-        the arm to ``q_arm`` at rest (servo targets = ``q_arm``), release any grasp, forward."""
+        the arm to ``q_arm`` at rest (servo targets = ``q_arm``), release any grasp, forward.
+
+        ``grasped=True`` starts with the spool in the claw instead of on the table (for
+        tasks that begin after the grasp): the spool centre at the TCP, its axis along the
+        tool axis, welded."""
         m, d = self.model, self.data
         mujoco.mj_resetData(m, d)
         s = layout.spec
@@ -357,7 +375,7 @@ class Simulation:
         d.qpos[self.spool_qpos_adr : self.spool_qpos_adr + 7] = [*layout.spool_center, 1, 0, 0, 0]
         obs = layout.obstacles
         z = s.table_z + 0.5 * s.obstacle_size[2]
-        pos = _PARK + np.arange(MAX_OBSTACLES)[:, None] * [0.5, 0.0, 0.0]
+        pos = _PARK.copy()
         quat = np.tile([1.0, 0.0, 0.0, 0.0], (MAX_OBSTACLES, 1))
         if n:
             pos[:n] = np.column_stack([obs[:, :2], np.full(n, z)])
@@ -371,6 +389,24 @@ class Simulation:
         mujoco.mj_forward(m, d)
         self._set_active(n)
         self._cache_obstacle_boxes()
+        if grasped:
+            tcp, R = self.tcp_pose()
+            self.set_spool_pose(tcp, R @ np.diag([1.0, -1.0, -1.0]))
+            result = self.attach_spool()
+            if not result.ok:
+                raise RuntimeError(f"could not attach the spool at reset: {result.reason}")
+
+    def set_spool_pose(self, pos: np.ndarray, rot: np.ndarray | None = None) -> None:
+        """Teleport the (free) spool: centre ``pos``, rotation ``rot`` (default upright), at
+        rest; update kinematics and contacts."""
+        quat = np.array([1.0, 0.0, 0.0, 0.0])
+        if rot is not None:
+            mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=float).ravel())
+        a = self.spool_qpos_adr
+        self.data.qpos[a : a + 3] = pos
+        self.data.qpos[a + 3 : a + 7] = quat
+        self.data.qvel[self.spool_dof_adr : self.spool_dof_adr + 6] = 0.0
+        self._update_position()
 
     def set_arm(self, q_arm: np.ndarray) -> None:
         """Teleport the arm to ``q_arm`` at rest (targets = ``q_arm``) and update kinematics
@@ -685,7 +721,8 @@ class Simulation:
         """Metric z-depth (3, H, W) float32 of the three cameras without OpenGL: one
         ``mj_multiRay`` per camera through the pixel centres of its pinhole model.
         ``geomgroup='visual'`` sees what the renderer draws (groups 0-2), ``'collision'``
-        only collidable geoms (group 0). Misses read 0 (``kinect=True``) or ``max_range``."""
+        group 0 only (without visual-only geoms such as the placement marker). Misses read 0
+        (``kinect=True``) or ``max_range``."""
         m, d = self.model, self.data
         groups = {"visual": [1, 1, 1, 0, 0, 0], "collision": [1, 0, 0, 0, 0, 0]}[geomgroup]
         group = np.array(groups, np.uint8)
@@ -713,7 +750,7 @@ class Simulation:
             out = kinect_depth(np.where(out >= max_range, 0.0, out), rng)
         return out
 
-    def camera_intrinsics(self, width: int, height: int) -> tuple:
+    def camera_intrinsics(self, width: int, height: int) -> tuple[Intrinsics, ...]:
         """Kinect intrinsics (fx, fy, cx, cy) of every camera at this resolution."""
         return tuple(
             intrinsics(width, height, float(self.model.cam_fovy[c])) for c in self.camera_ids

@@ -27,6 +27,7 @@ from typing import NamedTuple
 import numpy as np
 
 from cfrs.envs import kinematics as kin
+from cfrs.envs import simulation
 from cfrs.envs.layout import TOOL_DOWN, Layout, Pose
 from cfrs.envs.planner import cartesian_path
 from cfrs.envs.simulation import CLAW_CLOSED, CLAW_OPEN, Simulation
@@ -38,8 +39,9 @@ STAGES: tuple[str, ...] = ("reach", "transfer", "return")
 
 REFERENCE_BRANCH = 2
 """IK branch of every configuration (kinematics.IK_BRANCHES: shoulder +, wrist -, elbow +)."""
-HOME_Q = np.array([3.40, -1.63, 1.69, -1.63, -1.57, -1.31])
-"""Reference configuration near A (TCP about (0.40, 0.20, 1.05), tool down)."""
+HOME_Q = np.asarray(simulation.HOME_Q) + np.array([2 * math.pi, 0, 0, 0, 0, 0])
+"""Reference configuration at A: `simulation.HOME_Q` with the pan turned by one turn into
+[0, 2 pi], so that A (pan ~3.4), B (~1.9) and C (~4.2) are reached the short way round."""
 HOME_Q.setflags(write=False)
 
 SAFE_LOW = np.array([0.0, -math.pi, 0.2, -2 * math.pi + 0.3, -math.pi + 0.2, -2 * math.pi + 0.3])
@@ -99,30 +101,16 @@ def start_state(sim: Simulation, layout: Layout, stage: str) -> None:
     """Reset the simulation to where a stage begins (arm at rest, spool where it belongs)."""
     if stage == "reach":
         sim.reset(layout, configuration(layout.start_pose()))
-        return
-    if stage == "transfer":
+    elif stage == "transfer":
         # Grasped spool at B: the TCP at the spool's centre, spool welded to the claw.
-        b = layout.pregrasp_pose()
-        q_b = configuration(b)
-        sim.reset(layout, q_b, claw=CLAW_OPEN)
-        spool_qpos = sim.spool_qpos_adr
-        sim.data.qpos[spool_qpos : spool_qpos + 7] = [*b.pos, 1.0, 0.0, 0.0, 0.0]
-        sim.set_arm(q_b)
-        grasp = sim.attach_spool()
-        if not grasp.ok:  # cannot happen for a consistent layout; say so loudly if it does
-            raise RuntimeError(f"transfer start: could not attach the spool: {grasp.reason}")
-        return
-    if stage == "return":
+        sim.reset(layout, configuration(layout.pregrasp_pose()), claw=CLAW_OPEN, grasped=True)
+    elif stage == "return":
         # Spool standing on the platform at C, claws withdrawn above it.
-        q = configuration(retreat_pose(layout))
-        sim.reset(layout, q)
+        sim.reset(layout, configuration(retreat_pose(layout)))
         s = layout.spec
-        spool_qpos = sim.spool_qpos_adr
-        centre = [*layout.place_xy, s.platform_z + 0.5 * s.spool_height]
-        sim.data.qpos[spool_qpos : spool_qpos + 7] = [*centre, 1.0, 0.0, 0.0, 0.0]
-        sim.set_arm(q)
-        return
-    raise ValueError(f"unknown stage {stage!r}; one of {list(STAGES)}")
+        sim.set_spool_pose(np.array([*layout.place_xy, s.platform_z + 0.5 * s.spool_height]))
+    else:
+        raise ValueError(f"unknown stage {stage!r}; one of {list(STAGES)}")
 
 
 def _follow(sim: Simulation, path: np.ndarray, n_substeps: int, claw: float) -> SkillResult:

@@ -31,6 +31,7 @@ literal switch (one-hot weights, width 0) for ablations; it jumps by up to the f
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, NamedTuple
@@ -48,6 +49,12 @@ Switching = Literal["smooth", "hard"]
 def smoothstep(x: ArrayLike, edge0: float, edge1: float) -> NDArray[np.float64]:
     """0 below edge0, 1 above edge1, cubic 3t^2 - 2t^3 between (slope at most 1.5/(edge1-edge0))."""
     t = np.clip((np.asarray(x, dtype=np.float64) - edge0) / (edge1 - edge0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _smoothstep_scalar(x: float, edge0: float, edge1: float) -> float:
+    t = (x - edge0) / (edge1 - edge0)
+    t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
     return t * t * (3.0 - 2.0 * t)
 
 
@@ -86,6 +93,39 @@ class PhaseSchedule:
             "goal_distance": 1.5 / self.align_width,
             "safety": 1.5 / self.safety_width,
         }
+
+    def weights_scalar(
+        self, progress: float, goal_distance: float, safety: float
+    ) -> tuple[float, float, float]:
+        """`weights` for one set of signals, in float arithmetic (the per-step path)."""
+        for name, v in (
+            ("progress", progress),
+            ("goal_distance", goal_distance),
+            ("safety", safety),
+        ):
+            if not math.isfinite(v):
+                raise ValueError(f"phase signal {name!r} is {v}")
+        if self.switching == "hard":
+            s_start = float(progress < self.start_progress)
+            s_align = float(goal_distance < self.align_distance)
+            s_safety = float(safety > self.safety_cost)
+        else:
+            h = self.start_width / 2
+            s_start = 1.0 - _smoothstep_scalar(
+                progress, self.start_progress - h, self.start_progress + h
+            )
+            h = self.align_width / 2
+            s_align = 1.0 - _smoothstep_scalar(
+                goal_distance, self.align_distance - h, self.align_distance + h
+            )
+            h = self.safety_width / 2
+            s_safety = _smoothstep_scalar(safety, self.safety_cost - h, self.safety_cost + h)
+        rest = 1.0 - s_align
+        return (
+            rest * (s_start + (1.0 - s_start) * s_safety),
+            rest * (1.0 - s_start) * (1.0 - s_safety),
+            s_align,
+        )
 
     def weights(
         self, progress: ArrayLike, goal_distance: ArrayLike, safety: ArrayLike
@@ -199,17 +239,12 @@ class CascadedSystem:
         return CascadeOutput(blended[output], w, w.argmax(axis=-1), per_phase, blended)
 
 
-def _smoothstep_scalar(x: float, edge0: float, edge1: float) -> float:
-    t = (x - edge0) / (edge1 - edge0)
-    t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
-    return t * t * (3.0 - 2.0 * t)
-
-
 class ScalarCascade:
     """Per-step cascade in plain Python: ``(reward, (w_start, w_avoid, w_align), per_phase)``.
 
     ``per_phase`` is a tuple of each phase's layer outputs (e.g. (r_t, reward)), `PHASES`
-    order. Agrees with `CascadedSystem.evaluate` to rounding (tested).
+    order, None for a phase of weight 0 (not evaluated). Agrees with `CascadedSystem.evaluate`
+    to rounding (tested).
     """
 
     def __init__(
@@ -227,45 +262,22 @@ class ScalarCascade:
         self._safety_slot = self.inputs.index("r_aff") if "r_aff" in self.inputs else None
 
     def weights(self, progress: float, goal_distance: float, safety: float) -> tuple[float, ...]:
-        sc = self.schedule
-        for name, v in (
-            ("progress", progress),
-            ("goal_distance", goal_distance),
-            ("safety", safety),
-        ):
-            if not np.isfinite(v):
-                raise ValueError(f"phase signal {name!r} is {v}")
-        if sc.switching == "hard":
-            s_start = float(progress < sc.start_progress)
-            s_align = float(goal_distance < sc.align_distance)
-            s_safety = float(safety > sc.safety_cost)
-        else:
-            h = sc.start_width / 2
-            s_start = 1.0 - _smoothstep_scalar(
-                progress, sc.start_progress - h, sc.start_progress + h
-            )
-            h = sc.align_width / 2
-            s_align = 1.0 - _smoothstep_scalar(
-                goal_distance, sc.align_distance - h, sc.align_distance + h
-            )
-            h = sc.safety_width / 2
-            s_safety = _smoothstep_scalar(safety, sc.safety_cost - h, sc.safety_cost + h)
-        rest = 1.0 - s_align
-        return (
-            rest * (s_start + (1.0 - s_start) * s_safety),
-            rest * (1.0 - s_start) * (1.0 - s_safety),
-            s_align,
-        )
+        return self.schedule.weights_scalar(progress, goal_distance, safety)
 
     def __call__(
         self, *values: float, progress: float, goal_distance: float, safety: float | None = None
     ) -> tuple[float, tuple[float, ...], tuple[tuple[float, ...], ...]]:
-        per_phase = tuple(ev(*values) for ev in self._evaluators)
         if safety is None:
             if self._safety_slot is None:
                 raise ValueError("safety signal not given and the system has no r_aff input")
             x = float(values[self._safety_slot])
+            if not math.isfinite(x):
+                raise ValueError(f"input {self.inputs[self._safety_slot]!r} is {x}")
             safety = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
         w = self.weights(float(progress), float(goal_distance), float(safety))
-        reward = sum(wp * out[-1] for wp, out in zip(w, per_phase, strict=True))
+        # Only phases with weight evaluate (usually one, two inside a blend).
+        per_phase = tuple(
+            ev(*values) if wp > 0.0 else None for wp, ev in zip(w, self._evaluators, strict=True)
+        )
+        reward = sum(wp * out[-1] for wp, out in zip(w, per_phase, strict=True) if out is not None)
         return reward, w, per_phase

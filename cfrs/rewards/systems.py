@@ -121,7 +121,7 @@ class RewardSystem:
             *x, progress=self.progress(terms), goal_distance=terms.e_pos
         )
         out = {f"w_{p}": wp for p, wp in zip(PHASES, w, strict=True)}
-        out["r_t"] = sum(wp * o[0] for wp, o in zip(w, per_phase, strict=True))
+        out["r_t"] = sum(wp * o[0] for wp, o in zip(w, per_phase, strict=True) if o is not None)
         return f, out
 
     def __call__(

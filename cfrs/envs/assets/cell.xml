@@ -25,7 +25,7 @@
   <statistic center="0.2 -0.2 0.8" extent="2.5"/>
   <visual>
     <global offwidth="640" offheight="480"/>
-    <quality offsamples="0"/>
+    <quality offsamples="0" numslices="12" numstacks="6" numquads="1"/>
     <map znear="0.02" zfar="4"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0.05 0.05 0.05"/>
   </visual>
@@ -45,6 +45,6 @@
   <equality>
     <!-- The grasp: activated by Simulation.attach_spool() once the claws are in the core, with
          its relative pose set to the current one; the claws' friction grip is abstracted. -->
-    <weld name="grasp" body1="flange" body2="spool" active="false"/>
+    <weld name="grasp" body1="flange" body2="spool" active="false" solref="0.01 1"/>
   </equality>
 </mujoco>

@@ -19,9 +19,10 @@
     </default>
     <default class="claw">
       <geom contype="2" conaffinity="15" group="0" material="claw_steel"/>
-      <!-- Radial finger travel: 0 = closed (fingers 12 mm clear of the core wall),
-           0.0115 = open (0.5 mm clear), so expanding never pushes into the spool. -->
-      <joint type="slide" limited="true" range="0 0.0115" armature="0.01" damping="1"/>
+      <!-- Radial finger travel: 0 = closed (fingers 12 mm clear of the core wall), 0.0115 =
+           open (0.5 mm clear), limit 0.0118 (0.2 mm clear): expanding never pushes into the
+           spool; the grasp weld holds it. -->
+      <joint type="slide" limited="true" range="0 0.0118" armature="0.01" damping="1"/>
     </default>
     <default class="obstacle">
       <geom type="box" contype="4" conaffinity="0" group="0" material="obstacle"/>

@@ -14,12 +14,12 @@
     <position name="wrist_3" joint="wrist_3" class="arm_wrist"
               ctrlrange="-6.283185307179586 6.283185307179586"/>
     <!-- One actuator expands the three fingers (target 0 = closed, 0.0115 = open). -->
-    <position name="claw" joint="claw_finger_0" kp="200" kv="5" ctrlrange="0 0.0115"/>
+    <position name="claw" joint="claw_finger_0" kp="3000" kv="30" ctrlrange="0 0.0115"/>
   </actuator>
 
   <equality>
-    <joint name="claw_sync_1" joint1="claw_finger_1" joint2="claw_finger_0"/>
-    <joint name="claw_sync_2" joint1="claw_finger_2" joint2="claw_finger_0"/>
+    <joint name="claw_sync_1" joint1="claw_finger_1" joint2="claw_finger_0" solref="0.004 1"/>
+    <joint name="claw_sync_2" joint1="claw_finger_2" joint2="claw_finger_0" solref="0.004 1"/>
   </equality>
 
   <contact>
