@@ -3,11 +3,14 @@
 Raw quantities come from the environment (metres, radians, degrees); this module turns them into
 the three fuzzy inputs. Each normalisation is smooth and monotone, as Section 3.1 asks of a cost:
 
-- ``r_pos`` = e / (e + pos_scale), e = e_pos + rotation_weight * e_rot (rad). Eq. 2 is the bare
-  position error; it has no orientation term although the success test (Section 5) demands
-  < 3 degrees, so we fold the orientation error in with a documented weight (0 reproduces Eq. 2
-  literally). e / (e + s) keeps a gradient at any distance (unlike tanh), is 0.5 at e = s and
-  resolves the last centimetres (10 mm -> 0.038 for s = 0.25 m).
+- ``r_pos`` = min(1, log(1 + e / pos_scale) / log(1 + pos_range / pos_scale)), with
+  e = e_pos + rotation_weight * e_rot (rad). Eq. 2 is the bare position error; it has no
+  orientation term although the success test (Section 5) demands < 3 degrees, so we fold the
+  orientation error in with a documented weight (0 reproduces Eq. 2 literally). The log scale
+  keeps a gradient at every distance and resolves the last millimetres. It matters because the
+  paper's layer-2 tables give VG for (r_pos <= G, r_t = VG): the reward is flat for r_pos below
+  the G peak (0.25), so that peak must sit inside the 10 mm success radius. With the defaults
+  (2 mm, 1.5 m) r_pos = 0.25 at 8.5 mm, 0.5 at 5.3 cm, 0.75 at 32 cm, 1 at 1.5 m.
 - ``r_lim`` = 1 - exp(-sum_i exp(-(hi_i - q_i)(q_i - lo_i) / sigma^2)), Eq. 3 inside a smooth
   saturation: Eq. 3's sum lies in (0, 6] and one joint at its limit already gives 1, so the sum
   saturates at 1 - 1/e = 0.63 for one joint at a limit, 0.86 for two. Outside [lo, hi] the
@@ -30,8 +33,10 @@ from numpy.typing import ArrayLike
 class CostParams:
     """Parameters of the three cost terms."""
 
-    pos_scale: float = 0.25
-    """Pose error (m) at which r_pos = 0.5."""
+    pos_scale: float = 0.002
+    """Pose error (m) below which r_pos grows linearly (the log scale's knee)."""
+    pos_range: float = 1.5
+    """Pose error (m) at which r_pos reaches 1."""
     rotation_weight: float = 0.1
     """Metres of position error one radian of orientation error counts as (0: Eq. 2 as printed)."""
     sigma: float = 0.5
@@ -42,7 +47,7 @@ class CostParams:
     """Eq. 4 growth parameter (m)."""
 
     def __post_init__(self) -> None:
-        for name in ("pos_scale", "sigma", "delta"):
+        for name in ("pos_scale", "pos_range", "sigma", "delta"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"CostParams.{name} must be a positive number, got {value}")
@@ -50,6 +55,10 @@ class CostParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"CostParams.{name} must be >= 0, got {value}")
+
+    @property
+    def log_range(self) -> float:
+        return math.log1p(self.pos_range / self.pos_scale)
 
 
 class CostTerms(NamedTuple):
@@ -70,7 +79,7 @@ class CostTerms(NamedTuple):
 
 def position_cost(e_pos: ArrayLike, e_rot_deg: ArrayLike, params: CostParams) -> np.ndarray:
     e = np.asarray(e_pos, dtype=float) + params.rotation_weight * np.deg2rad(e_rot_deg)
-    return e / (e + params.pos_scale)
+    return np.minimum(np.log1p(e / params.pos_scale) / params.log_range, 1.0)
 
 
 def joint_range_cost(
@@ -105,7 +114,7 @@ class CostModel:
     def __call__(self, e_pos: float, e_rot_deg: float, q, d_min: float) -> CostTerms:
         p = self.params
         e = e_pos + p.rotation_weight * math.radians(e_rot_deg)
-        r_pos = e / (e + p.pos_scale)
+        r_pos = min(math.log1p(e / p.pos_scale) / p.log_range, 1.0)
         total = 0.0
         for qi, lo, hi in zip(q, self.low, self.high, strict=True):
             total += math.exp(min(-(hi - qi) * (qi - lo) * self._inv_sigma2, 700.0))

@@ -6,14 +6,19 @@
 - ``ufrs``: one fuzzy rule base for the whole path (default: Table 3, the mid-course rules).
 - ``cfrs``: the cascade of Tables 2-4, blended by `PhaseSchedule` (cfrs.fuzzy.cascade).
 
-From fuzzy goodness to a per-step reward. The fuzzy output F lies in [0, 1]; paying F itself
-would pay an agent to stand still (2000 steps x F > any finite success bonus). Two documented
-shapings, both of which make stalling worse than reaching the goal:
+From goodness to a per-step reward. Each system has a goodness G of a state: the fuzzy output
+F in [0, 1] for UFRS and CFRS; for URS the potential 1.5 m - e, clipped at 0 (e the pose error
+of Eq. 2). Paying F itself would pay an agent to stand still (2000 steps x F beats any finite
+success bonus). Two documented shapings, applied alike to all three systems:
 
-- ``offset`` (default): r = F - 1 in [-1, 0]. Every step not yet done costs 1 - F, so finishing
-  sooner is always better, and a better state costs less per step. Same scale as URS.
-- ``potential``: r = gamma F(s') - F(s), potential-based shaping (Ng, Harada and Russell 1999):
-  standing still earns (gamma - 1) F <= 0, the optimal policy of the terminal reward is unchanged.
+- ``potential`` (default): r = k (gamma G(s') - G(s)), potential-based shaping (Ng, Harada and
+  Russell 1999) with G >= 0 and scale k = `potential_scale`: standing still earns
+  k (gamma - 1) G <= 0, every step towards a better state earns more, and the optimal policy of
+  the terminal rewards is unchanged. Episodes end on collision, so a per-step *cost* would make
+  an early collision the cheapest way out ("suicide"); this form has no such incentive.
+- ``offset``: r = F - 1 in [-1, 0] (UFRS, CFRS) and r = -e (URS, Eq. 2 as printed). Finishing
+  sooner is always better, but unless `collision_penalty` exceeds the discounted cost of
+  carrying on (about 1 / (1 - gamma) times the mean cost per step) a learner prefers to crash.
 
 Terminal terms, identical for all three systems: + `success_bonus` when the segment succeeds,
 - `collision_penalty` on a collision. The default inference form is ``weighted`` (Eq. 7):
@@ -38,6 +43,8 @@ from cfrs.fuzzy import (
 from cfrs.rewards.costs import CostTerms
 
 RewardKind = Literal["urs", "ufrs", "cfrs"]
+URS_RANGE = 1.5
+"""URS potential: 1.5 m - e (m), clipped at 0; longer than any segment of the cell."""
 REWARD_KINDS: tuple[str, ...] = ("urs", "ufrs", "cfrs")
 
 
@@ -49,8 +56,10 @@ class RewardConfig:
     """urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade of Tables 2-4)."""
     form: Literal["weighted", "centroid"] = "weighted"
     """Fuzzy inference form: weighted (Eq. 7, monotone) or centroid (min + centroid, Sec. 3.2)."""
-    shaping: Literal["offset", "potential"] = "offset"
-    """offset: r = F - 1; potential: r = gamma F(s') - F(s). Neither pays stalling."""
+    shaping: Literal["offset", "potential"] = "potential"
+    """potential: r = k (gamma G(s') - G(s)); offset: r = F - 1 (URS: -e). Neither pays stalling."""
+    potential_scale: float = 10.0
+    """k of the potential shaping (the goodness changes by about 0.5 over a segment)."""
     gamma: float = 0.99
     """Discount used by the potential shaping (match the learner's)."""
     success_bonus: float = 10.0
@@ -73,6 +82,8 @@ class RewardConfig:
             raise ValueError(f"shaping must be 'offset' or 'potential', got {self.shaping!r}")
         if self.ufrs_phase not in PHASES:
             raise ValueError(f"ufrs_phase must be one of {list(PHASES)}, got {self.ufrs_phase!r}")
+        if not self.potential_scale > 0.0:
+            raise ValueError(f"potential_scale must be > 0, got {self.potential_scale}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"gamma must be in (0, 1], got {self.gamma}")
         if self.success_bonus < 0 or self.collision_penalty < 0:
@@ -109,10 +120,10 @@ class RewardSystem:
         return min(max(1.0 - terms.e_pos / self._start_error, 0.0), 1.0)
 
     def goodness(self, terms: CostTerms) -> tuple[float, dict[str, float]]:
-        """Fuzzy goodness F in [0, 1] (for URS: -e, the raw Eq. 2 value) and its terms."""
+        """Goodness G >= 0 of a state (fuzzy F in [0, 1]; URS: 1.5 m - e, >= 0) and its terms."""
         kind = self.config.kind
         if kind == "urs":
-            return -terms.e_pose, {}
+            return max(URS_RANGE - terms.e_pose, 0.0), {}
         x = (terms.r_aff, terms.r_lim, terms.r_pos)
         if kind == "ufrs":
             r_t, f = self._single(*x)
@@ -129,20 +140,20 @@ class RewardSystem:
     ) -> tuple[float, dict[str, float]]:
         cfg = self.config
         f, parts = self.goodness(terms)
-        if cfg.kind == "urs":
-            step = -terms.e_pose  # Eq. 2, with CostParams.rotation_weight's orientation term
-        elif cfg.shaping == "offset":
-            step = f - 1.0
-        else:
+        if cfg.shaping == "potential":
             previous = f if self._previous_goodness is None else self._previous_goodness
-            step = cfg.gamma * f - previous
+            step = cfg.potential_scale * (cfg.gamma * f - previous)
+        elif cfg.kind == "urs":
+            step = -terms.e_pose  # Eq. 2, with CostParams.rotation_weight's orientation term
+        else:
+            step = f - 1.0
         self._previous_goodness = f
         terminal = (cfg.success_bonus if success else 0.0) - (
             cfg.collision_penalty if collision else 0.0
         )
         parts.update(
             {
-                "fuzzy": f if cfg.kind != "urs" else 0.0,
+                "goodness": f,
                 "step": step,
                 "terminal": terminal,
                 "progress": self.progress(terms),

@@ -188,15 +188,23 @@ def test_obstacle_count_reaches_the_sim(n):
 
 
 def test_reward_kinds_share_the_task():
+    from cfrs.rewards import RewardConfig
+
     for kind in ("urs", "ufrs", "cfrs"):
         env = make(reward=kind)
-        _, info = env.reset(seed=9)
+        env.reset(seed=9)
         _, r, _, _, info = env.step(np.zeros(6))
-        assert np.isfinite(r)
+        g = info["reward_terms"]["goodness"]
+        # potential shaping (default): holding still earns k (gamma - 1) G <= 0
+        assert r == pytest.approx(10.0 * (0.99 - 1.0) * g, abs=2e-3)
+        assert r <= 1e-3
+        offset = make(reward=kind, reward_config=RewardConfig(kind=kind, shaping="offset"))
+        offset.reset(seed=9)
+        _, r, _, _, info = offset.step(np.zeros(6))
         if kind == "urs":  # Eq. 2 with the orientation term: -(e_pos + 0.1 m/rad * e_rot)
             assert r == pytest.approx(-(info["e_pos"] + 0.1 * np.radians(info["e_rot"])))
         else:
-            assert -1.0 <= r <= 0.0
+            assert r == pytest.approx(info["reward_terms"]["goodness"] - 1.0)
 
 
 def test_sb3_vec_env_and_checker():

@@ -38,12 +38,19 @@ def test_joint_range_cost_is_saturated_eq3():
 
 
 def test_position_cost():
-    p = CostParams(pos_scale=0.25, rotation_weight=0.0)
-    assert position_cost(0.25, 0.0, p) == pytest.approx(0.5)
-    assert position_cost(0.01, 45.0, p) == pytest.approx(0.01 / 0.26)
-    p = CostParams(pos_scale=0.25, rotation_weight=0.1)
+    p = CostParams(pos_scale=0.002, pos_range=1.5, rotation_weight=0.0)
+    L = math.log(1 + 1.5 / 0.002)
+    assert position_cost(0.0, 0.0, p) == 0.0
+    assert position_cost(1.5, 0.0, p) == pytest.approx(1.0)
+    assert position_cost(3.0, 0.0, p) == 1.0
+    assert position_cost(0.01, 45.0, p) == pytest.approx(math.log(6) / L)
+    # the G peak (0.25) of the partition lies inside the 10 mm success radius
+    assert position_cost(0.0085, 0.0, p) == pytest.approx(0.25, abs=0.002)
+    p = CostParams(pos_scale=0.002, rotation_weight=0.1)
     e = 0.01 + 0.1 * math.radians(10)
-    assert position_cost(0.01, 10.0, p) == pytest.approx(e / (e + 0.25))
+    assert position_cost(0.01, 10.0, p) == pytest.approx(math.log1p(e / 0.002) / L)
+    d = np.linspace(0, 1.5, 1000)
+    assert (np.diff(position_cost(d, 0.0, p)) > 0).all()
 
 
 def test_scalar_model_equals_array_forms():
@@ -61,7 +68,7 @@ def test_scalar_model_equals_array_forms():
         assert 0 <= t.r_pos < 1 and 0 <= t.r_lim <= 1 and 0 < t.r_aff < 1
 
 
-@pytest.mark.parametrize("field", ["pos_scale", "sigma", "delta"])
+@pytest.mark.parametrize("field", ["pos_scale", "pos_range", "sigma", "delta"])
 def test_bad_params_are_named(field):
     with pytest.raises(ValueError, match=field):
         CostParams(**{field: 0.0})

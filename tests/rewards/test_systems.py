@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 
 from cfrs.fuzzy import PhaseSchedule
-from cfrs.rewards import CostTerms, RewardConfig, RewardSystem
+from cfrs.rewards import CostParams, CostTerms, RewardConfig, RewardSystem, position_cost
 
 
 def terms(e_pos, r_aff=0.01, r_lim=0.05, e_rot=0.0):
     e_pose = e_pos
-    return CostTerms(e_pos, e_rot, e_pose / (e_pose + 0.25), r_lim, r_aff, 0.2, e_pose)
+    r_pos = float(position_cost(e_pose, 0.0, CostParams(rotation_weight=0.0)))
+    return CostTerms(e_pos, e_rot, r_pos, r_lim, r_aff, 0.2, e_pose)
 
 
 def rollout(system: RewardSystem, errors, success_at_end: bool) -> float:
@@ -21,7 +22,7 @@ def rollout(system: RewardSystem, errors, success_at_end: bool) -> float:
         last = i == len(errors) - 2
         r, parts = system(terms(e), success=success_at_end and last, collision=False)
         total += r
-        assert set(parts) >= {"step", "terminal", "fuzzy", "progress"}
+        assert set(parts) >= {"step", "terminal", "goodness", "progress"}
     return total
 
 
@@ -49,7 +50,7 @@ def test_cfrs_logs_phase_weights_that_follow_the_path():
 
 
 def test_terminal_terms_and_offset_scale():
-    cfg = RewardConfig(kind="ufrs", success_bonus=7.0, collision_penalty=3.0)
+    cfg = RewardConfig(kind="ufrs", success_bonus=7.0, collision_penalty=3.0, shaping="offset")
     system = RewardSystem(cfg)
     system.reset(terms(0.5))
     r, parts = system(terms(0.4), success=False, collision=True)
@@ -60,10 +61,27 @@ def test_terminal_terms_and_offset_scale():
 
 
 def test_urs_is_eq2():
-    system = RewardSystem(RewardConfig(kind="urs", success_bonus=0.0))
+    system = RewardSystem(RewardConfig(kind="urs", success_bonus=0.0, shaping="offset"))
     system.reset(terms(0.5))
     r, _ = system(terms(0.3), False, False)
     assert r == pytest.approx(-0.3)
+
+
+def test_potential_shaping_numbers():
+    cfg = RewardConfig(kind="urs", potential_scale=10.0, gamma=0.99)
+    system = RewardSystem(cfg)
+    system.reset(terms(0.5))
+    r, parts = system(terms(0.3), False, False)
+    assert r == pytest.approx(10 * (0.99 * 1.2 - 1.0))
+    assert parts["goodness"] == pytest.approx(1.2)
+    r, _ = system(terms(0.3), False, False)  # standing still costs (gamma - 1) k G
+    assert r == pytest.approx(10 * (0.99 - 1) * 1.2)
+    # no reward kind pays a collision: an early crash returns less than standing still
+    for kind in ("urs", "ufrs", "cfrs"):
+        crash = RewardSystem(RewardConfig(kind=kind))
+        crash.reset(terms(0.7))
+        r_crash, _ = crash(terms(0.69), False, True)
+        assert r_crash < -9.0
 
 
 def test_better_state_earns_more_in_the_monotone_form():
