@@ -104,6 +104,9 @@ HOME_Q = np.array(
     ]
 )
 HOME_Q.setflags(write=False)
+#: Depth (m) to which a carried spool may sink into the table or platform it rests on before
+#: the contact counts as a collision (soft-contact resting depth is ~0.1 mm).
+SPOOL_REST_TOLERANCE = 1e-3
 #: Claw actuator targets (radial finger travel, m).
 CLAW_CLOSED = 0.0
 CLAW_OPEN = 0.0115
@@ -214,7 +217,7 @@ class Simulation:
         self.arm_actuators = np.array([m.actuator(n).id for n in JOINT_NAMES])
         self.joint_low = m.jnt_range[jids, 0].copy()
         self.joint_high = m.jnt_range[jids, 1].copy()
-        self.claw_actuator = m.actuator("claw").id
+        self.claw_actuator = np.array([m.actuator(f"claw_{i}").id for i in range(3)])
         self.claw_qpos_adr = np.array(
             [m.jnt_qposadr[m.joint(f"claw_finger_{k}").id] for k in range(3)]
         )
@@ -270,6 +273,13 @@ class Simulation:
         attached[np.ix_(self.spool_geoms, self.spool_geoms)] = False
         self._counts_free, self._counts_attached = free, attached
         self._robot_geom = robot
+        # Penetration (m) a contact must exceed to count. A carried spool resting on the
+        # surface it is lifted from or set down on sits in MuJoCo's soft contact (~0.1 mm):
+        # that is not a collision; pressing it 1 mm into the table or platform is.
+        self._depth_tolerance = np.zeros((ng, ng))
+        support = body_geoms(("table", "platform"))
+        self._depth_tolerance[np.ix_(self.spool_geoms, support)] = SPOOL_REST_TOLERANCE
+        self._depth_tolerance[np.ix_(support, self.spool_geoms)] = SPOOL_REST_TOLERANCE
 
         # Distance pruning: robot side as bounding spheres, the other side as oriented boxes.
         self._robot_free = np.concatenate([self.distance_arm_geoms, self.claw_geoms])
@@ -612,7 +622,9 @@ class Simulation:
         geom = d.contact.geom[:n]
         dist = d.contact.dist[:n]
         counts = self._counts_attached if self._attached else self._counts_free
-        hit = counts[geom[:, 0], geom[:, 1]] & (dist < 0.0)
+        hit = counts[geom[:, 0], geom[:, 1]] & (
+            dist < -self._depth_tolerance[geom[:, 0], geom[:, 1]]
+        )
         if not hit.any():
             return CollisionReport(False, ())
         carried = self._robot_geom.copy()

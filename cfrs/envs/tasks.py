@@ -57,6 +57,8 @@ RETREAT_HEIGHT = 0.20
 """How far the TCP rises after the placement (claws fully out of the core, 0.10 m spare)."""
 PLACE_DROP = 0.003
 """Height (m) from which the placement releases the spool onto the platform."""
+CLAW_STEPS = 10
+"""Control steps over which the claw target ramps open or closed."""
 SKILL_STEP_M = 0.004
 """TCP advance per control step during the scripted skills (m; 0.1 m/s at 25 Hz)."""
 
@@ -125,13 +127,31 @@ def _follow(sim: Simulation, path: np.ndarray, n_substeps: int, claw: float) -> 
 
 
 def _vertical(sim: Simulation, dz: float) -> np.ndarray:
-    pos, _ = sim.tcp_pose()
-    return cartesian_path(sim.qpos_arm(), pos + np.array([0.0, 0.0, dz]), TOOL_DOWN, SKILL_STEP_M)
+    """Servo targets moving the commanded TCP straight up or down by dz (m).
+
+    The path starts from the commanded configuration, not the measured one: the servos hold a
+    small steady offset under load, and starting from the measured pose would add it again.
+    """
+    q_cmd = sim.data.ctrl[sim.arm_actuators].copy()
+    pos, _ = kin.forward(q_cmd)
+    return cartesian_path(q_cmd, pos + np.array([0.0, 0.0, dz]), TOOL_DOWN, SKILL_STEP_M)
 
 
 def _settle(sim: Simulation, n_substeps: int, claw: float, steps: int = 5) -> SkillResult:
     q = sim.data.ctrl[sim.arm_actuators].copy()
     return _follow(sim, np.repeat(q[None], steps, axis=0), n_substeps, claw)
+
+
+def _move_claw(sim: Simulation, n_substeps: int, claw: float, steps: int = CLAW_STEPS):
+    """Ramp the claw target over `steps` control steps (a jump overshoots), then settle."""
+    q = sim.data.ctrl[sim.arm_actuators].copy()
+    start = float(sim.data.ctrl[sim.claw_actuator[0]])
+    for k, c in enumerate(np.linspace(start, claw, steps + 1)[1:]):
+        result = _follow(sim, q[None], n_substeps, float(c))
+        if not result.ok:
+            return SkillResult(False, result.reason, k + 1)
+    result = _settle(sim, n_substeps, claw)
+    return SkillResult(result.ok, result.reason, steps + result.steps)
 
 
 def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
@@ -142,15 +162,15 @@ def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
         down = _vertical(sim, -(s.pregrasp_height + s.grasp_depth))
     except kin.UnreachableError as exc:
         return SkillResult(False, f"grasp descent unreachable: {exc}", 0)
-    for path, claw in ((down, CLAW_CLOSED), (None, CLAW_OPEN)):
-        result = (
-            _follow(sim, path, n_substeps, claw)
-            if path is not None
-            else _settle(sim, n_substeps, claw)
-        )
+    for stage_result in (
+        lambda: _follow(sim, down, n_substeps, CLAW_CLOSED),
+        lambda: _move_claw(sim, n_substeps, CLAW_OPEN),
+    ):
+        result = stage_result()
         total += result.steps
         if not result.ok:
             return SkillResult(False, f"grasp: {result.reason}", total)
+
     attached = sim.attach_spool()
     if not attached.ok:
         return SkillResult(False, f"grasp: {attached.reason}", total)
@@ -175,6 +195,11 @@ def place(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
     total += result.steps
     if not result.ok:
         return SkillResult(False, f"placement: {result.reason}", total)
+    # Close the claws while the weld still holds the spool centred, then let go.
+    result = _move_claw(sim, n_substeps, CLAW_CLOSED)
+    total += result.steps
+    if not result.ok:
+        return SkillResult(False, f"release: {result.reason}", total)
     released = sim.release_spool()
     if not released.ok:
         return SkillResult(False, f"placement: {released.reason}", total)

@@ -455,7 +455,7 @@ def test_solve_ik_recovers_random_poses(sim):
 
 
 def test_claw_opens_all_three_fingers(sim, layout):
-    """One actuator moves the three coupled fingers: within 1 mm of the target in 40 ms,
+    """The three finger servos move together: within 1 mm of the target in 40 ms,
     within 0.2 mm in 80 ms, never past the limit that keeps them off the core wall."""
     sim.reset(layout)
     fingers = sim.claw_qpos_adr

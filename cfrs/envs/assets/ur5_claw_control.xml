@@ -1,4 +1,4 @@
-<!-- Actuators, claw coupling and contact exclusions of the UR5 and its claw. -->
+<!-- Actuators and contact exclusions of the UR5 and its claw. -->
 <mujoco>
   <actuator>
     <position name="shoulder_pan" joint="shoulder_pan" class="arm"
@@ -13,14 +13,12 @@
               ctrlrange="-6.283185307179586 6.283185307179586"/>
     <position name="wrist_3" joint="wrist_3" class="arm_wrist"
               ctrlrange="-6.283185307179586 6.283185307179586"/>
-    <!-- One actuator expands the three fingers (target 0 = closed, 0.0115 = open). -->
-    <position name="claw" joint="claw_finger_0" kp="3000" kv="30" ctrlrange="0 0.0115"/>
+    <!-- One position servo per finger (target 0 = closed, 0.0115 = open). Separate servos, not
+         one servo and equality couplings: coupled fingers overshot into the core wall. -->
+    <position name="claw_0" joint="claw_finger_0" kp="3000" kv="30" ctrlrange="0 0.0115"/>
+    <position name="claw_1" joint="claw_finger_1" kp="3000" kv="30" ctrlrange="0 0.0115"/>
+    <position name="claw_2" joint="claw_finger_2" kp="3000" kv="30" ctrlrange="0 0.0115"/>
   </actuator>
-
-  <equality>
-    <joint name="claw_sync_1" joint1="claw_finger_1" joint2="claw_finger_0" solref="0.004 1"/>
-    <joint name="claw_sync_2" joint1="claw_finger_2" joint2="claw_finger_0" solref="0.004 1"/>
-  </equality>
 
   <contact>
     <exclude body1="pedestal" body2="shoulder_link"/>

@@ -1,0 +1,467 @@
+"""`cfrs eval`: run seeded episodes of a policy in a cell env; success and collision rates.
+
+Episode ``k`` (0-based) is reset with seed ``seed + k`` in a scene of
+``n_obstacles[k % len(n_obstacles)]`` boxes, so the same config gives the same scenes for every
+policy. Each episode runs until the env terminates (success, collision, failed skill, unstable
+physics) or truncates (its step limit). The result is one JSON file (written atomically):
+
+    config              the resolved `EvalConfig` (paths as strings)
+    env_id, policy      what ran
+    episodes            number of episodes
+    success_rate        fraction of episodes ending with ``info["is_success"]``
+    success_ci95        95 % Wilson score interval of it (`wilson_interval`)
+    collision_rate      fraction of episodes ending with ``info["collision"]``
+    collision_ci95      95 % Wilson score interval of it
+    mean_steps          mean env steps per episode
+    mean_return         mean undiscounted return
+    mean_path_length_m  mean TCP path length (m, summed over env steps, so the scripted
+                        grasp and placement motions that run inside a step are included)
+    mean_episode_wall_s mean wall time per episode (s: policy + env)
+    mean_min_distance_m mean over episodes of the closest approach to anything (info d_min)
+    failures            count of failed episodes per failure kind ('collision', 'step limit',
+                        'skill', 'physics', 'planning')
+    records             one `EpisodeRecord` per episode
+
+and optionally a CSV with one row per `EpisodeRecord`. Policies come from `make_policy`
+(`POLICIES`; `register_policy` adds more, e.g. trained agents).
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal, Protocol
+
+import numpy as np
+
+from cfrs.experiments.files import atomic_write_text
+
+__all__ = [
+    "POLICIES",
+    "EpisodeRecord",
+    "EvalConfig",
+    "Policy",
+    "env_segments",
+    "evaluate",
+    "main",
+    "make_env",
+    "make_policy",
+    "register_policy",
+    "resolve_env_id",
+    "wilson_interval",
+]
+
+Z_95 = 1.959963984540054
+"""Standard normal quantile of 0.975."""
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Run seeded episodes of a policy in a cell env; write success/collision rates as JSON."""
+
+    env: str = "cfrs/TextileReach-v0"
+    """Env id (one of cfrs.envs.ENV_IDS) or segment name: full, reach, transfer, return."""
+    policy: str = "scripted"
+    """Policy: scripted (privileged reference controller), straight (straight TCP line to the
+    goal), random (uniform actions), zero (hold still)."""
+    episodes: int = 20
+    """Number of episodes."""
+    n_obstacles: tuple[int, ...] = (3, 4, 5, 6, 7)
+    """Box obstacles per scene (0-10; the paper uses 3-7); episode k uses entry k mod length."""
+    seed: int = 0
+    """Seed of the first episode; episode k is reset with seed + k (the random policy too)."""
+    json: Path | None = None
+    """Result JSON file; unset: runs/eval/SEGMENT__POLICY__SEED__TIME.json."""
+    csv: Path | None = None
+    """Also write the per-episode records to this CSV file."""
+    max_steps: int | None = None
+    """Step limit per episode; unset: the env's own (2000)."""
+    reward: Literal["urs", "ufrs", "cfrs"] = "cfrs"
+    """Reward system of the env (the return is reported)."""
+    obs_mode: Literal["state", "rgbd"] = "state"
+    """Observation mode of the env (rgbd renders three cameras per step: slow)."""
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """What one episode did."""
+
+    episode: int
+    """Index in the run (0-based)."""
+    seed: int
+    """Reset seed."""
+    n_obstacles: int
+    """Box obstacles in the scene."""
+    success: bool
+    """The episode ended with info["is_success"]."""
+    collision: bool
+    """The episode ended with info["collision"]."""
+    steps: int
+    """Env steps taken."""
+    episode_return: float
+    """Undiscounted return."""
+    path_length_m: float
+    """TCP path length (m)."""
+    wall_s: float
+    """Wall time (s)."""
+    min_distance_m: float
+    """Least info["d_min"] over the episode: the closest approach of the arm (claw, carried
+    spool) to the obstacles and the cell (m, capped at 0.5; negative when penetrating)."""
+    failure: str
+    """Why it did not succeed: 'collision', 'step limit', 'skill: ...', 'physics: ...',
+    'planning: ...' ('' on success)."""
+    nearest: str
+    """Nearest object at the end (at a collision: what was hit), e.g. 'beam', 'obstacle_2'."""
+    collision_pairs: str
+    """Contact geom pairs of a collision, 'arm_geom-other_geom' joined by ';'."""
+    stage: str
+    """Stage at the end (reach, transfer, return)."""
+    e_pos: float
+    """Final TCP position error (m)."""
+    e_rot: float
+    """Final largest Euler-angle error (deg)."""
+
+
+# ---- statistics -----------------------------------------------------------------------------
+
+
+def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion ``k / n`` (default: 95 %).
+
+    ``(p + z^2 / 2n -/+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n)`` with
+    ``p = k / n``; unlike the normal approximation it stays inside [0, 1] and is not
+    degenerate at k = 0 or k = n.
+    """
+    if isinstance(k, bool) or isinstance(n, bool) or int(k) != k or int(n) != n:
+        raise ValueError(f"k and n must be integers, got k={k!r}, n={n!r}")
+    if n <= 0:
+        raise ValueError(f"n must be positive, got {n}")
+    if not 0 <= k <= n:
+        raise ValueError(f"k must be in 0..n={n}, got {k}")
+    if not z > 0.0:
+        raise ValueError(f"z must be positive, got {z}")
+    p = k / n
+    z2 = z * z
+    denom = 1.0 + z2 / n
+    centre = (p + z2 / (2 * n)) / denom
+    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4 * n * n)) / denom
+    lo = 0.0 if k == 0 else max(0.0, centre - half)
+    hi = 1.0 if k == n else min(1.0, centre + half)
+    return lo, hi
+
+
+# ---- policies -------------------------------------------------------------------------------
+
+
+class Policy(Protocol):
+    """What `evaluate` drives: ``reset(seed)`` after every ``env.reset``, then
+    ``policy(obs) -> action`` each step."""
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def __call__(self, obs: Any) -> np.ndarray: ...
+
+
+class RandomPolicy:
+    """Uniform random actions in [-1, 1]^6, reseeded by every ``reset(seed)``."""
+
+    def __init__(self, env: Any, seed: int = 0) -> None:
+        self.shape = env.action_space.shape
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self, seed: int | None = None) -> None:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return self.rng.uniform(-1.0, 1.0, self.shape).astype(np.float32)
+
+
+class ZeroPolicy:
+    """Zero actions: the arm holds its servo targets."""
+
+    def __init__(self, env: Any, seed: int = 0) -> None:
+        self.shape = env.action_space.shape
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        return np.zeros(self.shape, np.float32)
+
+
+def _scripted(env: Any, seed: int = 0) -> Policy:
+    from cfrs.envs.scripted import ScriptedPolicy
+
+    return ScriptedPolicy(env)
+
+
+def _straight(env: Any, seed: int = 0) -> Policy:
+    from cfrs.envs.scripted import StraightLinePolicy
+
+    return StraightLinePolicy(env)
+
+
+POLICIES: dict[str, Callable[[Any, int], Policy]] = {
+    "scripted": _scripted,
+    "straight": _straight,
+    "random": RandomPolicy,
+    "zero": ZeroPolicy,
+}
+"""Policy factories by name: ``factory(env, seed) -> Policy``."""
+
+
+def register_policy(name: str, factory: Callable[[Any, int], Policy]) -> None:
+    """Add a policy factory ``factory(env, seed) -> Policy`` under ``name``."""
+    if not name or name in POLICIES:
+        raise ValueError(f"policy name {name!r} is empty or already registered")
+    POLICIES[name] = factory
+
+
+def make_policy(name: str, env: Any, seed: int = 0) -> Policy:
+    """The policy called ``name`` for ``env`` (see `POLICIES`)."""
+    factory = POLICIES.get(name)
+    if factory is None:
+        raise ValueError(f"unknown policy {name!r}; one of {', '.join(POLICIES)}")
+    return factory(env, seed)
+
+
+# ---- envs -----------------------------------------------------------------------------------
+
+
+def env_segments() -> dict[str, str]:
+    """The segment of every registered cell env id (from its registered kwargs)."""
+    import gymnasium as gym
+
+    from cfrs.envs import ENV_IDS
+
+    return {env_id: gym.spec(env_id).kwargs["segment"] for env_id in ENV_IDS}
+
+
+def resolve_env_id(env: str) -> str:
+    """The registered env id of an id or a segment name ('reach' -> 'cfrs/TextileReach-v0')."""
+    from cfrs.envs import ENV_IDS
+
+    if env in ENV_IDS:
+        return env
+    by_segment = {segment: env_id for env_id, segment in env_segments().items()}
+    if env in by_segment:
+        return by_segment[env]
+    raise ValueError(f"unknown env {env!r}; one of {', '.join(ENV_IDS)} or {', '.join(by_segment)}")
+
+
+def make_env(config: EvalConfig, n_obstacles: int) -> Any:
+    """A Gymnasium env of ``config`` with ``n_obstacles`` boxes (step limit applied)."""
+    import gymnasium as gym
+
+    import cfrs.envs  # noqa: F401  (registers the ids)
+
+    kwargs: dict[str, Any] = {
+        "n_obstacles": n_obstacles,
+        "reward": config.reward,
+        "obs_mode": config.obs_mode,
+    }
+    if config.max_steps is not None:
+        kwargs["max_episode_steps"] = config.max_steps
+    return gym.make(resolve_env_id(config.env), **kwargs)
+
+
+def _validate(config: EvalConfig) -> None:
+    from cfrs.envs.layout import MAX_OBSTACLES
+
+    resolve_env_id(config.env)
+    if config.policy not in POLICIES:
+        raise ValueError(f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)}")
+    if not isinstance(config.episodes, int) or config.episodes <= 0:
+        raise ValueError(f"episodes must be a positive integer, got {config.episodes!r}")
+    if config.max_steps is not None and config.max_steps <= 0:
+        raise ValueError(f"max_steps must be a positive integer, got {config.max_steps!r}")
+    if not config.n_obstacles:
+        raise ValueError("n_obstacles must list at least one obstacle count")
+    for n in config.n_obstacles:
+        if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= MAX_OBSTACLES:
+            raise ValueError(f"n_obstacles must be integers in 0..{MAX_OBSTACLES}, got {n!r}")
+
+
+# ---- episodes -------------------------------------------------------------------------------
+
+
+def run_episode(env: Any, policy: Policy, episode: int, seed: int, n_obstacles: int):
+    """One seeded episode of ``policy`` in ``env``; its `EpisodeRecord`."""
+    from cfrs.envs.scripted import PlanningError
+
+    start = time.perf_counter()
+    obs, info = env.reset(seed=seed)
+    sim = env.unwrapped.sim
+    tcp = sim.tcp_pose()[0]
+    steps, ret, length = 0, 0.0, 0.0
+    closest = float(info.get("d_min", math.inf))
+    terminated = truncated = False
+    failure = ""
+    try:
+        policy.reset(seed=seed)
+        while not (terminated or truncated):
+            obs, reward, terminated, truncated, info = env.step(policy(obs))
+            steps += 1
+            ret += float(reward)
+            closest = min(closest, float(info.get("d_min", math.inf)))
+            new_tcp = sim.tcp_pose()[0]
+            length += float(np.linalg.norm(new_tcp - tcp))
+            tcp = new_tcp
+    except PlanningError as exc:
+        failure = f"planning: {exc}"
+    success = bool(info.get("is_success", False)) and not failure
+    collision = bool(info.get("collision", False))
+    if not success and not failure:
+        if collision:
+            failure = "collision"
+        elif "failure" in info:
+            failure = str(info["failure"])
+            if "skill" in info:
+                failure = f"skill: {failure}"
+        elif truncated:
+            failure = "step limit"
+        else:
+            failure = "ended without success"
+    pairs = ";".join(f"{a}-{b}" for a, b in info.get("collision_pairs", ()))
+    return EpisodeRecord(
+        episode=episode,
+        seed=seed,
+        n_obstacles=n_obstacles,
+        success=success,
+        collision=collision,
+        steps=steps,
+        episode_return=ret,
+        path_length_m=length,
+        wall_s=time.perf_counter() - start,
+        min_distance_m=closest,
+        failure=failure,
+        nearest=str(info.get("nearest", "")),
+        collision_pairs=pairs,
+        stage=str(info.get("stage", "")),
+        e_pos=float(info.get("e_pos", math.nan)),
+        e_rot=float(info.get("e_rot", math.nan)),
+    )
+
+
+def _failure_kind(failure: str) -> str:
+    return failure.split(":", 1)[0] if failure else ""
+
+
+def evaluate(config: EvalConfig) -> dict[str, Any]:
+    """Run the episodes of ``config``; the result dict (module docstring) without writing."""
+    _validate(config)
+    env_id = resolve_env_id(config.env)
+    envs: dict[int, Any] = {}
+    policies: dict[int, Policy] = {}
+    records: list[EpisodeRecord] = []
+    try:
+        for k in range(config.episodes):
+            n = config.n_obstacles[k % len(config.n_obstacles)]
+            if n not in envs:
+                envs[n] = make_env(config, n)
+                policies[n] = make_policy(config.policy, envs[n], config.seed)
+            records.append(run_episode(envs[n], policies[n], k, config.seed + k, n))
+    finally:
+        for env in envs.values():
+            env.close()
+    n_ep = len(records)
+    successes = sum(r.success for r in records)
+    collisions = sum(r.collision for r in records)
+    return {
+        "config": _config_dict(config),
+        "env_id": env_id,
+        "policy": config.policy,
+        "episodes": n_ep,
+        "successes": successes,
+        "success_rate": successes / n_ep,
+        "success_ci95": list(wilson_interval(successes, n_ep)),
+        "collisions": collisions,
+        "collision_rate": collisions / n_ep,
+        "collision_ci95": list(wilson_interval(collisions, n_ep)),
+        "mean_steps": float(np.mean([r.steps for r in records])),
+        "mean_return": float(np.mean([r.episode_return for r in records])),
+        "mean_path_length_m": float(np.mean([r.path_length_m for r in records])),
+        "mean_episode_wall_s": float(np.mean([r.wall_s for r in records])),
+        "mean_min_distance_m": float(np.mean([r.min_distance_m for r in records])),
+        "failures": dict(Counter(_failure_kind(r.failure) for r in records if r.failure)),
+        "records": [dataclasses.asdict(r) for r in records],
+    }
+
+
+def _config_dict(config: EvalConfig) -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        out[f.name] = (
+            str(value)
+            if isinstance(value, Path)
+            else list(value)
+            if isinstance(value, tuple)
+            else value
+        )
+    return out
+
+
+def _finite(value: Any) -> Any:
+    """``value`` with every non-finite float replaced by None (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    return value
+
+
+def _default_json(config: EvalConfig) -> Path:
+    segment = env_segments()[resolve_env_id(config.env)]
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path("runs/eval") / f"{segment}__{config.policy}__{config.seed}__{stamp}.json"
+
+
+def records_csv(records: list[dict[str, Any]]) -> str:
+    """The per-episode records as CSV text (header = `EpisodeRecord` fields)."""
+    buffer = io.StringIO()
+    fields = [f.name for f in dataclasses.fields(EpisodeRecord)]
+    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(records)
+    return buffer.getvalue()
+
+
+def summary_line(result: dict[str, Any]) -> str:
+    """A short human-readable summary of a result."""
+    s_lo, s_hi = result["success_ci95"]
+    c_lo, c_hi = result["collision_ci95"]
+    n = result["episodes"]
+    return (
+        f"{result['env_id']} {result['policy']}: success {result['successes']}/{n} = "
+        f"{result['success_rate']:.3f} [{s_lo:.3f}, {s_hi:.3f}], collision "
+        f"{result['collisions']}/{n} = {result['collision_rate']:.3f} [{c_lo:.3f}, {c_hi:.3f}]; "
+        f"mean {result['mean_steps']:.1f} steps, {result['mean_path_length_m']:.2f} m, "
+        f"{result['mean_episode_wall_s']:.2f} s/episode"
+    )
+
+
+def main(config: EvalConfig) -> int:
+    """`cfrs eval`: evaluate, write the JSON (and CSV), print a summary. Returns 0."""
+    result = evaluate(config)
+    path = config.json if config.json is not None else _default_json(config)
+    atomic_write_text(path, json.dumps(_finite(result), indent=2, allow_nan=False) + "\n")
+    if config.csv is not None:
+        atomic_write_text(config.csv, records_csv(result["records"]))
+    print(summary_line(result))
+    failures = result["failures"]
+    if failures:
+        print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(failures.items())))
+    print(f"wrote {path}" + (f" and {config.csv}" if config.csv is not None else ""))
+    return 0

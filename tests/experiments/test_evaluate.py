@@ -1,0 +1,154 @@
+"""`cfrs eval`: Wilson intervals, a tiny end-to-end run, the CLI, bad inputs."""
+
+import csv
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+
+from cfrs.cli import main as cli_main
+from cfrs.configuration import field_docs
+from cfrs.experiments import evaluate
+from cfrs.experiments.evaluate import EvalConfig, main, make_policy, wilson_interval
+
+
+@pytest.mark.parametrize(
+    ("k", "n", "expected"),
+    [
+        (0, 10, (0.0, 0.2775)),  # by hand: z^2 / (n + z^2) = 3.8415 / 13.8415
+        (5, 10, (0.2366, 0.7634)),  # by hand: 0.5 -/+ 1.96 * 0.18602 / 1.38415
+        (10, 10, (0.7225, 1.0)),
+    ],
+)
+def test_wilson_golden_values(k, n, expected):
+    lo, hi = wilson_interval(k, n)
+    assert lo == pytest.approx(expected[0], abs=5e-5)
+    assert hi == pytest.approx(expected[1], abs=5e-5)
+
+
+@pytest.mark.parametrize("n", [1, 7, 20, 100, 1000])
+def test_wilson_matches_scipy(n):
+    for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
+        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        lo, hi = wilson_interval(k, n)
+        assert lo == pytest.approx(ci.low, abs=1e-12)
+        assert hi == pytest.approx(ci.high, abs=1e-12)
+        assert lo <= k / n <= hi
+
+
+def test_wilson_other_levels_and_bad_input():
+    ci = binomtest(3, 9).proportion_ci(confidence_level=0.99, method="wilson")
+    lo, hi = wilson_interval(3, 9, z=2.5758293035489004)
+    assert (lo, hi) == pytest.approx((ci.low, ci.high), abs=1e-12)
+    for k, n in [(1, 0), (-1, 5), (6, 5), (1.5, 5), (True, 5)]:
+        with pytest.raises(ValueError):
+            wilson_interval(k, n)
+
+
+def test_every_config_field_is_documented():
+    docs = field_docs(EvalConfig)
+    assert {f.name for f in dataclasses.fields(EvalConfig)} == set(docs)
+
+
+def test_tiny_run_writes_consistent_json_and_csv(tmp_path, capsys):
+    out, table = tmp_path / "eval.json", tmp_path / "eval.csv"
+    config = EvalConfig(
+        env="reach", policy="scripted", episodes=3, n_obstacles=(3, 5), seed=7, json=out, csv=table
+    )
+    assert main(config) == 0
+    result = json.loads(out.read_text())
+    for key in (
+        "success_rate",
+        "success_ci95",
+        "collision_rate",
+        "collision_ci95",
+        "mean_steps",
+        "mean_path_length_m",
+        "mean_episode_wall_s",
+        "config",
+        "records",
+    ):
+        assert key in result
+    records = result["records"]
+    assert [r["seed"] for r in records] == [7, 8, 9]
+    assert [r["n_obstacles"] for r in records] == [3, 5, 3]
+    assert result["success_rate"] == sum(r["success"] for r in records) / 3 == 1.0
+    assert result["collision_rate"] == 0.0
+    assert result["success_ci95"] == pytest.approx(wilson_interval(3, 3))
+    assert result["mean_steps"] == pytest.approx(np.mean([r["steps"] for r in records]))
+    assert result["config"]["env"] == "reach" and result["config"]["json"] == str(out)
+    assert result["env_id"] == "cfrs/TextileReach-v0"
+    for r in records:
+        assert r["failure"] == "" and r["e_pos"] < 0.01 and r["e_rot"] < 3.0
+        assert 0.5 < r["path_length_m"] < 3.0  # A -> B is about 0.8 m straight, more around
+    rows = list(csv.DictReader(table.open()))
+    assert [int(r["seed"]) for r in rows] == [7, 8, 9]
+    assert rows[0]["success"] == "True"
+    assert "success 3/3" in capsys.readouterr().out
+
+
+def test_failures_are_classified(tmp_path):
+    out = tmp_path / "e.json"
+    main(
+        EvalConfig(env="reach", policy="zero", episodes=2, max_steps=5, n_obstacles=(3,), json=out)
+    )
+    result = json.loads(out.read_text())
+    assert result["success_rate"] == 0.0 and result["failures"] == {"step limit": 2}
+    assert [r["steps"] for r in result["records"]] == [5, 5]
+    assert all(r["path_length_m"] < 0.01 for r in result["records"])
+
+    main(EvalConfig(env="cfrs/TextileReach-v0", policy="straight", episodes=1, json=out))
+    (record,) = json.loads(out.read_text())["records"]
+    assert record["collision"] and record["failure"] == "collision"
+    assert "beam" in record["collision_pairs"] and record["nearest"] == "beam"
+
+
+def test_random_policy_is_reproducible():
+    class Env:
+        action_space = type("Space", (), {"shape": (6,)})()
+
+    a, b = make_policy("random", Env(), 0), make_policy("random", Env(), 0)
+    a.reset(seed=3)
+    b.reset(seed=3)
+    np.testing.assert_array_equal(a(None), b(None))
+    assert np.abs(a(None)).max() <= 1.0
+
+
+@pytest.mark.parametrize(
+    ("changes", "message"),
+    [
+        ({"policy": "nope"}, "unknown policy 'nope'"),
+        ({"env": "cfrs/Nope-v0"}, "unknown env 'cfrs/Nope-v0'"),
+        ({"episodes": 0}, "episodes must be a positive integer"),
+        ({"episodes": -3}, "episodes must be a positive integer"),
+        ({"max_steps": 0}, "max_steps must be a positive integer"),
+        ({"n_obstacles": (3, 11)}, "n_obstacles must be integers in 0..10"),
+        ({"n_obstacles": ()}, "at least one"),
+    ],
+)
+def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
+    config = EvalConfig(json=tmp_path / "e.json", **changes)
+    with pytest.raises(ValueError, match=message):
+        main(config)
+    assert not (tmp_path / "e.json").exists()
+
+
+def test_make_policy_registry():
+    with pytest.raises(ValueError, match="one of scripted, straight, random, zero"):
+        make_policy("td3", None)
+    with pytest.raises(ValueError, match="already registered"):
+        evaluate.register_policy("zero", evaluate.ZeroPolicy)
+
+
+def test_cli(tmp_path, capsys):
+    out = tmp_path / "cli.json"
+    argv = ["eval", "--env", "return", "--policy", "scripted", "--episodes", "1"]
+    assert cli_main([*argv, "--n-obstacles", "4", "--seed", "3", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["config"]["n_obstacles"] == [4] and result["records"][0]["seed"] == 3
+    assert math.isclose(result["success_rate"], 1.0)
+    assert cli_main(["eval", "--episodes", "0", "--json", str(out)]) == 2
+    assert "episodes must be a positive integer" in capsys.readouterr().err
