@@ -23,6 +23,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/cfrs surfaces --out runs/surfaces
+	$(BIN)/cfrs train --config configs/demo.toml
 
 test: $(STAMP)
 	$(BIN)/ruff check cfrs tests benchmarks

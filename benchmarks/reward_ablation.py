@@ -133,6 +133,7 @@ def worker(args, reward: str, seed: int) -> None:
                     "success": bool(info.get("is_success")),
                     "collision": bool(info.get("collision")),
                     "e_pos": float(info["e_pos"]),
+                    "nearest": info.get("nearest", ""),
                     "time": time.time() - self.t0,
                 }
                 episodes.write(json.dumps(rec) + "\n")

@@ -42,11 +42,37 @@ def _render(args: argparse.Namespace) -> int:
     return render.main(config)
 
 
-def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
-    from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
-    from cfrs.experiments.surfaces import SurfacesConfig
+def _train(args: argparse.Namespace) -> int:
+    from cfrs.experiments import train
 
-    commands = {
+    config = build(train.TrainConfig, args)
+    return train.main(config)
+
+
+def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
+    # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
+    from cfrs.experiments.evaluate import EvalConfig
+    from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
+    from cfrs.experiments.render import RenderConfig
+    from cfrs.experiments.surfaces import SurfacesConfig
+    from cfrs.experiments.train import TrainConfig
+
+    return {
+        "train": (
+            "train a DDPG/TD3/SAC agent on a cell env (checkpoints, --resume, eval)",
+            TrainConfig,
+            _train,
+        ),
+        "eval": (
+            "run episodes of a policy or a trained run; success/collision rates as JSON",
+            EvalConfig,
+            _eval,
+        ),
+        "render": (
+            "write the cameras' RGB and depth images and a video of a seeded scene",
+            RenderConfig,
+            _render,
+        ),
         "surfaces": (
             "render control surfaces and membership functions (Figs. 5-7)",
             SurfacesConfig,
@@ -54,28 +80,6 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
         ),
         "fuzzy eval": ("evaluate a rule base on a CSV of cost terms", FuzzyEvalConfig, _fuzzy_eval),
     }
-    # Commands whose modules need MuJoCo are listed only when those modules exist.
-    try:
-        from cfrs.experiments.evaluate import EvalConfig
-
-        commands["eval"] = (
-            "run episodes of a policy and write success/collision rates",
-            EvalConfig,
-            _eval,
-        )
-    except ImportError:
-        pass
-    try:
-        from cfrs.experiments.render import RenderConfig
-
-        commands["render"] = (
-            "write camera images and a video of a seeded scene",
-            RenderConfig,
-            _render,
-        )
-    except ImportError:
-        pass
-    return commands
 
 
 def make_parser() -> argparse.ArgumentParser:

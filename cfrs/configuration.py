@@ -119,7 +119,7 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
             dest=f.name,
             default=argparse.SUPPRESS,
             metavar=f.name.upper(),
-            help=f"{help_text} (default: {default})",
+            help=f"{help_text} (default: {default})".replace("%", "%%"),
         )
 
 

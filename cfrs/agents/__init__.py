@@ -1,0 +1,47 @@
+"""`cfrs.agents`: builds the learners (DDPG, TD3, SAC), their exploration and checkpoints.
+
+State-based and image-based agents differ only in the feature extractor (`RGBDExtractor`).
+"""
+
+from cfrs.agents.builders import (
+    ALGORITHMS,
+    AgentConfig,
+    exploration_callback,
+    make_agent,
+    replay_capacity,
+    resolve_buffer_size,
+    transition_bytes,
+)
+from cfrs.agents.checkpoints import (
+    CheckpointError,
+    load_replay,
+    read_checkpoint,
+    restore_checkpoint,
+    save_checkpoint,
+    save_replay,
+)
+from cfrs.agents.extractors import RGBDExtractor
+from cfrs.agents.finisher import ServoFinisher
+from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
+
+__all__ = [
+    "ALGORITHMS",
+    "AgentConfig",
+    "CheckpointError",
+    "EpsilonDecay",
+    "NoiseScheduleCallback",
+    "RGBDExtractor",
+    "ScaledNoise",
+    "ServoFinisher",
+    "exploration_callback",
+    "load_replay",
+    "make_agent",
+    "ou_noise",
+    "read_checkpoint",
+    "replay_capacity",
+    "resolve_buffer_size",
+    "restore_checkpoint",
+    "save_checkpoint",
+    "save_replay",
+    "transition_bytes",
+]

@@ -124,11 +124,13 @@ def kinect_depth(
     quadratic growth of depth error, about 6 mm at 2 m) is added first and a fraction
     ``missing`` of the pixels, chosen at random, read 0 (lost returns).
     """
-    z = np.asarray(depth, dtype=np.float64)
+    z = np.asarray(depth, dtype=np.float32)
     if rng is not None:
-        z = z + rng.standard_normal(z.shape) * (sigma_coeff * z * z)
+        z = z + (rng.standard_normal(z.shape) * (sigma_coeff * z * z)).astype(np.float32)
     lo, hi = depth_range
-    valid = (z >= lo) & (z <= hi)
+    invalid = (z < lo) | (z > hi)
     if rng is not None and missing > 0.0:
-        valid &= rng.random(z.shape) >= missing
-    return np.where(valid, z, 0.0).astype(np.float32)
+        invalid |= rng.random(z.shape) < missing
+    out = np.array(z, dtype=np.float32, copy=True)
+    out[invalid] = 0.0
+    return out

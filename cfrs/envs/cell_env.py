@@ -338,7 +338,9 @@ class TextileCellEnv(gym.Env):
             out["rgb"] = rgb
         else:
             depth = self.sim.raycast_depth(w, h, rng)
-        out["depth"] = np.round(np.clip(depth, 0.0, 65.535) * DEPTH_SCALE).astype(np.uint16)
+        mm = np.clip(depth, 0.0, 65.535, dtype=np.float32)
+        mm *= DEPTH_SCALE
+        out["depth"] = np.rint(mm, out=mm).astype(np.uint16)
         out["joints"] = self._last["q"].astype(np.float32)
         out["stage"] = stage_hot
         return out

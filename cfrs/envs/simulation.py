@@ -195,6 +195,72 @@ def _rotation_vector(R: np.ndarray) -> np.ndarray:
     return vec
 
 
+class _RgbdRenderer:
+    """Offscreen OpenGL rendering of fixed cameras, colour and depth from one pass.
+
+    `mujoco.Renderer` renders a second time for depth and always uses the model's full
+    offscreen buffer; here each camera is drawn once into a buffer of the image's size and
+    both buffers are read back (about 2x faster on software GL). Depth is linearised as
+    `mujoco.Renderer` does (reverse-Z projection), in float64.
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int) -> None:
+        self.model, self.width, self.height = model, width, height
+        self.gl = mujoco.GLContext(width, height)
+        self.gl.make_current()
+        saved = model.vis.global_.offwidth, model.vis.global_.offheight
+        model.vis.global_.offwidth, model.vis.global_.offheight = width, height
+        try:
+            self.context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        finally:
+            model.vis.global_.offwidth, model.vis.global_.offheight = saved
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self.context)
+        self.context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self.scene = mujoco.MjvScene(model, maxgeom=1000)
+        for flag in (
+            mujoco.mjtRndFlag.mjRND_SHADOW,
+            mujoco.mjtRndFlag.mjRND_REFLECTION,
+            mujoco.mjtRndFlag.mjRND_SKYBOX,
+        ):
+            self.scene.flags[flag] = False
+        self.option = mujoco.MjvOption()
+        self.camera = mujoco.MjvCamera()
+        self.camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self.rect = mujoco.MjrRect(0, 0, width, height)
+        extent = model.stat.extent
+        far = np.float32(model.vis.map.zfar * extent)
+        near = np.float32(model.vis.map.znear * extent)
+        c = -(far + near) / (far - near)
+        d = -(np.float32(2) * far * near) / (far - near)
+        self._c, self._d = np.float32(-0.5) * c - np.float32(0.5), np.float32(-0.5) * d
+
+    def render(self, data: mujoco.MjData, cameras) -> tuple[np.ndarray, np.ndarray]:
+        n, h, w = len(cameras), self.height, self.width
+        rgb = np.empty((n, h, w, 3), np.uint8)
+        zbuf = np.empty((n, h, w), np.float32)
+        self.gl.make_current()
+        for k, cam in enumerate(cameras):
+            self.camera.fixedcamid = cam
+            mujoco.mjv_updateScene(
+                self.model,
+                data,
+                self.option,
+                None,
+                self.camera,
+                mujoco.mjtCatBit.mjCAT_ALL,
+                self.scene,
+            )
+            mujoco.mjr_render(self.rect, self.scene, self.context)
+            mujoco.mjr_readPixels(rgb[k], zbuf[k], self.rect, self.context)
+        depth = (self._d / (zbuf.astype(np.float64) + self._c)).astype(np.float32)
+        # OpenGL rows run bottom to top.
+        return np.ascontiguousarray(rgb[:, ::-1]), np.ascontiguousarray(depth[:, ::-1])
+
+    def close(self) -> None:
+        self.context.free()
+        self.gl.free()
+
+
 class Simulation:
     """The work cell in MuJoCo: reset to a layout, step, query distances, contacts, grasp,
     render.
@@ -682,16 +748,10 @@ class Simulation:
 
     # ---- cameras ----------------------------------------------------------------------------
 
-    def _renderer(self, width: int, height: int) -> mujoco.Renderer:
+    def _renderer(self, width: int, height: int) -> _RgbdRenderer:
         r = self._renderers.get((width, height))
         if r is None:
-            r = mujoco.Renderer(self.model, height=height, width=width)
-            for flag in (
-                mujoco.mjtRndFlag.mjRND_SHADOW,
-                mujoco.mjtRndFlag.mjRND_REFLECTION,
-                mujoco.mjtRndFlag.mjRND_SKYBOX,
-            ):
-                r.scene.flags[flag] = False
+            r = _RgbdRenderer(self.model, width, height)
             self._renderers[(width, height)] = r
         return r
 
@@ -704,18 +764,11 @@ class Simulation:
         kinect: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
         """RGB (3, H, W, 3) uint8 and metric z-depth (3, H, W) float32 of the three cameras,
-        with OpenGL. ``kinect=True`` applies the Kinect depth model (range clipping to
-        0.5-4.5 m, and noise and missing pixels when ``rng`` is given,
-        ``cameras.kinect_depth``); ``kinect=False`` returns the renderer's true depth."""
-        r = self._renderer(width, height)
-        rgb = np.empty((len(self.camera_ids), height, width, 3), np.uint8)
-        depth = np.empty((len(self.camera_ids), height, width), np.float32)
-        for k, cam in enumerate(self.camera_ids):
-            r.update_scene(self.data, camera=cam, scene_option=self._scene_option)
-            r.render(out=rgb[k])
-            r.enable_depth_rendering()
-            r.render(out=depth[k])
-            r.disable_depth_rendering()
+        with OpenGL: one render per camera, colour and depth read from the same frame.
+        ``kinect=True`` applies the Kinect depth model (range clipping to 0.5-4.5 m, and noise
+        and missing pixels when ``rng`` is given, ``cameras.kinect_depth``); ``kinect=False``
+        returns the renderer's true depth."""
+        rgb, depth = self._renderer(width, height).render(self.data, self.camera_ids)
         if kinect:
             depth = kinect_depth(depth, rng)
         return rgb, depth

@@ -71,13 +71,16 @@ class EvalConfig:
     """Env id (one of cfrs.envs.ENV_IDS) or segment name: full, reach, transfer, return."""
     policy: str = "scripted"
     """Policy: scripted (privileged reference controller), straight (straight TCP line to the
-    goal), random (uniform actions), zero (hold still)."""
+    goal), random (uniform actions), zero (hold still), or the folder of a `cfrs train` run (or
+    a model file of one): it then runs deterministically in the env it was trained in (id,
+    observations, image size, reward, finisher), and --env, --reward, --obs-mode are ignored."""
     episodes: int = 20
     """Number of episodes."""
     n_obstacles: tuple[int, ...] = (3, 4, 5, 6, 7)
     """Box obstacles per scene (0-10; the paper uses 3-7); episode k uses entry k mod length."""
-    seed: int = 0
-    """Seed of the first episode; episode k is reset with seed + k (the random policy too)."""
+    seed: int | None = None
+    """Seed of the first episode; episode k is reset with seed + k (the random policy too).
+    Unset: 0, or 10000000 for a trained run (layouts disjoint from training)."""
     json: Path | None = None
     """Result JSON file; unset: runs/eval/SEGMENT__POLICY__SEED__TIME.json."""
     csv: Path | None = None
@@ -278,8 +281,11 @@ def _validate(config: EvalConfig) -> None:
     from cfrs.envs.layout import MAX_OBSTACLES
 
     resolve_env_id(config.env)
-    if config.policy not in POLICIES:
-        raise ValueError(f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)}")
+    if config.policy not in POLICIES and not is_trained(config.policy):
+        raise ValueError(
+            f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)} or the folder "
+            "of a cfrs train run"
+        )
     if not isinstance(config.episodes, int) or config.episodes <= 0:
         raise ValueError(f"episodes must be a positive integer, got {config.episodes!r}")
     if config.max_steps is not None and config.max_steps <= 0:
@@ -356,10 +362,46 @@ def _failure_kind(failure: str) -> str:
     return failure.split(":", 1)[0] if failure else ""
 
 
+TRAINED_SEED_BASE = 10_000_000
+"""Default first evaluation seed of a trained run: layouts training never drew."""
+
+
+def is_trained(policy: str) -> bool:
+    """Whether ``policy`` names a training run folder or model file rather than a builtin."""
+    return policy not in POLICIES and Path(policy).exists()
+
+
+def _trained_factory(config: EvalConfig):
+    """(env factory, policy factory, env id) for a trained run, built from its own config."""
+    from cfrs.experiments import train
+
+    model, run_config = train.load_model(config.policy)
+    kwargs = train.env_kwargs(run_config)
+    if config.max_steps is not None:
+        kwargs["max_episode_steps"] = config.max_steps
+
+    def env_factory(n: int) -> Any:
+        return train.make_env(run_config.env_id, {**kwargs, "n_obstacles": n}, run_config.finisher)
+
+    return env_factory, (lambda env, seed: train.TrainedPolicy(model)), run_config.env_id
+
+
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run the episodes of ``config``; the result dict (module docstring) without writing."""
     _validate(config)
-    env_id = resolve_env_id(config.env)
+    trained = is_trained(config.policy)
+    if trained:
+        env_factory, policy_factory, env_id = _trained_factory(config)
+    else:
+        env_id = resolve_env_id(config.env)
+
+        def env_factory(n: int) -> Any:
+            return make_env(config, n)
+
+        def policy_factory(env: Any, seed: int) -> Policy:
+            return make_policy(config.policy, env, seed)
+
+    first_seed = config.seed if config.seed is not None else (TRAINED_SEED_BASE if trained else 0)
     envs: dict[int, Any] = {}
     policies: dict[int, Policy] = {}
     records: list[EpisodeRecord] = []
@@ -367,9 +409,9 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         for k in range(config.episodes):
             n = config.n_obstacles[k % len(config.n_obstacles)]
             if n not in envs:
-                envs[n] = make_env(config, n)
-                policies[n] = make_policy(config.policy, envs[n], config.seed)
-            records.append(run_episode(envs[n], policies[n], k, config.seed + k, n))
+                envs[n] = env_factory(n)
+                policies[n] = policy_factory(envs[n], first_seed)
+            records.append(run_episode(envs[n], policies[n], k, first_seed + k, n))
     finally:
         for env in envs.values():
             env.close()
@@ -423,8 +465,11 @@ def _finite(value: Any) -> Any:
 
 
 def _default_json(config: EvalConfig) -> Path:
-    segment = env_segments()[resolve_env_id(config.env)]
     stamp = time.strftime("%Y%m%d-%H%M%S")
+    if is_trained(config.policy):  # beside the run it evaluates
+        run = Path(config.policy)
+        return (run if run.is_dir() else run.parent) / f"eval_cli__{config.seed}__{stamp}.json"
+    segment = env_segments()[resolve_env_id(config.env)]
     return Path("runs/eval") / f"{segment}__{config.policy}__{config.seed}__{stamp}.json"
 
 

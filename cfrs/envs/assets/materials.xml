@@ -1,9 +1,8 @@
 <!-- Plain materials of the work cell. -->
 <mujoco>
   <asset>
-    <texture name="floor_checker" type="2d" builtin="checker" width="256" height="256"
-             rgb1="0.44 0.45 0.47" rgb2="0.38 0.39 0.41"/>
-    <material name="floor" texture="floor_checker" texrepeat="8 8" reflectance="0"/>
+    <!-- A plain floor: a checker texture costs ~40 % of a 640 x 480 software render. -->
+    <material name="floor" rgba="0.42 0.43 0.45 1" reflectance="0"/>
     <material name="pedestal" rgba="0.28 0.28 0.30 1"/>
     <material name="ur_grey" rgba="0.78 0.80 0.83 1"/>
     <material name="ur_blue" rgba="0.32 0.52 0.72 1"/>

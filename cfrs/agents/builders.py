@@ -1,0 +1,233 @@
+"""Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3.
+
+State-based and image-based agents differ only in the feature extractor: ``MlpPolicy`` on the
+47-dim state vector, ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict.
+
+Algorithm 1 and SB3
+-------------------
+Algorithm 1, line 14 prints the critic loss with a state-value critic, ``C(s)`` and
+``C'(s')``; lines 15-16 then differentiate ``C(s, a)`` with respect to the action, which only
+an action-value critic allows. A DDPG critic is ``Q(s, a)`` (Lillicrap et al. 2016), and so is
+SB3's: the target is ``r + gamma (1 - done) Q'(s', A'(s'))``. Line 14 is read as a typo.
+One gradient step per env step (``train_freq=1``, ``gradient_steps=-1``: as many as the env
+steps just collected, so also one per transition with several envs). Table 5's values are
+the defaults (`AgentConfig`); Table 5's learning rate of 0.003 is used for actor and critic
+alike (SB3 has one rate) although it is high for Adam on a DDPG actor; configs may override.
+
+TD3 uses the same OU exploration noise as DDPG (for a like-for-like comparison; the TD3 paper
+used Gaussian noise). SAC explores through its own stochastic policy and gets no action noise.
+
+Replay-buffer size
+------------------
+SB3 keeps ``observations`` and ``next_observations`` (``optimize_memory_usage`` is not
+available for Dict spaces), the action (float32), reward, done and timeout (float32 each), in
+the spaces' dtypes. So one transition costs
+
+    2 * obs_bytes + action_bytes + 3 * 4 bytes
+
+e.g. 2 * 188 + 24 + 12 = 412 B for the 47-float state, and for rgbd at 64 x 64 with three
+cameras 2 * (3*64*64*3 + 2*3*64*64 + 24 + 12) + 36 = 122 988 B (~123 kB; ~211 kB at 84 x 84).
+`replay_capacity` gives ``min(max_size, ram_fraction * available RAM / bytes_per_transition)``
+(available RAM from psutil when installed, else ``MemAvailable`` of /proc/meminfo): 1e6 for
+the state obs on any machine with more than ~1 GB free, ~93 000 rgbd-64 transitions with
+23 GB free and ``ram_fraction=0.5``. NumPy allocates the buffer lazily, so the pages are
+touched only as it fills.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from cfrs.agents.extractors import RGBDExtractor
+from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
+
+Algorithm = Literal["ddpg", "td3", "sac"]
+ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+"""Algorithm name -> SB3 class."""
+MAX_BUFFER_SIZE = 1_000_000
+"""Upper bound of the automatic replay-buffer size."""
+_SCALAR_BYTES = 3 * 4
+"""reward, done and timeout: float32 each."""
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """Everything `make_agent` needs (the learner's half of a training config)."""
+
+    algorithm: Algorithm = "ddpg"
+    """ddpg (the paper's), td3 or sac."""
+    learning_rate: float = 0.003
+    """Adam learning rate of actor and critic (Table 5: 0.003)."""
+    gamma: float = 0.99
+    """Discount factor (Table 5)."""
+    tau: float = 0.005
+    """Soft target-update factor (Table 5)."""
+    batch_size: int = 64
+    """Mini-batch size (Table 5)."""
+    buffer_size: int | None = None
+    """Replay capacity in transitions; None sizes it from the observation and free RAM."""
+    buffer_ram_fraction: float = 0.5
+    """Largest fraction of the available RAM an automatic buffer may take."""
+    learning_starts: int = 1000
+    """Env steps of uniformly random actions before the first gradient step."""
+    ou_theta: float = 0.2
+    """OU mean-reversion rate (Table 5: 0.2; mu is 0)."""
+    ou_sigma: float = 0.2
+    """OU diffusion per unit of the normalised action."""
+    epsilon: float = 0.9
+    """Exploring factor (Table 5): noise scale = epsilon ** (step / epsilon_decay_steps)."""
+    epsilon_decay_steps: int = 40_000
+    """Env steps per factor of epsilon in the noise-scale decay."""
+    net_arch: tuple[int, ...] = (400, 300)
+    """Hidden layers of actor and critic (SB3's DDPG default)."""
+    features_dim: int = 256
+    """Output size of the rgbd feature extractor."""
+    seed: int = 0
+    """Seed of SB3's generators (torch, numpy, action space)."""
+    device: str = "auto"
+    """Torch device; auto picks CUDA when present."""
+    policy_kwargs: dict = field(default_factory=dict, compare=False)
+    """Extra SB3 policy kwargs (not part of the file config)."""
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("algorithm", self.algorithm in ALGORITHMS, f"one of {list(ALGORITHMS)}"),
+            ("learning_rate", self.learning_rate > 0, "> 0"),
+            ("gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]"),
+            ("tau", 0.0 < self.tau <= 1.0, "in (0, 1]"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or None"),
+            ("buffer_ram_fraction", 0.0 < self.buffer_ram_fraction <= 1.0, "in (0, 1]"),
+            ("learning_starts", self.learning_starts >= 0, ">= 0"),
+            ("ou_theta", self.ou_theta >= 0, ">= 0"),
+            ("ou_sigma", self.ou_sigma >= 0, ">= 0"),
+            ("epsilon", 0.0 < self.epsilon <= 1.0, "in (0, 1]"),
+            ("epsilon_decay_steps", self.epsilon_decay_steps > 0, "> 0"),
+            ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
+            ("features_dim", self.features_dim >= 1, ">= 1"),
+        ]
+        for name, ok, expected in checks:
+            if not ok:
+                raise ValueError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
+
+
+def available_memory_bytes() -> int:
+    """RAM available to new allocations: psutil if installed, else /proc/meminfo."""
+    try:
+        import psutil
+    except ImportError:
+        psutil = None
+    if psutil is not None:
+        return int(psutil.virtual_memory().available)
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:  # POSIX fallback: free physical pages
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 4 * 1024**3
+
+
+def space_bytes(space: gym.Space) -> int:
+    """Bytes one observation of `space` takes in SB3's replay buffer."""
+    if isinstance(space, gym.spaces.Dict):
+        return sum(space_bytes(s) for s in space.spaces.values())
+    if isinstance(space, gym.spaces.Box):
+        return math.prod(space.shape) * np.dtype(space.dtype).itemsize
+    raise ValueError(f"unsupported observation space {space}")
+
+
+def transition_bytes(observation_space: gym.Space, action_space: gym.spaces.Box) -> int:
+    """Bytes of one stored transition: obs and next_obs, action (float32), 3 float32 scalars."""
+    action = math.prod(action_space.shape) * np.dtype(action_space.dtype).itemsize
+    return 2 * space_bytes(observation_space) + action + _SCALAR_BYTES
+
+
+def replay_capacity(
+    observation_space: gym.Space,
+    action_space: gym.spaces.Box,
+    *,
+    ram_fraction: float = 0.5,
+    max_size: int = MAX_BUFFER_SIZE,
+    available_bytes: int | None = None,
+) -> int:
+    """Transitions that fit in ``ram_fraction`` of the available RAM, at most `max_size`."""
+    if available_bytes is None:
+        available_bytes = available_memory_bytes()
+    per = transition_bytes(observation_space, action_space)
+    fit = int(ram_fraction * available_bytes) // per
+    if fit < 1:
+        raise ValueError(
+            f"buffer_size: not one transition ({per} B) fits in {ram_fraction:.0%} of "
+            f"{available_bytes / 1e9:.2f} GB available RAM"
+        )
+    return int(min(max_size, fit))
+
+
+def resolve_buffer_size(config: AgentConfig, env: gym.Env) -> int:
+    """`config.buffer_size`, or the automatic size for this env's spaces."""
+    if config.buffer_size is not None:
+        return config.buffer_size
+    return replay_capacity(
+        env.observation_space, env.action_space, ram_fraction=config.buffer_ram_fraction
+    )
+
+
+def policy_name(observation_space: gym.Space) -> str:
+    return "MultiInputPolicy" if isinstance(observation_space, gym.spaces.Dict) else "MlpPolicy"
+
+
+def make_agent(
+    config: AgentConfig, env, *, buffer_size: int | None = None, verbose: int = 0
+) -> OffPolicyAlgorithm:
+    """The SB3 model for `config` on `env` (a gymnasium env or SB3 VecEnv).
+
+    ``buffer_size`` overrides both `config.buffer_size` and the automatic size (evaluation
+    passes 1; a resumed run passes the size it was started with).
+    """
+    cls = ALGORITHMS[config.algorithm]
+    size = buffer_size if buffer_size is not None else resolve_buffer_size(config, env)
+    policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
+    if isinstance(env.observation_space, gym.spaces.Dict):
+        policy_kwargs.setdefault("features_extractor_class", RGBDExtractor)
+        policy_kwargs.setdefault("features_extractor_kwargs", {"features_dim": config.features_dim})
+        policy_kwargs.setdefault("normalize_images", False)
+    kwargs = dict(
+        learning_rate=config.learning_rate,
+        buffer_size=size,
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        tau=config.tau,
+        gamma=config.gamma,
+        train_freq=1,
+        gradient_steps=-1,
+        policy_kwargs=policy_kwargs,
+        seed=config.seed,
+        device=config.device,
+        verbose=verbose,
+    )
+    if config.algorithm in ("ddpg", "td3"):
+        n_actions = int(np.prod(env.action_space.shape))
+        kwargs["action_noise"] = ScaledNoise(
+            ou_noise(n_actions, sigma=config.ou_sigma, theta=config.ou_theta)
+        )
+    return cls(policy_name(env.observation_space), env, **kwargs)
+
+
+def exploration_callback(config: AgentConfig) -> NoiseScheduleCallback | None:
+    """The epsilon noise-decay callback (None for SAC, which has no action noise)."""
+    if config.algorithm == "sac":
+        return None
+    return NoiseScheduleCallback(EpsilonDecay(config.epsilon, config.epsilon_decay_steps))

@@ -1,0 +1,261 @@
+"""Checkpoints that load without executing code from the file: NumPy arrays and JSON only.
+
+SB3's ``model.save`` zip holds cloudpickled objects (schedules, spaces, the noise), and
+``BaseAlgorithm.load`` unpickles them, which runs whatever code the file names. Here a
+checkpoint is one ``.npz`` archive (a zip of ``.npy`` arrays, written by `numpy.savez`):
+
+* every tensor of the policy's ``state_dict`` (actor, critic and both targets) and of each
+  optimizer's ``state_dict`` (Adam moments and step counts), plus SAC's entropy coefficient,
+  as plain numeric arrays named ``t0``, ``t1``, ...;
+* ``__state__``: a uint8 array holding UTF-8 JSON with the structure that puts those arrays
+  back in place (optimizer hyper-parameters, counters such as ``num_timesteps``) and the
+  caller's metadata (e.g. the run's config).
+
+It is read with ``numpy.load(allow_pickle=False)``, which refuses object arrays, so no
+unpickling can happen; the model itself is rebuilt from the config (`make_agent`) and the
+arrays are copied into it. The replay buffer is saved the same way (`save_replay`), as the
+filled part of each array. Both writers go through a temporary file and ``os.replace``, so a
+kill at any moment leaves either the previous file or the complete new one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+FORMAT = "cfrs-checkpoint-v1"
+"""Format tag written into every checkpoint."""
+REPLAY_FORMAT = "cfrs-replay-v1"
+_STATE_KEY = "__state__"
+
+
+class CheckpointError(ValueError):
+    """A file that is not a (compatible) checkpoint."""
+
+
+class Checkpoint(NamedTuple):
+    state: dict[str, Any]
+    """The decoded JSON: format, counters, structure, ``meta``."""
+    arrays: dict[str, np.ndarray]
+    """The numeric arrays the structure refers to."""
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return self.state.get("meta", {})
+
+    @property
+    def num_timesteps(self) -> int:
+        return int(self.state["num_timesteps"])
+
+
+# ---- tree <-> JSON + arrays ---------------------------------------------------------------
+
+
+def _encode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
+    if isinstance(obj, th.Tensor):
+        key = f"t{len(arrays)}"
+        arrays[key] = obj.detach().cpu().numpy()
+        return {"__tensor__": key}
+    if isinstance(obj, np.ndarray):
+        key = f"t{len(arrays)}"
+        arrays[key] = obj
+        return {"__ndarray__": key}
+    if isinstance(obj, dict):
+        for k in obj:
+            if not isinstance(k, str | int) or isinstance(k, bool):
+                raise TypeError(f"checkpoint dict keys must be str or int, got {k!r}")
+        return {"__dict__": [[k, _encode(v, arrays)] for k, v in obj.items()]}
+    if isinstance(obj, tuple):
+        return {"__tuple__": [_encode(v, arrays) for v in obj]}
+    if isinstance(obj, list):
+        return [_encode(v, arrays) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if obj is None or isinstance(obj, bool | int | float | str):
+        return obj
+    raise TypeError(f"cannot store {type(obj).__name__} in a checkpoint")
+
+
+def _decode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
+    if isinstance(obj, list):
+        return [_decode(v, arrays) for v in obj]
+    if isinstance(obj, dict):
+        if "__tensor__" in obj:
+            return th.from_numpy(np.array(arrays[obj["__tensor__"]]))
+        if "__ndarray__" in obj:
+            return np.array(arrays[obj["__ndarray__"]])
+        if "__tuple__" in obj:
+            return tuple(_decode(v, arrays) for v in obj["__tuple__"])
+        if "__dict__" in obj:
+            return {k: _decode(v, arrays) for k, v in obj["__dict__"]}
+        raise CheckpointError(f"unknown checkpoint node {sorted(obj)}")
+    return obj
+
+
+def _write_npz(path: Path, arrays: dict[str, np.ndarray], state: dict[str, Any]) -> None:
+    """np.savez into a temporary file beside `path`, fsync, rename over `path`."""
+    blob = np.frombuffer(json.dumps(state).encode("utf-8"), dtype=np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays, **{_STATE_KEY: blob})
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except FileNotFoundError:
+        raise
+    except (OSError, ValueError, EOFError) as exc:
+        raise CheckpointError(f"{path}: not a readable checkpoint: {exc}") from None
+    if _STATE_KEY not in arrays:
+        raise CheckpointError(f"{path}: no {_STATE_KEY} record; not a cfrs checkpoint")
+    state = json.loads(arrays.pop(_STATE_KEY).tobytes().decode("utf-8"))
+    return state, arrays
+
+
+# ---- model ----------------------------------------------------------------------------------
+
+
+def _optimizers(model: OffPolicyAlgorithm) -> dict[str, th.optim.Optimizer]:
+    out = {"actor": model.policy.actor.optimizer, "critic": model.policy.critic.optimizer}
+    ent = getattr(model, "ent_coef_optimizer", None)
+    if ent is not None:
+        out["ent_coef"] = ent
+    return out
+
+
+def save_checkpoint(model: OffPolicyAlgorithm, path: str | Path, meta: dict | None = None) -> None:
+    """Write the model's weights, optimizer states and counters to `path` (.npz, atomic)."""
+    arrays: dict[str, np.ndarray] = {}
+    extra: dict[str, Any] = {}
+    if getattr(model, "log_ent_coef", None) is not None:
+        extra["log_ent_coef"] = model.log_ent_coef
+    state = {
+        "format": FORMAT,
+        "algorithm": type(model).__name__,
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+        "episode_num": int(model._episode_num),
+        "policy": _encode(model.policy.state_dict(), arrays),
+        "optimizers": {k: _encode(o.state_dict(), arrays) for k, o in _optimizers(model).items()},
+        "extra": _encode(extra, arrays),
+        "meta": meta or {},
+    }
+    _write_npz(Path(path), arrays, state)
+
+
+def read_checkpoint(path: str | Path) -> Checkpoint:
+    """The checkpoint at `path`, read without unpickling anything."""
+    state, arrays = _read_npz(Path(path))
+    if state.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: format {state.get('format')!r}, expected {FORMAT!r}")
+    return Checkpoint(state, arrays)
+
+
+def restore_checkpoint(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> None:
+    """Copy weights, optimizer states and counters of `checkpoint` into `model` (same config)."""
+    state, arrays = checkpoint
+    if state["algorithm"] != type(model).__name__:
+        raise CheckpointError(
+            f"checkpoint holds a {state['algorithm']} model, not a {type(model).__name__}"
+        )
+    model.policy.load_state_dict(_decode(state["policy"], arrays))
+    optimizers = _optimizers(model)
+    saved = state["optimizers"]
+    if set(saved) != set(optimizers):
+        raise CheckpointError(f"checkpoint optimizers {sorted(saved)} != {sorted(optimizers)}")
+    for name, optimizer in optimizers.items():
+        optimizer.load_state_dict(_decode(saved[name], arrays))
+    extra = _decode(state["extra"], arrays)
+    if "log_ent_coef" in extra:
+        with th.no_grad():
+            model.log_ent_coef.copy_(extra["log_ent_coef"].to(model.log_ent_coef.device))
+    model.num_timesteps = state["num_timesteps"]
+    model._n_updates = state["n_updates"]
+    model._episode_num = state["episode_num"]
+
+
+# ---- replay buffer -----------------------------------------------------------------------------
+
+
+def _buffer_fields(buffer: ReplayBuffer) -> dict[str, np.ndarray]:
+    fields: dict[str, np.ndarray] = {}
+    for name in ("observations", "next_observations"):
+        value = getattr(buffer, name, None)
+        if value is None:  # optimize_memory_usage keeps no next_observations
+            continue
+        if isinstance(value, dict):
+            fields.update({f"{name}/{k}": v for k, v in value.items()})
+        else:
+            fields[name] = value
+    for name in ("actions", "rewards", "dones", "timeouts"):
+        fields[name] = getattr(buffer, name)
+    return fields
+
+
+def save_replay(buffer: ReplayBuffer, path: str | Path, meta: dict | None = None) -> None:
+    """The filled part of `buffer` as .npz arrays (atomic)."""
+    size = buffer.buffer_size if buffer.full else buffer.pos
+    fields = _buffer_fields(buffer)
+    names = sorted(fields)
+    arrays = {f"b{i}": fields[name][:size] for i, name in enumerate(names)}
+    state = {
+        "format": REPLAY_FORMAT,
+        "fields": names,
+        "pos": int(buffer.pos),
+        "full": bool(buffer.full),
+        "buffer_size": int(buffer.buffer_size),
+        "n_envs": int(buffer.n_envs),
+        "dict": isinstance(buffer, DictReplayBuffer),
+        "meta": meta or {},
+    }
+    _write_npz(Path(path), arrays, state)
+
+
+def load_replay(buffer: ReplayBuffer, path: str | Path) -> dict[str, Any]:
+    """Fill `buffer` (same capacity and spaces) from `path`; returns the file's state record."""
+    state, arrays = _read_npz(Path(path))
+    if state.get("format") != REPLAY_FORMAT:
+        raise CheckpointError(f"{path}: format {state.get('format')!r}, not {REPLAY_FORMAT!r}")
+    if (state["buffer_size"], state["n_envs"]) != (buffer.buffer_size, buffer.n_envs):
+        raise CheckpointError(
+            f"{path}: buffer of {state['buffer_size']} x {state['n_envs']} envs does not fit "
+            f"one of {buffer.buffer_size} x {buffer.n_envs}"
+        )
+    fields = _buffer_fields(buffer)
+    if sorted(fields) != state["fields"]:
+        raise CheckpointError(f"{path}: fields {state['fields']} != {sorted(fields)}")
+    for i, name in enumerate(state["fields"]):
+        data, target = arrays[f"b{i}"], fields[name]
+        if data.shape[1:] != target.shape[1:] or data.dtype != target.dtype:
+            raise CheckpointError(
+                f"{path}: {name} is {data.dtype}{data.shape[1:]}, expected "
+                f"{target.dtype}{target.shape[1:]}"
+            )
+        target[: len(data)] = data
+    buffer.pos = state["pos"]
+    buffer.full = state["full"]
+    return state

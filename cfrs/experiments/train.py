@@ -1,0 +1,940 @@
+"""`cfrs train`: train DDPG (the paper's Algorithm 1), TD3 or SAC on a textile-cell env.
+
+One run is one folder ``{out}/{env}__{exp_name}__{seed}__{YYYYmmdd-HHMMSS}`` holding
+
+=====================  ======================================================================
+config.toml            the resolved `TrainConfig` (written first; read back by ``--resume``)
+events.out.tfevents.*  TensorBoard: charts/ (episodic_return, episode_length, SPS,
+                       noise_scale; success_rate and collision_rate over the last 100
+                       episodes), reward/ (episode mean of every reward term;
+                       phase_start/avoid/align occupancy), losses/ (SB3's actor/critic
+                       losses), eval/ (periodic evaluation), rollout/ (SB3's)
+metrics.jsonl          one JSON record per finished training episode (env step, return,
+                       success, collision, length, reward-term means, phase occupancy)
+eval_history.jsonl     periodic evaluations (every `eval_every` steps, `eval_episodes`)
+checkpoints/           ``step_<N>.npz`` (+ ``replay_<N>.npz``), the last two kept
+model.zip              the final model (same safe format as a checkpoint, see below)
+eval.json              final evaluation on held-out seeds with 95 % Wilson intervals
+learning_curve.png     success / collision rate and return against env steps
+=====================  ======================================================================
+
+Seeds: training resets draw layouts from the env's generator seeded with ``seed + rank``
+(``seed`` < 10 000 000); periodic evaluations use seeds 20 000 000 + k, the final evaluation
+10 000 000 + k, so neither shares a seed with training.
+
+Checkpoints and ``model.zip`` are `cfrs.agents.checkpoints` archives: NumPy arrays and JSON
+only, read with ``allow_pickle=False``, so loading one never executes code from the file
+(SB3's own ``.zip`` is cloudpickle and is not used). `load_model` rebuilds the model from the
+stored config and copies the arrays in. ``model.zip`` is therefore not an SB3 ``.zip``:
+load it with `load_model`, not ``DDPG.load``.
+
+Resume (``--resume RUN_DIR``): the run's own config.toml is used (every other flag is
+ignored; edit ``total_steps`` there to extend a run). The newest checkpoint is restored
+(weights, optimizers, step and update counters; the replay buffer when
+`save_replay_buffer`), the step counter continues (``reset_num_timesteps=False``), and
+metrics.jsonl / eval_history.jsonl / TensorBoard (``purge_step``) are cut back to the
+checkpoint, so a run killed at any moment (SIGKILL included) loses at most one checkpoint
+interval. Without a saved replay buffer the resumed run collects `learning_starts` fresh
+random steps before learning again. Every resume reseeds the training envs and SB3's
+generators with ``seed + step`` so the resumed part does not replay the first episodes.
+
+Episodes: ``step`` in metrics.jsonl is SB3's ``num_timesteps`` (agent decisions);
+``length`` counts env steps, which differ only with the servo finisher (one agent decision
+then covers the servo's steps).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import sys
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from functools import partial
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium as gym
+import numpy as np
+
+from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
+from cfrs.experiments.evaluate import wilson_interval
+from cfrs.experiments.files import atomic_savefig, atomic_write_text
+
+EVAL_SEED_BASE = 10_000_000
+"""Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""
+VALIDATION_SEED_BASE = 20_000_000
+"""Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
+KEEP_CHECKPOINTS = 2
+"""Checkpoints (and replay files) kept on disk."""
+RATE_WINDOW = 100
+"""Episodes in the rolling success / collision rates of charts/."""
+LOG_EVERY = 1000
+"""Env steps between TensorBoard dumps (besides one at every episode end)."""
+PHASES = ("start", "avoid", "align")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Train an agent on a textile-cell env (Zhao et al. 2024, Algorithm 1 / Table 5)."""
+
+    env_id: str = "cfrs/TextileReach-v0"
+    """Gymnasium id: cfrs/TextileReach-v0, cfrs/TextileTransfer-v0, cfrs/TextileReturn-v0
+    or cfrs/TextileFull-v0."""
+    reward: Literal["urs", "ufrs", "cfrs"] = "cfrs"
+    """Reward system: urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade)."""
+    obs_mode: Literal["state", "rgbd"] = "state"
+    """state: the 47-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
+    algorithm: Literal["ddpg", "td3", "sac"] = "ddpg"
+    """Learner: ddpg (the paper's), td3 or sac (Stable-Baselines3)."""
+    total_steps: int = 400_000
+    """Env steps (agent decisions) to train for; the paper trains 400 k iterations."""
+    seed: int = 1
+    """Seed of networks, exploration and training layouts (0 <= seed < 10 000 000)."""
+    n_envs: int = 1
+    """Parallel training envs; > 1 runs them in subprocesses (SubprocVecEnv, forkserver)."""
+    n_obstacles: int = 3
+    """Boxes on the table (the paper uses 3-7)."""
+    image_size: int = 64
+    """Camera width = height in pixels for obs_mode rgbd (the Kinect's 640 x 480 is too big)."""
+    renderer: Literal["egl", "raycast"] = "egl"
+    """rgbd renderer: egl (RGB + depth, OpenGL) or raycast (depth only, no OpenGL)."""
+    max_episode_steps: int | None = None
+    """Time limit per episode; None keeps the registry's 2000 (Table 5)."""
+    device: str = "auto"
+    """Torch device: auto (CUDA where present), cpu, cuda, cuda:1, ..."""
+    torch_threads: int = 1
+    """Torch CPU threads (0: torch's default). One is fastest for these small batches on a
+    shared CPU: measured 100 vs 6 env steps/s with two threads on a loaded 2-core machine."""
+    learning_rate: float = 0.003
+    """Adam learning rate of actor and critic (Table 5: 0.003)."""
+    gamma: float = 0.99
+    """Discount factor (Table 5)."""
+    tau: float = 0.005
+    """Soft target-update factor (Table 5)."""
+    batch_size: int = 64
+    """Mini-batch size (Table 5)."""
+    buffer_size: int | None = None
+    """Replay capacity in transitions; None: min(1e6, buffer_ram_fraction of free RAM)."""
+    buffer_ram_fraction: float = 0.5
+    """Largest fraction of the available RAM an automatic replay buffer may take."""
+    learning_starts: int = 1000
+    """Env steps of uniformly random actions before learning starts."""
+    ou_theta: float = 0.2
+    """OU noise mean-reversion rate (Table 5: theta = 0.2, mu = 0)."""
+    ou_sigma: float = 0.2
+    """OU noise diffusion per unit of the normalised action."""
+    epsilon: float = 0.9
+    """Exploring factor (Table 5): the noise scale is epsilon ** (step / epsilon_decay_steps)."""
+    epsilon_decay_steps: int = 40_000
+    """Env steps per factor of epsilon in the noise-scale decay (1.0 at step 0)."""
+    net_arch: tuple[int, ...] = (400, 300)
+    """Hidden layer sizes of actor and critic."""
+    features_dim: int = 256
+    """Output size of the rgbd feature extractor."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints (0: none); the last two are kept."""
+    save_replay_buffer: bool = True
+    """Store the replay buffer with each checkpoint (rgbd buffers take GBs)."""
+    eval_every: int = 20_000
+    """Env steps between periodic evaluations on held-out seeds (0: none)."""
+    eval_episodes: int = 5
+    """Episodes per periodic evaluation (deterministic policy)."""
+    final_eval_episodes: int = 100
+    """Episodes of the final evaluation written to eval.json (0: skip)."""
+    finisher: Literal["none", "servo"] = "none"
+    """servo: a Jacobian servo takes over within 50 mm / 10 deg of the goal (privileged state;
+    a different method, reported separately); none: the policy alone (the paper's)."""
+    out: Path = Path("runs")
+    """Folder that receives the run folder."""
+    exp_name: str | None = None
+    """Experiment name in the run folder; None: {algorithm}_{reward}_{obs_mode}[_servo]."""
+    resume: Path | None = None
+    """Run folder to continue from its last checkpoint (its config.toml is used)."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar on stderr."""
+
+    def __post_init__(self) -> None:
+        from cfrs.envs import ENV_IDS
+
+        def need(name: str, ok: bool, expected: str) -> None:
+            if not ok:
+                raise ConfigError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
+
+        for name, choices in (
+            ("reward", ("urs", "ufrs", "cfrs")),
+            ("obs_mode", ("state", "rgbd")),
+            ("algorithm", ("ddpg", "td3", "sac")),
+            ("renderer", ("egl", "raycast")),
+            ("finisher", ("none", "servo")),
+        ):
+            if getattr(self, name) not in choices:
+                raise ConfigError(
+                    f"{name}: {getattr(self, name)!r} is not one of {', '.join(choices)}"
+                )
+        if self.env_id not in ENV_IDS:
+            raise ConfigError(f"env_id: unknown env {self.env_id!r}; one of {', '.join(ENV_IDS)}")
+        need("total_steps", self.total_steps >= 1, ">= 1")
+        need("seed", 0 <= self.seed < EVAL_SEED_BASE - 1000, "in [0, 9 999 000)")
+        need("n_envs", 1 <= self.n_envs <= 256, "in 1..256")
+        need("n_obstacles", 0 <= self.n_obstacles <= 10, "in 0..10")
+        need("image_size", 8 <= self.image_size <= 4096, "in 8..4096")
+        need(
+            "max_episode_steps",
+            self.max_episode_steps is None or self.max_episode_steps >= 1,
+            ">= 1 or unset",
+        )
+        need("torch_threads", self.torch_threads >= 0, ">= 0")
+        need("learning_rate", self.learning_rate > 0, "> 0")
+        need("gamma", 0 < self.gamma <= 1, "in (0, 1]")
+        need("tau", 0 < self.tau <= 1, "in (0, 1]")
+        need("batch_size", self.batch_size >= 1, ">= 1")
+        need("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or unset")
+        need("buffer_ram_fraction", 0 < self.buffer_ram_fraction <= 1, "in (0, 1]")
+        need("learning_starts", self.learning_starts >= 0, ">= 0")
+        need("ou_theta", self.ou_theta >= 0, ">= 0")
+        need("ou_sigma", self.ou_sigma >= 0, ">= 0")
+        need("epsilon", 0 < self.epsilon <= 1, "in (0, 1]")
+        need("epsilon_decay_steps", self.epsilon_decay_steps >= 1, ">= 1")
+        need("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes")
+        need("features_dim", self.features_dim >= 1, ">= 1")
+        need("checkpoint_every", self.checkpoint_every >= 0, ">= 0")
+        need("eval_every", self.eval_every >= 0, ">= 0")
+        need("eval_episodes", self.eval_episodes >= 0, ">= 0")
+        need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
+        if self.exp_name is not None and (
+            not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.exp_name) or "__" in self.exp_name
+        ):
+            raise ConfigError(
+                f"exp_name: {self.exp_name!r} must be letters, digits and _ . + - without '__'"
+            )
+
+
+# ---- config helpers -------------------------------------------------------------------------
+
+
+def config_dict(config: TrainConfig) -> dict[str, Any]:
+    """JSON-able field values (Paths as strings, tuples as lists)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, Path):
+            value = str(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[f.name] = value
+    return out
+
+
+def default_exp_name(config: TrainConfig) -> str:
+    name = f"{config.algorithm}_{config.reward}_{config.obs_mode}"
+    return name + ("_servo" if config.finisher == "servo" else "")
+
+
+def agent_config(config: TrainConfig, seed: int | None = None, learning_starts: int | None = None):
+    """The learner's half of `config` (`cfrs.agents.AgentConfig`)."""
+    from cfrs.agents import AgentConfig
+
+    return AgentConfig(
+        algorithm=config.algorithm,
+        learning_rate=config.learning_rate,
+        gamma=config.gamma,
+        tau=config.tau,
+        batch_size=config.batch_size,
+        buffer_size=config.buffer_size,
+        buffer_ram_fraction=config.buffer_ram_fraction,
+        learning_starts=config.learning_starts if learning_starts is None else learning_starts,
+        ou_theta=config.ou_theta,
+        ou_sigma=config.ou_sigma,
+        epsilon=config.epsilon,
+        epsilon_decay_steps=config.epsilon_decay_steps,
+        net_arch=config.net_arch,
+        features_dim=config.features_dim,
+        seed=config.seed if seed is None else seed,
+        device=config.device,
+    )
+
+
+def read_run_config(run_dir: str | Path) -> TrainConfig:
+    """The TrainConfig stored in a run folder's config.toml."""
+    path = Path(run_dir) / "config.toml"
+    if not path.is_file():
+        raise ConfigError(f"resume: {run_dir} is not a run folder (no config.toml)")
+    return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+
+
+# ---- envs -------------------------------------------------------------------------------------
+
+
+class EpisodeStats(gym.Wrapper):
+    """Adds ``info["episode_stats"]`` at the end of each episode (wrap right over the TimeLimit).
+
+    Record: return, length (env steps), success, collision, truncated, stage, failure, the
+    mean of every reward term over the episode's steps, and the fraction of steps whose
+    dominant CFRS phase was start / avoid / align.
+    """
+
+    def reset(self, **kwargs):
+        self._return, self._length = 0.0, 0
+        self._terms: dict[str, float] = {}
+        self._phases = dict.fromkeys(PHASES, 0)
+        return self.env.reset(**kwargs)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._return += float(reward)
+        self._length += 1
+        for key, value in info.get("reward_terms", {}).items():
+            self._terms[key] = self._terms.get(key, 0.0) + float(value)
+        phase = info.get("phase")
+        if phase in self._phases:
+            self._phases[phase] += 1
+        if terminated or truncated:
+            n = max(self._length, 1)
+            info = dict(info)
+            info["episode_stats"] = {
+                "return": self._return,
+                "length": self._length,
+                "success": bool(info.get("is_success", False)),
+                "collision": bool(info.get("collision", False)),
+                "truncated": bool(truncated and not terminated),
+                "stage": info.get("stage"),
+                "failure": info.get("failure"),
+                "reward_terms": {k: v / n for k, v in self._terms.items()},
+                "phases": {k: v / n for k, v in self._phases.items()},
+            }
+        return obs, reward, terminated, truncated, info
+
+
+def env_kwargs(config: TrainConfig) -> dict[str, Any]:
+    kwargs: dict[str, Any] = {
+        "obs_mode": config.obs_mode,
+        "reward": config.reward,
+        "n_obstacles": config.n_obstacles,
+    }
+    if config.obs_mode == "rgbd":
+        kwargs.update(
+            camera_width=config.image_size,
+            camera_height=config.image_size,
+            renderer=config.renderer,
+        )
+    if config.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = config.max_episode_steps
+    return kwargs
+
+
+def make_env(
+    env_id: str, kwargs: dict[str, Any], finisher: str = "none", monitor: bool = False
+) -> gym.Env:
+    """gym.make + EpisodeStats (+ ServoFinisher) (+ SB3 Monitor). Module level: picklable."""
+    import cfrs.envs  # noqa: F401  (registers the ids in a fresh subprocess)
+
+    env = EpisodeStats(gym.make(env_id, **kwargs))
+    if finisher == "servo":
+        from cfrs.agents.finisher import ServoFinisher
+
+        env = ServoFinisher(env)
+    if monitor:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env)
+    return env
+
+
+def _env_factory(config: TrainConfig, monitor: bool) -> Callable[[], gym.Env]:
+    return partial(make_env, config.env_id, env_kwargs(config), config.finisher, monitor)
+
+
+def make_vec_env(config: TrainConfig):
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    factories = [_env_factory(config, monitor=True) for _ in range(config.n_envs)]
+    if config.n_envs == 1:
+        return DummyVecEnv(factories)
+    return SubprocVecEnv(factories, start_method="forkserver")
+
+
+# ---- statistics ---------------------------------------------------------------------------------
+
+
+def run_episodes(model, env: gym.Env, seeds: Sequence[int]) -> list[dict[str, Any]]:
+    """Deterministic episodes of `model` on `env` (an `EpisodeStats`-wrapped env), one per seed."""
+    records = []
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        while True:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        stats = info["episode_stats"]
+        records.append({"seed": int(seed), **stats})
+    return records
+
+
+def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Rates with 95 % Wilson intervals (`cfrs.experiments.evaluate.wilson_interval`)."""
+    n = len(records)
+    k_s = sum(r["success"] for r in records)
+    k_c = sum(r["collision"] for r in records)
+    return {
+        "episodes": n,
+        "successes": k_s,
+        "success_rate": k_s / n if n else float("nan"),
+        "success_ci95": list(wilson_interval(k_s, n)) if n else [0.0, 1.0],
+        "collisions": k_c,
+        "collision_rate": k_c / n if n else float("nan"),
+        "collision_ci95": list(wilson_interval(k_c, n)) if n else [0.0, 1.0],
+        "timeouts": sum(r["truncated"] for r in records),
+        "mean_return": float(np.mean([r["return"] for r in records])) if n else float("nan"),
+        "mean_length": float(np.mean([r["length"] for r in records])) if n else float("nan"),
+    }
+
+
+# ---- logging -----------------------------------------------------------------------------------
+
+
+def _metric_name(key: str) -> str:
+    """SB3's keys -> this project's prefixes (losses/, charts/)."""
+    if key.startswith("train/") and key.endswith("_loss"):
+        return "losses/" + key[len("train/") :]
+    return {
+        "train/learning_rate": "charts/learning_rate",
+        "train/ent_coef": "losses/ent_coef",
+        "train/n_updates": "charts/n_updates",
+        "time/fps": "charts/SPS",
+    }.get(key, key)
+
+
+def _make_logger(run_dir: Path, purge_step: int | None):
+    from stable_baselines3.common.logger import KVWriter, Logger
+    from torch.utils.tensorboard import SummaryWriter
+
+    class TensorBoardWriter(KVWriter):
+        """Scalars to TensorBoard under this project's names; purges steps >= purge_step."""
+
+        def __init__(self) -> None:
+            self.writer = SummaryWriter(log_dir=str(run_dir), purge_step=purge_step)
+
+        def write(self, key_values, key_excluded, step=0):
+            for key, value in key_values.items():
+                excluded = key_excluded.get(key) or ()
+                if "tensorboard" in excluded or isinstance(value, str | bool):
+                    continue
+                if isinstance(value, int | float | np.number):
+                    self.writer.add_scalar(_metric_name(key), float(value), step)
+            self.writer.flush()
+
+        def close(self):
+            self.writer.close()
+
+    return Logger(str(run_dir), [TensorBoardWriter()])
+
+
+def _callbacks():
+    """The callback classes (defined lazily so importing this module does not need SB3)."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class EpisodeLogger(BaseCallback):
+        """metrics.jsonl records and charts/ + reward/ scalars for every finished episode."""
+
+        def __init__(self, path: Path):
+            super().__init__()
+            self.path = path
+            self.success: deque[bool] = deque(maxlen=RATE_WINDOW)
+            self.collision: deque[bool] = deque(maxlen=RATE_WINDOW)
+            self.episodes = 0
+            self._last_dump = 0
+
+        def _on_training_start(self) -> None:
+            self._last_dump = self.num_timesteps
+            self.episodes = self.model._episode_num
+            self._file = self.path.open("a", encoding="utf-8")
+            # seed the rolling windows with the episodes already on disk (resume)
+            for record in read_jsonl(self.path)[-RATE_WINDOW:]:
+                self.success.append(record["success"])
+                self.collision.append(record["collision"])
+
+        def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                stats = info.get("episode_stats")
+                if stats is not None:
+                    self._episode(stats)
+            if self.num_timesteps - self._last_dump >= LOG_EVERY:
+                self._last_dump = self.num_timesteps
+                self.logger.dump(self.num_timesteps)
+            return True
+
+        def _episode(self, stats: dict[str, Any]) -> None:
+            self.episodes += 1
+            self.success.append(stats["success"])
+            self.collision.append(stats["collision"])
+            record = {
+                "step": int(self.num_timesteps),
+                "episode": self.episodes,
+                "return": stats["return"],
+                "length": stats["length"],
+                "success": stats["success"],
+                "collision": stats["collision"],
+                "truncated": stats["truncated"],
+                "stage": stats["stage"],
+                "failure": stats["failure"],
+                "servo_steps": stats.get("servo_steps", 0),
+                "reward_terms": stats["reward_terms"],
+                "phases": stats["phases"],
+                "time": time.time(),
+            }
+            self._file.write(json.dumps(record) + "\n")
+            self._file.flush()
+            log = self.logger
+            log.record_mean("charts/episodic_return", stats["return"])
+            log.record_mean("charts/episode_length", stats["length"])
+            log.record("charts/success_rate", float(np.mean(self.success)))
+            log.record("charts/collision_rate", float(np.mean(self.collision)))
+            for key, value in stats["reward_terms"].items():
+                log.record_mean(f"reward/{key}", value)
+            for key, value in stats["phases"].items():
+                log.record_mean(f"reward/phase_{key}", value)
+
+        def _on_training_end(self) -> None:
+            self.logger.dump(self.num_timesteps)
+            self._file.close()
+
+    class Checkpointer(BaseCallback):
+        """Safe checkpoints every `every` env steps, written after the step's transition is
+        stored (on rollout end); keeps the newest KEEP_CHECKPOINTS."""
+
+        def __init__(self, folder: Path, every: int, save_replay: bool, meta: dict[str, Any]):
+            super().__init__()
+            self.folder, self.every, self.save_replay, self.meta = folder, every, save_replay, meta
+            self._due = False
+
+        def _on_training_start(self) -> None:
+            self._mark = self.num_timesteps // self.every
+
+        def _on_step(self) -> bool:
+            mark = self.num_timesteps // self.every
+            if mark > self._mark:
+                self._mark, self._due = mark, True
+            return True
+
+        def _on_rollout_end(self) -> None:
+            if self._due:
+                self._due = False
+                save_checkpoint_files(self.model, self.folder, self.save_replay, self.meta)
+
+    class PeriodicEval(BaseCallback):
+        """Deterministic episodes on validation seeds every `every` env steps."""
+
+        def __init__(self, config: TrainConfig, every: int, episodes: int, path: Path):
+            super().__init__()
+            self.config, self.every, self.episodes, self.path = config, every, episodes, path
+            self.env: gym.Env | None = None
+
+        def _on_training_start(self) -> None:
+            self._mark = self.num_timesteps // self.every
+
+        def _on_step(self) -> bool:
+            mark = self.num_timesteps // self.every
+            if mark > self._mark:
+                self._mark = mark
+                self._evaluate()
+            return True
+
+        def _evaluate(self) -> None:
+            if self.env is None:
+                self.env = _env_factory(self.config, monitor=False)()
+            seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + self.episodes)
+            summary = summarise(run_episodes(self.model, self.env, seeds))
+            record = {"step": int(self.num_timesteps), **summary}
+            with self.path.open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps(record) + "\n")
+            self.logger.record("eval/success_rate", summary["success_rate"])
+            self.logger.record("eval/collision_rate", summary["collision_rate"])
+            self.logger.record("eval/episodic_return", summary["mean_return"])
+            self.logger.dump(self.num_timesteps)
+
+        def _on_training_end(self) -> None:
+            if self.env is not None:
+                self.env.close()
+
+    class ProgressBar(BaseCallback):
+        """tqdm bar over env steps (SB3's own bar needs rich, which is not a dependency)."""
+
+        def __init__(self, total: int):
+            super().__init__()
+            self.total = total
+
+        def _on_training_start(self) -> None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=self.total, initial=self.num_timesteps, unit="step", dynamic_ncols=True
+            )
+            self._shown = self.num_timesteps
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.num_timesteps - self._shown)
+            self._shown = self.num_timesteps
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return EpisodeLogger, Checkpointer, PeriodicEval, ProgressBar
+
+
+# ---- files --------------------------------------------------------------------------------------
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """Records of a .jsonl file; a torn last line (killed mid-write) is skipped."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def _truncate_jsonl(path: Path, step: int) -> None:
+    """Keep the records of `path` logged at env steps <= `step`."""
+    if path.exists():
+        kept = [r for r in read_jsonl(path) if r.get("step", 0) <= step]
+        atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
+
+
+_CKPT = re.compile(r"step_(\d+)\.npz")
+
+
+def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
+    """(step, path) of the checkpoints in `folder`, oldest first."""
+    if not folder.is_dir():
+        return []
+    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _CKPT.fullmatch(p.name))]
+    return sorted(found)
+
+
+def save_checkpoint_files(model, folder: Path, save_replay: bool, meta: dict[str, Any]) -> Path:
+    """replay_<N>.npz (optional) then step_<N>.npz, both atomic; prune to the newest two."""
+    from cfrs.agents.checkpoints import save_checkpoint
+    from cfrs.agents.checkpoints import save_replay as write_replay
+
+    step = int(model.num_timesteps)
+    folder.mkdir(parents=True, exist_ok=True)
+    if save_replay:
+        write_replay(model.replay_buffer, folder / f"replay_{step:010d}.npz", {"step": step})
+    path = folder / f"step_{step:010d}.npz"
+    save_checkpoint(model, path, meta)
+    kept = {s for s, _ in list_checkpoints(folder)[-KEEP_CHECKPOINTS:]}
+    for s, p in list_checkpoints(folder):
+        if s not in kept:
+            p.unlink(missing_ok=True)
+    for p in folder.glob("replay_*.npz"):
+        if int(p.stem.split("_")[1]) not in kept:
+            p.unlink(missing_ok=True)
+    return path
+
+
+# ---- plotting -----------------------------------------------------------------------------------
+
+
+def _rolling(values: np.ndarray, window: int) -> np.ndarray:
+    c = np.cumsum(np.insert(values.astype(float), 0, 0.0))
+    idx = np.arange(1, len(values) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def plot_learning_curve(run_dir: str | Path, path: str | Path | None = None) -> Path:
+    """learning_curve.png of a run: rolling success / collision rate and return vs env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    path = Path(path) if path is not None else run_dir / "learning_curve.png"
+    records = read_jsonl(run_dir / "metrics.jsonl")
+    evals = read_jsonl(run_dir / "eval_history.jsonl")
+    fig, (ax_rate, ax_ret) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig.suptitle(run_dir.name, fontsize=9)
+    if records:
+        step = np.array([r["step"] for r in records])
+        window = min(RATE_WINDOW, len(records))
+        for key, colour in (("success", "tab:green"), ("collision", "tab:red")):
+            rate = _rolling(np.array([r[key] for r in records]), window)
+            ax_rate.plot(step, rate, color=colour, label=f"{key} (last {window} episodes)")
+        returns = np.array([r["return"] for r in records])
+        ax_ret.plot(step, returns, ".", color="tab:blue", alpha=0.25, ms=3, label="episode")
+        ax_ret.plot(step, _rolling(returns, window), color="tab:blue", label=f"mean of {window}")
+    else:
+        ax_rate.text(0.5, 0.5, "no finished episodes", ha="center", transform=ax_rate.transAxes)
+    if evals:
+        es = [e["step"] for e in evals]
+        ax_rate.plot(
+            es, [e["success_rate"] for e in evals], "o", color="darkgreen", label="eval success"
+        )
+        ax_rate.plot(
+            es, [e["collision_rate"] for e in evals], "s", color="darkred", label="eval collision"
+        )
+        ax_ret.plot(es, [e["mean_return"] for e in evals], "o", color="navy", label="eval")
+    ax_rate.set_ylim(-0.02, 1.02)
+    ax_rate.set_ylabel("rate")
+    ax_ret.set_ylabel("episodic return")
+    ax_ret.set_xlabel("env steps")
+    for ax in (ax_rate, ax_ret):
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    atomic_savefig(fig, path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# ---- models -------------------------------------------------------------------------------------
+
+
+def load_model(path: str | Path, env=None, device: str | None = None):
+    """(model, config) from a run folder (its model.zip, else newest checkpoint) or a file.
+
+    Nothing is unpickled: the config comes from the file's JSON record, the model is rebuilt
+    with `make_agent` (a replay buffer of one transition) on `env` (default: a fresh env of
+    the run's config) and the arrays are copied in.
+    """
+    from cfrs.agents import make_agent
+    from cfrs.agents.checkpoints import CheckpointError, read_checkpoint, restore_checkpoint
+
+    path = Path(path)
+    if path.is_dir():
+        newest_first = [p for _, p in reversed(list_checkpoints(path / "checkpoints"))]
+        candidates = [path / "model.zip", *newest_first]
+        found = [p for p in candidates if p.is_file()]
+        if not found:
+            raise FileNotFoundError(f"{path}: no model.zip or checkpoint")
+        path = found[0]
+    checkpoint = read_checkpoint(path)
+    stored = checkpoint.meta.get("config")
+    if stored is None:
+        raise CheckpointError(f"{path}: no config in the checkpoint")
+    config = from_dict(TrainConfig, {**stored, "resume": None}, source=str(path))
+    if device is not None:
+        config = dataclasses.replace(config, device=device)
+    if env is None:
+        env = _env_factory(config, monitor=False)()
+    model = make_agent(agent_config(config), env, buffer_size=1)
+    restore_checkpoint(model, checkpoint)
+    return model, config
+
+
+class TrainedPolicy:
+    """A trained model as a `cfrs.experiments.evaluate.Policy` (deterministic actions)."""
+
+    def __init__(self, model) -> None:
+        self.model = model
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return action
+
+
+# ---- training -----------------------------------------------------------------------------------
+
+
+def _new_run_dir(config: TrainConfig) -> Path:
+    env_short = config.env_id.split("/")[-1]
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = f"{env_short}__{config.exp_name}__{config.seed}__{stamp}"
+    run_dir = Path(config.out) / base
+    k = 1
+    while True:
+        try:
+            run_dir.mkdir(parents=True, exist_ok=False)
+            return run_dir
+        except FileExistsError:
+            k += 1
+            run_dir = Path(config.out) / f"{base}-{k}"
+
+
+def resolve(config: TrainConfig) -> TrainConfig:
+    """Fill the automatic fields: exp_name, max_episode_steps, buffer_size."""
+    from cfrs.agents.builders import replay_capacity
+
+    exp_name = config.exp_name or default_exp_name(config)
+    max_steps = config.max_episode_steps or gym.spec(config.env_id).max_episode_steps
+    buffer_size = config.buffer_size
+    if buffer_size is None:
+        probe = gym.make(config.env_id, **env_kwargs(config))  # spaces only; no reset
+        try:
+            buffer_size = replay_capacity(
+                probe.observation_space,
+                probe.action_space,
+                ram_fraction=config.buffer_ram_fraction,
+            )
+        finally:
+            probe.close()
+    return dataclasses.replace(
+        config, exp_name=exp_name, max_episode_steps=max_steps, buffer_size=buffer_size
+    )
+
+
+def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
+    """Train (or resume) one run; returns its folder. Extra SB3 `callbacks` run last."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch as th
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from cfrs.agents import exploration_callback, make_agent
+    from cfrs.agents.checkpoints import load_replay, read_checkpoint, restore_checkpoint
+
+    config_resumed = config.resume is not None
+    if config_resumed:
+        run_dir = Path(config.resume)
+        config = read_run_config(run_dir)
+        if config.buffer_size is None:
+            raise ConfigError(f"{run_dir}/config.toml: buffer_size must be resolved")
+    else:
+        config = resolve(config)
+        run_dir = _new_run_dir(config)
+        atomic_write_text(run_dir / "config.toml", to_toml(config))
+    if config.torch_threads > 0:
+        th.set_num_threads(config.torch_threads)
+
+    ckpt_dir = run_dir / "checkpoints"
+    for stale in ckpt_dir.glob(".*.tmp") if ckpt_dir.is_dir() else ():
+        stale.unlink(missing_ok=True)  # a write killed half-way
+    meta = {"config": config_dict(config), "run": run_dir.name}
+
+    start_step, checkpoint, replay_path = 0, None, None
+    final = run_dir / "model.zip"
+    if final.is_file():
+        checkpoint = read_checkpoint(final)
+        if checkpoint.num_timesteps < config.total_steps:
+            checkpoint = None  # total_steps was raised: continue from the newest checkpoint
+    if checkpoint is None and list_checkpoints(ckpt_dir):
+        step, path = list_checkpoints(ckpt_dir)[-1]
+        checkpoint = read_checkpoint(path)
+        replay_path = ckpt_dir / f"replay_{step:010d}.npz"
+    if checkpoint is not None:
+        start_step = checkpoint.num_timesteps
+    _truncate_jsonl(run_dir / "metrics.jsonl", start_step)
+    _truncate_jsonl(run_dir / "eval_history.jsonl", start_step)
+
+    training_done = start_step >= config.total_steps
+    env = None
+    try:
+        if not training_done:
+            seed = config.seed + start_step  # distinct streams after a resume
+            resumed_without_replay = start_step > 0 and not (
+                config.save_replay_buffer and replay_path is not None and replay_path.is_file()
+            )
+            learning_starts = (
+                start_step + config.learning_starts if resumed_without_replay else None
+            )
+            env = make_vec_env(config)
+            agent = agent_config(
+                config, seed=seed % EVAL_SEED_BASE, learning_starts=learning_starts
+            )
+            model = make_agent(agent, env, buffer_size=config.buffer_size)
+            if checkpoint is not None:
+                restore_checkpoint(model, checkpoint)
+                if not resumed_without_replay:
+                    load_replay(model.replay_buffer, replay_path)
+            purge = start_step if config_resumed else None  # hide TB steps past the checkpoint
+            model.set_logger(_make_logger(run_dir, purge_step=purge))
+            EpisodeLogger, Checkpointer, PeriodicEval, ProgressBar = _callbacks()
+            cbs: list[Any] = [EpisodeLogger(run_dir / "metrics.jsonl")]
+            noise = exploration_callback(agent)
+            if noise is not None:
+                cbs.insert(0, noise)
+            if config.checkpoint_every > 0:
+                cbs.append(
+                    Checkpointer(ckpt_dir, config.checkpoint_every, config.save_replay_buffer, meta)
+                )
+            if config.eval_every > 0 and config.eval_episodes > 0:
+                cbs.append(
+                    PeriodicEval(
+                        config,
+                        config.eval_every,
+                        config.eval_episodes,
+                        run_dir / "eval_history.jsonl",
+                    )
+                )
+            if config.progress_bar:
+                cbs.append(ProgressBar(config.total_steps))
+            cbs.extend(callbacks)
+            started = time.perf_counter()
+            model.learn(
+                total_timesteps=config.total_steps - start_step,
+                callback=CallbackList(cbs),
+                log_interval=1,
+                reset_num_timesteps=False,
+            )
+            elapsed = time.perf_counter() - started
+            from cfrs.agents.checkpoints import save_checkpoint
+
+            save_checkpoint(model, final, {**meta, "train_seconds": elapsed})
+            model.logger.close()
+            env.close()
+            env = None
+        _finish(run_dir, config)
+    finally:
+        if env is not None:
+            env.close()
+    return run_dir
+
+
+def _finish(run_dir: Path, config: TrainConfig) -> None:
+    """Final evaluation (eval.json) and learning curve of a trained run."""
+    if config.final_eval_episodes > 0:
+        eval_env = _env_factory(config, monitor=False)()
+        try:
+            model, _ = load_model(run_dir / "model.zip", eval_env)
+            seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.final_eval_episodes)
+            records = run_episodes(model, eval_env, seeds)
+        finally:
+            eval_env.close()
+        result = {
+            "run": run_dir.name,
+            "env_id": config.env_id,
+            "reward": config.reward,
+            "obs_mode": config.obs_mode,
+            "algorithm": config.algorithm,
+            "finisher": config.finisher,
+            "env_steps": int(model.num_timesteps),
+            "deterministic": True,
+            "seed_start": EVAL_SEED_BASE,
+            **summarise(records),
+            "records": records,
+        }
+        atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=1) + "\n")
+    plot_learning_curve(run_dir)
+
+
+def main(config: TrainConfig) -> int:
+    """Train, then print the run folder and the evaluation summary."""
+    run_dir = train(config)
+    print(run_dir)
+    result_path = run_dir / "eval.json"
+    if result_path.is_file():
+        r = json.loads(result_path.read_text())
+        lo, hi = r["success_ci95"]
+        clo, chi = r["collision_ci95"]
+        print(
+            f"success {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]  collision "
+            f"{r['collision_rate']:.3f} [{clo:.3f}, {chi:.3f}]  over {r['episodes']} episodes",
+            file=sys.stderr,
+        )
+    return 0

@@ -1,0 +1,172 @@
+import os
+import pickle
+import zipfile
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
+
+from cfrs.agents import (
+    AgentConfig,
+    CheckpointError,
+    load_replay,
+    make_agent,
+    read_checkpoint,
+    restore_checkpoint,
+    save_checkpoint,
+    save_replay,
+)
+from tests.agents.fakes import FakeEnv, rgbd_space
+
+
+def _trained(algorithm: str, seed: int):
+    config = AgentConfig(
+        algorithm=algorithm,
+        buffer_size=200,
+        learning_starts=16,
+        batch_size=8,
+        seed=seed,
+        net_arch=(16, 16),
+    )
+    model = make_agent(config, FakeEnv(length=10))
+    model.learn(40)
+    return config, model
+
+
+def _assert_same_state(a, b):
+    sa, sb = a.policy.state_dict(), b.policy.state_dict()
+    assert sa.keys() == sb.keys()
+    for key in sa:
+        assert th.equal(sa[key], sb[key]), key
+    oa, ob = a.policy.actor.optimizer.state_dict(), b.policy.actor.optimizer.state_dict()
+    for i, state in oa["state"].items():
+        for key, value in state.items():
+            assert th.equal(value, ob["state"][i][key]), (i, key)
+    assert oa["param_groups"][0]["betas"] == tuple(ob["param_groups"][0]["betas"])
+
+
+@pytest.mark.parametrize("algorithm", ["ddpg", "sac"])
+def test_round_trip_restores_weights_optimizers_counters(tmp_path, algorithm):
+    config, model = _trained(algorithm, seed=0)
+    path = tmp_path / "ckpt.npz"
+    save_checkpoint(model, path, {"note": "hello"})
+    fresh = make_agent(
+        AgentConfig(**{**config.__dict__, "seed": 99}), FakeEnv(length=10), buffer_size=1
+    )
+    restore_checkpoint(fresh, read_checkpoint(path))
+    _assert_same_state(model, fresh)
+    assert fresh.num_timesteps == model.num_timesteps == 40
+    assert fresh._n_updates == model._n_updates > 0
+    assert fresh._episode_num == model._episode_num == 4
+    if algorithm == "sac":
+        assert th.equal(fresh.log_ent_coef, model.log_ent_coef)
+        assert fresh.ent_coef_optimizer.param_groups[0]["params"][0] is fresh.log_ent_coef
+    obs = np.random.default_rng(0).normal(size=(5, 47)).astype(np.float32)
+    np.testing.assert_array_equal(
+        model.predict(obs, deterministic=True)[0], fresh.predict(obs, deterministic=True)[0]
+    )
+    assert read_checkpoint(path).meta == {"note": "hello"}
+
+
+def test_checkpoint_holds_only_plain_npy_arrays(tmp_path):
+    _, model = _trained("ddpg", seed=1)
+    path = tmp_path / "ckpt.npz"
+    save_checkpoint(model, path)
+    with zipfile.ZipFile(path) as archive:
+        for name in archive.namelist():
+            assert name.endswith(".npy")
+            head = archive.read(name)[:128]
+            assert head.startswith(b"\x93NUMPY")  # an .npy header, not a pickle (b"\x80")
+            assert b"'descr': '|O'" not in head and b"'descr': 'O'" not in head
+    with np.load(path, allow_pickle=False) as data:  # raises on any object array
+        assert all(data[k].dtype != object for k in data.files)
+
+
+def test_loading_never_unpickles(tmp_path, monkeypatch):
+    config, model = _trained("td3", seed=2)
+    path = tmp_path / "ckpt.npz"
+    save_checkpoint(model, path)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("unpickling attempted")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "Unpickler", refuse)
+    monkeypatch.setattr(th, "load", refuse)
+    fresh = make_agent(config, FakeEnv(length=10), buffer_size=1)
+    restore_checkpoint(fresh, read_checkpoint(path))
+    _assert_same_state(model, fresh)
+
+
+class _Payload:
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_a_file_with_a_pickle_is_refused_not_run(tmp_path):
+    marker = tmp_path / "pwned"
+    payload = _Payload()
+    payload.marker = marker
+    path = tmp_path / "evil.npz"
+    np.savez(path, __state__=np.array([payload], dtype=object))
+    with pytest.raises(CheckpointError):
+        read_checkpoint(path)
+    assert not marker.exists()
+    (tmp_path / "junk.npz").write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError):
+        read_checkpoint(tmp_path / "junk.npz")
+
+
+def _fill(buffer, n, rng, obs_space):
+    def sample():
+        if isinstance(buffer, DictReplayBuffer):
+            return {
+                k: rng.integers(0, 255, (1, *s.shape)).astype(s.dtype)
+                for k, s in obs_space.spaces.items()
+            }
+        return rng.normal(size=(1, *obs_space.shape)).astype(np.float32)
+
+    for _ in range(n):
+        buffer.add(
+            sample(),
+            sample(),
+            rng.uniform(-1, 1, (1, 6)).astype(np.float32),
+            rng.normal(size=1),
+            rng.uniform(size=1) < 0.1,
+            [{}],
+        )
+
+
+@pytest.mark.parametrize("n", [7, 23])  # partly filled and wrapped around (capacity 10)
+@pytest.mark.parametrize("kind", ["state", "rgbd"])
+def test_replay_round_trip(tmp_path, n, kind):
+    from gymnasium import spaces
+
+    action = spaces.Box(-1, 1, (6,), np.float32)
+    if kind == "rgbd":
+        space, cls = rgbd_space(6, 8), DictReplayBuffer
+    else:
+        space, cls = spaces.Box(-np.inf, np.inf, (47,), np.float32), ReplayBuffer
+    a = cls(10, space, action, device="cpu")
+    _fill(a, n, np.random.default_rng(n), space)
+    save_replay(a, tmp_path / "replay.npz")
+    b = cls(10, space, action, device="cpu")
+    load_replay(b, tmp_path / "replay.npz")
+    assert (b.pos, b.full) == (a.pos, a.full)
+    size = 10 if a.full else a.pos
+    if kind == "rgbd":
+        for key in space.spaces:
+            np.testing.assert_array_equal(a.observations[key][:size], b.observations[key][:size])
+            np.testing.assert_array_equal(
+                a.next_observations[key][:size], b.next_observations[key][:size]
+            )
+        assert b.observations["depth"].dtype == np.uint16
+    else:
+        np.testing.assert_array_equal(a.observations[:size], b.observations[:size])
+    for name in ("actions", "rewards", "dones", "timeouts"):
+        np.testing.assert_array_equal(getattr(a, name)[:size], getattr(b, name)[:size])
+    wrong = cls(11, space, action, device="cpu")
+    with pytest.raises(CheckpointError, match="does not fit"):
+        load_replay(wrong, tmp_path / "replay.npz")

@@ -1,0 +1,321 @@
+"""`cfrs.experiments.train`: configs, tiny-budget train -> kill -> resume -> eval round trips."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cfrs.configuration import ConfigError, build, field_docs, from_dict
+from cfrs.experiments import train as T
+
+pytest.importorskip("stable_baselines3")
+
+
+class Killed(Exception):
+    """Stands in for SIGKILL: raised from inside `learn`, nothing after it runs."""
+
+
+def _killer(at_step: int):
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Kill(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps >= at_step:
+                raise Killed
+            return True
+
+    return Kill()
+
+
+def _probe():
+    """Records the model's state when (re)starting training."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Probe(BaseCallback):
+        def _on_training_start(self) -> None:
+            self.start_step = self.model.num_timesteps
+            self.buffer_pos = self.model.replay_buffer.pos
+            self.learning_starts = self.model.learning_starts
+            self.weights = {
+                k: v.detach().clone() for k, v in self.model.policy.state_dict().items()
+            }
+
+        def _on_step(self) -> bool:
+            return True
+
+    return Probe()
+
+
+def _only_run(out: Path) -> Path:
+    (run,) = [p for p in out.iterdir() if p.is_dir()]
+    return run
+
+
+# ---- config ---------------------------------------------------------------------------------
+
+
+def test_defaults_follow_table5_and_every_field_is_documented():
+    c = T.TrainConfig()
+    assert (c.learning_rate, c.gamma, c.tau, c.batch_size) == (0.003, 0.99, 0.005, 64)
+    assert (c.ou_theta, c.epsilon, c.algorithm, c.reward) == (0.2, 0.9, "ddpg", "cfrs")
+    assert c.env_id == "cfrs/TextileReach-v0" and c.n_obstacles == 3 and c.finisher == "none"
+    docs = field_docs(T.TrainConfig)
+    assert {f.name for f in dataclasses.fields(T.TrainConfig)} <= set(docs)
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"reward": "sparse"}, "reward"),
+        ({"algorithm": "ppo"}, "algorithm"),
+        ({"env_id": "cfrs/Nope-v0"}, "env_id"),
+        ({"total_steps": -5}, "total_steps"),
+        ({"total_steps": 0}, "total_steps"),
+        ({"n_envs": 0}, "n_envs"),
+        ({"seed": 10_000_000}, "seed"),
+        ({"gamma": 2.0}, "gamma"),
+        ({"exp_name": "a__b"}, "exp_name"),
+        ({"batch_size": "many"}, "batch_size"),
+        ({"lr": 0.1}, "unknown fields"),
+    ],
+)
+def test_bad_configs_name_the_field(values, field):
+    with pytest.raises(ConfigError, match=field):
+        from_dict(T.TrainConfig, values)
+
+
+def test_direct_construction_is_validated_too():
+    with pytest.raises(ConfigError, match="reward"):
+        T.TrainConfig(reward="sparse")  # type: ignore[arg-type]
+
+
+def test_unreadable_toml(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("total_steps = = 3\n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        build(T.TrainConfig, {"config": bad})
+    with pytest.raises(ConfigError, match="cannot read"):
+        build(T.TrainConfig, {"config": tmp_path / "missing.toml"})
+    with pytest.raises(ConfigError, match=r"no config\.toml"):
+        T.train(T.TrainConfig(resume=tmp_path))
+
+
+def test_resolve_fills_the_automatic_fields():
+    c = T.resolve(T.TrainConfig())
+    assert c.exp_name == "ddpg_cfrs_state"
+    assert c.max_episode_steps == 2000
+    assert c.buffer_size == 1_000_000
+    servo = T.resolve(T.TrainConfig(finisher="servo", obs_mode="rgbd", image_size=16))
+    assert servo.exp_name == "ddpg_cfrs_rgbd_servo"
+    assert 1 <= servo.buffer_size <= 1_000_000
+
+
+def test_summary_uses_wilson_intervals():
+    records = [{"success": i < 3, "collision": i == 9, "truncated": False, "return": -1.0,
+                "length": 10} for i in range(10)]  # fmt: skip
+    s = T.summarise(records)
+    assert (s["successes"], s["collisions"], s["episodes"]) == (3, 1, 10)
+    lo, hi = s["success_ci95"]
+    assert lo == pytest.approx(0.10779, abs=1e-4) and hi == pytest.approx(0.60322, abs=1e-4)
+
+
+# ---- end to end -----------------------------------------------------------------------------
+
+
+def _tiny(out: Path, **kw) -> T.TrainConfig:
+    base = dict(
+        total_steps=300,
+        learning_starts=100,
+        batch_size=32,
+        net_arch=(64, 64),
+        max_episode_steps=40,
+        checkpoint_every=100,
+        eval_every=150,
+        eval_episodes=1,
+        final_eval_episodes=2,
+        out=out,
+        progress_bar=False,
+        seed=3,
+    )
+    base.update(kw)
+    return T.TrainConfig(**base)
+
+
+def _check_round_trip(tmp_path: Path, config: T.TrainConfig, kill_at: int, ckpt_step: int):
+    with pytest.raises(Killed):
+        T.train(config, callbacks=[_killer(kill_at)])
+    run = _only_run(tmp_path)
+    assert run.name.startswith(f"TextileReach-v0__{T.default_exp_name(config)}__3__")
+    assert (run / "config.toml").is_file() and not (run / "model.zip").exists()
+    steps = [s for s, _ in T.list_checkpoints(run / "checkpoints")]
+    assert steps[-1] == ckpt_step and len(steps) <= T.KEEP_CHECKPOINTS
+    before = T.read_jsonl(run / "metrics.jsonl")
+    assert any(r["step"] > ckpt_step for r in before)  # episodes past the checkpoint, lost
+
+    from cfrs.agents import read_checkpoint
+
+    saved = read_checkpoint(run / "checkpoints" / f"step_{ckpt_step:010d}.npz")
+    probe = _probe()
+    T.train(T.TrainConfig(resume=run), callbacks=[probe])
+    assert probe.start_step == ckpt_step  # the step counter continues
+    if config.save_replay_buffer:
+        assert probe.buffer_pos == ckpt_step  # the replay buffer came back
+        assert probe.learning_starts == config.learning_starts
+    else:
+        assert probe.learning_starts == ckpt_step + config.learning_starts
+    from cfrs.agents.checkpoints import _decode
+
+    weights = _decode(saved.state["policy"], saved.arrays)
+    for key, value in probe.weights.items():
+        assert np.array_equal(value.numpy(), weights[key].numpy()), key
+
+    model, loaded_config = T.load_model(run)
+    assert model.num_timesteps == config.total_steps  # not total_steps + ckpt_step
+    assert loaded_config.total_steps == config.total_steps
+    records = T.read_jsonl(run / "metrics.jsonl")
+    steps = [r["step"] for r in records]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)  # no replayed duplicates
+    assert [r["episode"] for r in records] == list(range(1, len(records) + 1))
+    assert all(set(r) >= {"step", "return", "success", "collision", "length"} for r in records)
+    kept = [r for r in before if r["step"] <= ckpt_step]
+    assert records[: len(kept)] == kept  # cut back to the checkpoint, then continued
+    assert all(r["time"] > before[-1]["time"] for r in records[len(kept) :])
+    result = json.loads((run / "eval.json").read_text())
+    assert result["episodes"] == 2 and result["env_steps"] == config.total_steps
+    assert result["finisher"] == config.finisher
+    assert [r["seed"] for r in result["records"]] == [T.EVAL_SEED_BASE, T.EVAL_SEED_BASE + 1]
+    assert 0.0 <= result["success_ci95"][0] <= result["success_ci95"][1] <= 1.0
+    assert (run / "learning_curve.png").stat().st_size > 10_000
+    evals = T.read_jsonl(run / "eval_history.jsonl")
+    every = config.eval_every
+    assert [e["step"] for e in evals] == list(range(every, config.total_steps + 1, every))
+    tb = list(run.glob("events.out.tfevents.*"))
+    assert len(tb) == 2  # one per process; the second purges steps >= the checkpoint
+    return run
+
+
+def test_state_train_kill_resume_eval(tmp_path):
+    run = _check_round_trip(tmp_path, _tiny(tmp_path), kill_at=250, ckpt_step=200)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    tags = set()
+    for f in run.glob("events.out.tfevents.*"):
+        acc = EventAccumulator(str(f))
+        acc.Reload()
+        tags |= set(acc.Tags()["scalars"])
+    expected = {
+        "charts/episodic_return",
+        "charts/success_rate",
+        "charts/collision_rate",
+        "charts/episode_length",
+        "reward/phase_start",
+        "reward/phase_avoid",
+        "reward/phase_align",
+        "losses/actor_loss",
+        "losses/critic_loss",
+        "eval/success_rate",
+    }
+    assert expected <= tags
+    terms = T.read_jsonl(run / "metrics.jsonl")[-1]["reward_terms"]
+    assert terms and {f"reward/{k}" for k in terms} <= tags  # every reward term is logged
+    # a trained model as an evaluate.Policy
+    model, config = T.load_model(run)
+    env = T.make_env(config.env_id, T.env_kwargs(config))
+    obs, _ = env.reset(seed=T.EVAL_SEED_BASE)
+    policy = T.TrainedPolicy(model)
+    policy.reset(seed=0)
+    action = policy(obs)
+    assert action.shape == (6,) and np.all(np.abs(action) <= 1.0)
+    np.testing.assert_array_equal(action, policy(obs))  # deterministic
+    env.close()
+    # a second resume of a finished run re-does nothing but the report
+    mtime = (run / "model.zip").stat().st_mtime_ns
+    T.train(T.TrainConfig(resume=run))
+    assert (run / "model.zip").stat().st_mtime_ns == mtime
+
+
+@pytest.mark.parametrize(
+    "renderer", ["raycast", pytest.param("egl", marks=pytest.mark.slow)]
+)  # egl renders RGB too (4 channels per camera) but takes ~20 s on two CPU cores
+def test_rgbd_train_kill_resume_eval_without_replay(tmp_path, renderer):
+    config = _tiny(
+        tmp_path,
+        obs_mode="rgbd",
+        image_size=16,
+        renderer=renderer,
+        total_steps=160,
+        learning_starts=40,
+        checkpoint_every=80,
+        eval_every=80,
+        batch_size=4,
+        net_arch=(32,),
+        features_dim=32,
+        buffer_size=400,
+        save_replay_buffer=False,
+        max_episode_steps=40,
+    )
+    _check_round_trip(tmp_path, config, kill_at=125, ckpt_step=80)
+
+
+@pytest.mark.slow
+def test_sigkill_mid_run_then_resume(tmp_path):
+    """A real SIGKILL of a training process, then --resume."""
+    config = _tiny(tmp_path, total_steps=3000, checkpoint_every=500, eval_every=0)
+    from cfrs.configuration import to_toml
+
+    (tmp_path / "c.toml").write_text(to_toml(config))
+    code = (
+        "import sys; from cfrs.configuration import build; from cfrs.experiments import train;"
+        f"train.train(build(train.TrainConfig, {{'config': {str(tmp_path / 'c.toml')!r}}}))"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        runs = [p for p in tmp_path.iterdir() if p.is_dir()]
+        if runs and len(T.list_checkpoints(runs[0] / "checkpoints")) >= 2:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    run = _only_run(tmp_path)
+    last = T.list_checkpoints(run / "checkpoints")[-1][0]
+    assert last >= 1000 and not (run / "model.zip").exists()
+    T.train(T.TrainConfig(resume=run))
+    model, _ = T.load_model(run)
+    assert model.num_timesteps == 3000
+    steps = [r["step"] for r in T.read_jsonl(run / "metrics.jsonl")]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+
+
+@pytest.mark.slow
+def test_two_envs_in_subprocesses(tmp_path):
+    config = _tiny(tmp_path, n_envs=2, total_steps=400, eval_every=0, checkpoint_every=200)
+    run = T.train(config)
+    model, _ = T.load_model(run)
+    assert model.num_timesteps == 400
+    assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+
+
+def test_kill_before_the_first_checkpoint_restarts_in_the_same_folder(tmp_path):
+    config = _tiny(tmp_path, total_steps=120, learning_starts=50, eval_every=0,
+                   final_eval_episodes=1)  # fmt: skip
+    with pytest.raises(Killed):
+        T.train(config, callbacks=[_killer(90)])
+    run = _only_run(tmp_path)
+    assert T.list_checkpoints(run / "checkpoints") == [] and T.read_jsonl(run / "metrics.jsonl")
+    probe = _probe()
+    assert T.train(T.TrainConfig(resume=run), callbacks=[probe]) == run
+    assert probe.start_step == 0
+    steps = [r["step"] for r in T.read_jsonl(run / "metrics.jsonl")]
+    assert steps == sorted(steps) and steps[-1] <= 120
+    assert T.load_model(run)[0].num_timesteps == 120
