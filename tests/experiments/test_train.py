@@ -120,8 +120,10 @@ def test_resolve_fills_the_automatic_fields():
 
 
 def test_summary_uses_wilson_intervals():
-    records = [{"success": i < 3, "collision": i == 9, "truncated": False, "return": -1.0,
-                "length": 10} for i in range(10)]  # fmt: skip
+    records = [
+        {"success": i < 3, "collision": i == 9, "truncated": False, "return": -1.0, "length": 10}
+        for i in range(10)
+    ]
     s = T.summarise(records)
     assert (s["successes"], s["collisions"], s["episodes"]) == (3, 1, 10)
     lo, hi = s["success_ci95"]
@@ -237,6 +239,32 @@ def test_state_train_kill_resume_eval(tmp_path):
     assert action.shape == (6,) and np.all(np.abs(action) <= 1.0)
     np.testing.assert_array_equal(action, policy(obs))  # deterministic
     env.close()
+    # `cfrs eval --policy RUN_DIR`: the run's own env, layouts disjoint from training
+    from cfrs.cli import main as cli_main
+
+    out = tmp_path / "cli_eval.json"
+    assert (
+        cli_main(
+            [
+                "eval",
+                "--policy",
+                str(run),
+                "--episodes",
+                "2",
+                "--n-obstacles",
+                "3",
+                "--max-steps",
+                "20",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    result = json.loads(out.read_text())
+    assert result["env_id"] == config.env_id and result["episodes"] == 2
+    assert [r["seed"] for r in result["records"]] == [10_000_000, 10_000_001]
+    assert all(r["steps"] <= 20 for r in result["records"])
     # a second resume of a finished run re-does nothing but the report
     mtime = (run / "model.zip").stat().st_mtime_ns
     T.train(T.TrainConfig(resume=run))
@@ -307,8 +335,9 @@ def test_two_envs_in_subprocesses(tmp_path):
 
 
 def test_kill_before_the_first_checkpoint_restarts_in_the_same_folder(tmp_path):
-    config = _tiny(tmp_path, total_steps=120, learning_starts=50, eval_every=0,
-                   final_eval_episodes=1)  # fmt: skip
+    config = _tiny(
+        tmp_path, total_steps=120, learning_starts=50, eval_every=0, final_eval_episodes=1
+    )
     with pytest.raises(Killed):
         T.train(config, callbacks=[_killer(90)])
     run = _only_run(tmp_path)
