@@ -60,8 +60,8 @@ class CameraSpec:
 #: The three cameras: front-high, right (over the table), left (over the platform).
 CAMERAS: tuple[CameraSpec, ...] = (
     CameraSpec("kinect_0", (2.65, -0.15, 2.15), (0.05, -0.15, 0.80)),
-    CameraSpec("kinect_1", (0.30, -2.60, 2.05), (0.20, -0.55, 0.80)),
-    CameraSpec("kinect_2", (0.40, 2.40, 1.95), (0.10, 0.30, 0.85)),
+    CameraSpec("kinect_1", (0.45, -2.90, 2.20), (0.15, -0.45, 0.95)),
+    CameraSpec("kinect_2", (0.40, 2.60, 2.05), (0.10, 0.25, 0.92)),
 )
 
 
