@@ -20,10 +20,7 @@ kill at any moment leaves either the previous file or the complete new one.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -31,6 +28,8 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+from cfrs.atomic import atomic_open
 
 FORMAT = "cfrs-checkpoint-v1"
 """Format tag written into every checkpoint."""
@@ -102,23 +101,10 @@ def _decode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
 
 
 def _write_npz(path: Path, arrays: dict[str, np.ndarray], state: dict[str, Any]) -> None:
-    """np.savez into a temporary file beside `path`, fsync, rename over `path`."""
+    """np.savez through a temporary file beside `path` (fsync, rename over `path`)."""
     blob = np.frombuffer(json.dumps(state).encode("utf-8"), dtype=np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual permissions
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, **arrays, **{_STATE_KEY: blob})
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path, "wb") as fh:
+        np.savez(fh, **arrays, **{_STATE_KEY: blob})
 
 
 def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -51,6 +51,7 @@ import mujoco
 import numpy as np
 
 from cfrs.envs.cameras import CAMERAS, Intrinsics, intrinsics, kinect_depth, pixel_rays
+from cfrs.envs.kinematics import JOINT_NAMES  # the arm's joints and their servos
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, TOOL_DOWN, CellSpec, Layout
 
 __all__ = [
@@ -68,15 +69,6 @@ __all__ = [
     "model_path",
 ]
 
-#: Arm joints (and their position actuators), base to flange.
-JOINT_NAMES: tuple[str, ...] = (
-    "shoulder_pan",
-    "shoulder_lift",
-    "elbow",
-    "wrist_1",
-    "wrist_2",
-    "wrist_3",
-)
 #: Bodies of the UR5 links, base to flange.
 ARM_BODIES: tuple[str, ...] = (
     "shoulder_link",

@@ -42,7 +42,7 @@ from typing import Any, Literal, Protocol
 
 import numpy as np
 
-from cfrs.experiments.files import atomic_write_text
+from cfrs.atomic import atomic_write_text
 
 __all__ = [
     "POLICIES",

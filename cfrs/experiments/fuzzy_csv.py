@@ -10,7 +10,7 @@ from typing import Literal
 
 import numpy as np
 
-from cfrs.experiments.files import atomic_open
+from cfrs.atomic import atomic_open
 from cfrs.fuzzy import PHASES, FuzzySystem, evaluate, load, load_phase
 
 

@@ -29,9 +29,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from cfrs.atomic import atomic_open, atomic_savefig, atomic_write_text
 from cfrs.configuration import to_toml
 from cfrs.envs.cameras import KINECT_RANGE
-from cfrs.experiments.files import atomic_open, atomic_savefig, atomic_write_text
 
 CameraChoice = Literal["kinect_0", "kinect_1", "kinect_2", "all"]
 Segment = Literal["full", "reach", "transfer", "return"]

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cfrs.experiments.files import atomic_savefig
+from cfrs.atomic import atomic_savefig
 from cfrs.fuzzy import PHASES, CascadedSystem, FuzzySystem, evaluate, load, load_phase
 
 PHASE_TITLES = {

@@ -62,9 +62,9 @@ from typing import Any, Literal
 import gymnasium as gym
 import numpy as np
 
+from cfrs.atomic import atomic_savefig, atomic_write_text
 from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
 from cfrs.experiments.evaluate import wilson_interval
-from cfrs.experiments.files import atomic_savefig, atomic_write_text
 
 EVAL_SEED_BASE = 10_000_000
 """Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""

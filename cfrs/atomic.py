@@ -1,4 +1,7 @@
-"""Atomic file writes: a crash mid-write never leaves a half-written result behind."""
+"""Atomic file writes: a crash mid-write never leaves a half-written result behind.
+
+Used by every room that writes results (experiments, checkpoints); imports nothing from cfrs.
+"""
 
 from __future__ import annotations
 
