@@ -42,6 +42,12 @@ def parse() -> argparse.Namespace:
     p.add_argument("--eval-episodes", type=int, default=20)
     p.add_argument("--learning-rate", type=float, default=1e-3)
     p.add_argument("--ou-sigma", type=float, default=0.2)
+    p.add_argument(
+        "--demos",
+        type=int,
+        default=0,
+        help="scripted episodes put into the replay buffer first (not pure RL)",
+    )
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
@@ -91,6 +97,9 @@ def worker(args, reward: str, seed: int) -> None:
         verbose=0,
         device="cpu",
     )
+
+    if args.demos:
+        add_demonstrations(model, env, args.demos)
 
     episodes = open(run_dir / "episodes.jsonl", "w")
     evals = open(run_dir / "evals.jsonl", "w")
@@ -147,6 +156,31 @@ def worker(args, reward: str, seed: int) -> None:
     model.learn(total_timesteps=args.steps, callback=Log())
     episodes.close()
     evals.close()
+
+
+def add_demonstrations(model, env, n_episodes: int) -> int:
+    """Scripted-controller transitions into the replay buffer (DDPGfD-style prefill).
+
+    Demonstration layouts use seeds 20,000,000+ (disjoint from training and evaluation). The
+    rewards are the env's own, so every reward system sees its own signal along the same paths.
+    """
+    from cfrs.envs.scripted import ScriptedPolicy
+
+    added = 0
+    for k in range(n_episodes):
+        obs, _ = env.reset(seed=20_000_000 + k)
+        policy = ScriptedPolicy(env.unwrapped)
+        policy.reset()
+        done = False
+        while not done:
+            action = policy(obs)
+            nxt, r, term, trunc, info = env.step(action)
+            info = {**info, "TimeLimit.truncated": bool(trunc and not term)}
+            model.replay_buffer.add(
+                obs[None], nxt[None], action[None], np.array([r]), np.array([term or trunc]), [info]
+            )
+            obs, done, added = nxt, term or trunc, added + 1
+    return added
 
 
 def read_jsonl(path: Path) -> list[dict]:
