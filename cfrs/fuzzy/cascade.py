@@ -94,6 +94,30 @@ class PhaseSchedule:
             "safety": 1.5 / self.safety_width,
         }
 
+    def _bands(self) -> tuple[tuple[float, float], tuple[float, float], tuple[float, float]]:
+        """(edge0, edge1) of the start, align and safety smoothsteps."""
+        return (
+            (
+                self.start_progress - self.start_width / 2,
+                self.start_progress + self.start_width / 2,
+            ),
+            (
+                self.align_distance - self.align_width / 2,
+                self.align_distance + self.align_width / 2,
+            ),
+            (self.safety_cost - self.safety_width / 2, self.safety_cost + self.safety_width / 2),
+        )
+
+    @staticmethod
+    def _blend(s_start, s_align, s_safety):
+        """The three phase weights from the three steps (floats or arrays alike)."""
+        rest = 1.0 - s_align
+        return (
+            rest * (s_start + (1.0 - s_start) * s_safety),
+            rest * (1.0 - s_start) * (1.0 - s_safety),
+            s_align,
+        )
+
     def weights_scalar(
         self, progress: float, goal_distance: float, safety: float
     ) -> tuple[float, float, float]:
@@ -110,22 +134,11 @@ class PhaseSchedule:
             s_align = float(goal_distance < self.align_distance)
             s_safety = float(safety > self.safety_cost)
         else:
-            h = self.start_width / 2
-            s_start = 1.0 - _smoothstep_scalar(
-                progress, self.start_progress - h, self.start_progress + h
-            )
-            h = self.align_width / 2
-            s_align = 1.0 - _smoothstep_scalar(
-                goal_distance, self.align_distance - h, self.align_distance + h
-            )
-            h = self.safety_width / 2
-            s_safety = _smoothstep_scalar(safety, self.safety_cost - h, self.safety_cost + h)
-        rest = 1.0 - s_align
-        return (
-            rest * (s_start + (1.0 - s_start) * s_safety),
-            rest * (1.0 - s_start) * (1.0 - s_safety),
-            s_align,
-        )
+            start, align, safe = self._bands()
+            s_start = 1.0 - _smoothstep_scalar(progress, *start)
+            s_align = 1.0 - _smoothstep_scalar(goal_distance, *align)
+            s_safety = _smoothstep_scalar(safety, *safe)
+        return self._blend(s_start, s_align, s_safety)
 
     def weights(
         self, progress: ArrayLike, goal_distance: ArrayLike, safety: ArrayLike
@@ -139,21 +152,12 @@ class PhaseSchedule:
             s_align = (goal_distance < self.align_distance).astype(float)
             s_safety = (safety > self.safety_cost).astype(float)
         else:
-            half = self.start_width / 2
-            s_start = 1.0 - smoothstep(
-                progress, self.start_progress - half, self.start_progress + half
-            )
-            half = self.align_width / 2
-            s_align = 1.0 - smoothstep(
-                goal_distance, self.align_distance - half, self.align_distance + half
-            )
-            half = self.safety_width / 2
-            s_safety = smoothstep(safety, self.safety_cost - half, self.safety_cost + half)
-        s_start, s_align, s_safety = np.broadcast_arrays(s_start, s_align, s_safety)
-        rest = 1.0 - s_align
-        w_start = rest * (s_start + (1.0 - s_start) * s_safety)
-        w_avoid = rest * (1.0 - s_start) * (1.0 - s_safety)
-        return np.stack([w_start, w_avoid, s_align], axis=-1)
+            start, align, safe = self._bands()
+            s_start = 1.0 - smoothstep(progress, *start)
+            s_align = 1.0 - smoothstep(goal_distance, *align)
+            s_safety = smoothstep(safety, *safe)
+        steps = np.broadcast_arrays(s_start, s_align, s_safety)
+        return np.stack(self._blend(*steps), axis=-1)
 
 
 def _finite(name: str, x: ArrayLike) -> NDArray[np.float64]:
