@@ -22,6 +22,7 @@ C in without touching the beam, and starts from `HOME_Q`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
@@ -154,63 +155,51 @@ def _move_claw(sim: Simulation, n_substeps: int, claw: float, steps: int = CLAW_
     return SkillResult(result.ok, result.reason, steps + result.steps)
 
 
-def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
-    """Descend into the core, expand, attach, lift back to B (see module docstring)."""
-    s = layout.spec
-    total = 0
+def _vertical_move(sim: Simulation, dz: float, n_substeps: int, claw: float) -> SkillResult:
+    """Move the commanded TCP straight up or down by dz; an unreachable line is a failure."""
     try:
-        down = _vertical(sim, -(s.pregrasp_height + s.grasp_depth))
+        path = _vertical(sim, dz)
     except kin.UnreachableError as exc:
-        return SkillResult(False, f"grasp descent unreachable: {exc}", 0)
-    for stage_result in (
-        lambda: _follow(sim, down, n_substeps, CLAW_CLOSED),
-        lambda: _move_claw(sim, n_substeps, CLAW_OPEN),
-    ):
-        result = stage_result()
+        return SkillResult(False, f"unreachable: {exc}", 0)
+    return _follow(sim, path, n_substeps, claw)
+
+
+def _weld(result) -> SkillResult:
+    """A `GraspResult` (attach or release: no physics steps) as a skill step."""
+    return SkillResult(result.ok, result.reason, 0)
+
+
+def _sequence(steps: list[tuple[str, Callable[[], SkillResult]]]) -> SkillResult:
+    """Run skill steps in order; the first failure ends the skill, named by its step."""
+    total = 0
+    for label, step in steps:
+        result = step()
         total += result.steps
         if not result.ok:
-            return SkillResult(False, f"grasp: {result.reason}", total)
+            return SkillResult(False, f"{label}: {result.reason}", total)
+    return SkillResult(True, "", total)
 
-    attached = sim.attach_spool()
-    if not attached.ok:
-        return SkillResult(False, f"grasp: {attached.reason}", total)
-    try:
-        up = _vertical(sim, s.pregrasp_height + s.grasp_depth)
-    except kin.UnreachableError as exc:
-        return SkillResult(False, f"grasp lift unreachable: {exc}", total)
-    result = _follow(sim, up, n_substeps, CLAW_OPEN)
-    total += result.steps
-    return SkillResult(result.ok, f"grasp lift: {result.reason}" if not result.ok else "", total)
+
+def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
+    """Descend into the core, expand, attach, lift back to B (see module docstring)."""
+    depth = layout.spec.pregrasp_height + layout.spec.grasp_depth
+    return _sequence([
+        ("grasp descent", lambda: _vertical_move(sim, -depth, n_substeps, CLAW_CLOSED)),
+        ("grasp", lambda: _move_claw(sim, n_substeps, CLAW_OPEN)),
+        ("grasp", lambda: _weld(sim.attach_spool())),
+        ("grasp lift", lambda: _vertical_move(sim, depth, n_substeps, CLAW_OPEN)),
+    ])  # fmt: skip
 
 
 def place(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
-    """Lower to just above the platform, release, retract the claws, lift clear of the core."""
-    s = layout.spec
-    total = 0
-    try:  # stop PLACE_DROP short of contact: the spool then settles onto the platform
-        down = _vertical(sim, -(s.place_clearance - PLACE_DROP))
-    except kin.UnreachableError as exc:
-        return SkillResult(False, f"placement unreachable: {exc}", 0)
-    result = _follow(sim, down, n_substeps, CLAW_OPEN)
-    total += result.steps
-    if not result.ok:
-        return SkillResult(False, f"placement: {result.reason}", total)
-    # Close the claws while the weld still holds the spool centred, then let go.
-    result = _move_claw(sim, n_substeps, CLAW_CLOSED)
-    total += result.steps
-    if not result.ok:
-        return SkillResult(False, f"release: {result.reason}", total)
-    released = sim.release_spool()
-    if not released.ok:
-        return SkillResult(False, f"placement: {released.reason}", total)
-    result = _settle(sim, n_substeps, CLAW_CLOSED)
-    total += result.steps
-    if not result.ok:
-        return SkillResult(False, f"release: {result.reason}", total)
-    try:
-        up = _vertical(sim, RETREAT_HEIGHT)
-    except kin.UnreachableError as exc:
-        return SkillResult(False, f"retreat unreachable: {exc}", total)
-    result = _follow(sim, up, n_substeps, CLAW_CLOSED)
-    total += result.steps
-    return SkillResult(result.ok, f"retreat: {result.reason}" if not result.ok else "", total)
+    """Lower to just above the platform, close the claws while the weld still holds the spool
+    centred, release, retract, lift clear of the core. The descent stops `PLACE_DROP` short of
+    contact: the spool then settles onto the platform."""
+    lower = layout.spec.place_clearance - PLACE_DROP
+    return _sequence([
+        ("placement", lambda: _vertical_move(sim, -lower, n_substeps, CLAW_OPEN)),
+        ("release", lambda: _move_claw(sim, n_substeps, CLAW_CLOSED)),
+        ("placement", lambda: _weld(sim.release_spool())),
+        ("release", lambda: _settle(sim, n_substeps, CLAW_CLOSED)),
+        ("retreat", lambda: _vertical_move(sim, RETREAT_HEIGHT, n_substeps, CLAW_CLOSED)),
+    ])  # fmt: skip
