@@ -49,10 +49,18 @@ def _train(args: argparse.Namespace) -> int:
     return train.main(config)
 
 
+def _protocol(args: argparse.Namespace) -> int:
+    from cfrs.experiments import protocol
+
+    config = build(protocol.ProtocolConfig, args)
+    return protocol.main(config)
+
+
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
     from cfrs.experiments.evaluate import EvalConfig
     from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
+    from cfrs.experiments.protocol import ProtocolConfig
     from cfrs.experiments.render import RenderConfig
     from cfrs.experiments.surfaces import SurfacesConfig
     from cfrs.experiments.train import TrainConfig
@@ -67,6 +75,11 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
             "run episodes of a policy or a trained run; success/collision rates as JSON",
             EvalConfig,
             _eval,
+        ),
+        "protocol": (
+            "tabulate BS1-3 / ETE0-3 evaluations as the paper's Figure 9 and Table 6",
+            ProtocolConfig,
+            _protocol,
         ),
         "render": (
             "write the cameras' RGB and depth images and a video of a seeded scene",
