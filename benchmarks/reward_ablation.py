@@ -48,55 +48,62 @@ def parse() -> argparse.Namespace:
         default=0,
         help="scripted episodes put into the replay buffer first (not pure RL)",
     )
+    p.add_argument(
+        "--scripted-starts",
+        type=float,
+        default=0.0,
+        help="fraction of training episodes starting part-way along the scripted path "
+        "(cfrs.envs.curriculum; not pure RL)",
+    )
+    p.add_argument("--action-mode", default="joint", choices=["joint", "tcp"])
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
     return p.parse_args()
 
 
-def make_env(args, reward: str):
+def make_env(args, reward: str, training: bool = False):
     import gymnasium as gym
 
     import cfrs.envs  # noqa: F401  (registers the ids)
+    from cfrs.envs.curriculum import ScriptedStarts
 
-    return gym.make(
+    env = gym.make(
         "cfrs/TextileReach-v0",
         reward=reward,
         n_obstacles=args.n_obstacles,
         max_episode_steps=args.max_episode_steps,
+        action_mode=args.action_mode,
     )
+    if training and args.scripted_starts > 0:
+        env = ScriptedStarts(env, args.scripted_starts)
+    return env
 
 
 def worker(args, reward: str, seed: int) -> None:
     import torch
-    from stable_baselines3 import DDPG, TD3
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.noise import OrnsteinUhlenbeckActionNoise
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+    from cfrs.agents import AgentConfig, exploration_callback, make_agent
 
     torch.set_num_threads(1)
     run_dir = args.out / args.algo / f"{reward}__seed{seed}"
     run_dir.mkdir(parents=True, exist_ok=True)
-    env = make_env(args, reward)
+    env = make_env(args, reward, training=True)
     eval_env = make_env(args, reward)
-    noise = OrnsteinUhlenbeckActionNoise(
-        mean=np.zeros(6), sigma=args.ou_sigma * np.ones(6), theta=0.2
-    )
-    cls = DDPG if args.algo == "ddpg" else TD3
-    model = cls(
-        "MlpPolicy",
-        env,
+    # the package's own builder: OU noise with dt = 1 and the epsilon decay, as `cfrs train`
+    agent = AgentConfig(
+        algorithm=args.algo,
         learning_rate=args.learning_rate,
-        gamma=0.99,
-        tau=0.005,
         batch_size=64,
         buffer_size=args.steps,
         learning_starts=2000,
-        action_noise=noise,
-        policy_kwargs={"net_arch": [256, 256]},
+        ou_sigma=args.ou_sigma,
+        net_arch=(256, 256),
         seed=seed,
-        verbose=0,
         device="cpu",
     )
+    model = make_agent(agent, env)
 
     if args.demos:
         add_demonstrations(model, env, args.demos)
@@ -153,7 +160,9 @@ def worker(args, reward: str, seed: int) -> None:
             return True
 
     evaluate(0)
-    model.learn(total_timesteps=args.steps, callback=Log())
+    model.learn(
+        total_timesteps=args.steps, callback=CallbackList([Log(), exploration_callback(agent)])
+    )
     episodes.close()
     evals.close()
 

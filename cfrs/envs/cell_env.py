@@ -70,7 +70,11 @@ class TextileCellEnv(gym.Env):
     (default 0.05 rad). Targets accumulate (a zero action holds the target) and are clipped to
     the joint limits. One env step is `frame_skip` physics steps of `physics_dt` (default
     10 x 4 ms = 40 ms, 25 Hz). Actions outside [-1, 1] are clipped; NaN or a wrong shape
-    raises ValueError.
+    raises ValueError. `action_mode="tcp"` (not the paper's) reads the same box as a TCP
+    twist in the world frame: (dx, dy, dz) times `max_tcp_step` (default 2 cm) and a rotation
+    vector times `max_tcp_rotation` (default 0.05 rad), turned into joint deltas by damped
+    least squares at the commanded pose and scaled down as a whole to stay within
+    `max_joint_step` per joint. `step_joints` takes a joint-space action in either mode.
 
     ## Observation space
     `obs_mode="state"`: `Box(-inf, inf, (47,), float32)`, the baseline's hand-crafted state,
@@ -101,7 +105,8 @@ class TextileCellEnv(gym.Env):
     ## Arguments
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
-    max_joint_step, frame_skip, physics_dt, reward_config, cost_params, render_mode.
+    max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
+    frame_skip, physics_dt, reward_config, cost_params, render_mode.
 
     ## Version history
     v0: first version.
@@ -120,6 +125,9 @@ class TextileCellEnv(gym.Env):
         renderer: Literal["egl", "raycast"] = "egl",
         depth_noise: bool = False,
         max_joint_step: float = 0.05,
+        action_mode: Literal["joint", "tcp"] = "joint",
+        max_tcp_step: float = 0.02,
+        max_tcp_rotation: float = 0.05,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
         reward_config: RewardConfig | None = None,
@@ -141,6 +149,12 @@ class TextileCellEnv(gym.Env):
                 raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
         if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
             raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
+        if action_mode not in ("joint", "tcp"):
+            raise ValueError(f"action_mode must be 'joint' or 'tcp', got {action_mode!r}")
+        if not 0.0 < max_tcp_step <= 0.2:
+            raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
+        if not 0.0 < max_tcp_rotation <= 0.5:
+            raise ValueError(f"max_tcp_rotation must be in (0, 0.5] rad, got {max_tcp_rotation}")
         if not 0.0 < max_joint_step <= 0.5:
             raise ValueError(f"max_joint_step must be in (0, 0.5] rad, got {max_joint_step}")
         if not 0.0 < physics_dt <= 0.01:
@@ -159,6 +173,8 @@ class TextileCellEnv(gym.Env):
         self.renderer = renderer
         self.depth_noise = depth_noise
         self.max_joint_step = float(max_joint_step)
+        self.action_mode = action_mode
+        self._twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
         self.frame_skip = int(frame_skip)
         self.render_mode = render_mode
         self.reward_config = reward_config
@@ -238,6 +254,30 @@ class TextileCellEnv(gym.Env):
         if not np.isfinite(action).all():
             raise ValueError(f"action contains NaN or inf: {action.tolist()}")
         action = np.clip(action, -1.0, 1.0)
+        if self.action_mode == "tcp":
+            action = self._joint_action_of_twist(action)
+        return self.step_joints(action)
+
+    def _joint_action_of_twist(self, action: np.ndarray) -> np.ndarray:
+        """The joint-space action that moves the commanded TCP by `action` x the twist scale.
+
+        Damped least squares at the servo target (the commanded pose, so gravity sag is not
+        fed back twice), scaled down as a whole when a joint would exceed `max_joint_step`.
+        """
+        twist = action * self._twist_scale
+        J = kin.jacobian(self._target)
+        dq = np.linalg.solve(J.T @ J + 1e-4 * np.eye(6), J.T @ twist) / self.max_joint_step
+        return dq / max(1.0, float(np.max(np.abs(dq))))
+
+    def step_joints(self, action):
+        """`step` with a joint-space action in [-1, 1]^6 whatever `action_mode` is.
+
+        The scripted controllers (`cfrs.envs.scripted`) command joint targets and call this
+        through `ScriptedStarts`; a call bypasses the wrappers (time limit, statistics).
+        """
+        if self.layout is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         self._target = np.clip(self._target + action * self.max_joint_step, self._low, self._high)
         status = self.sim.step(self._target, self.frame_skip)
         extra: dict[str, Any] = {}

@@ -147,6 +147,13 @@ class TrainConfig:
     """Episodes per periodic evaluation (deterministic policy)."""
     final_eval_episodes: int = 100
     """Episodes of the final evaluation written to eval.json (0: skip)."""
+    action_mode: Literal["joint", "tcp"] = "joint"
+    """joint: the paper's six joint-target deltas (up to 0.05 rad a step); tcp: a TCP twist
+    (up to 2 cm and 0.05 rad a step) turned into joint deltas by the env's Jacobian."""
+    scripted_starts: float = 0.0
+    """Fraction of training episodes that begin part-way along the scripted path
+    (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
+    with it are named _ss and reported apart from the paper-faithful ones."""
     finisher: Literal["none", "servo"] = "none"
     """servo: a Jacobian servo takes over within 50 mm / 10 deg of the goal (privileged state;
     a different method, reported separately); none: the policy alone (the paper's)."""
@@ -172,6 +179,7 @@ class TrainConfig:
             ("algorithm", ("ddpg", "td3", "sac")),
             ("renderer", ("egl", "raycast")),
             ("finisher", ("none", "servo")),
+            ("action_mode", ("joint", "tcp")),
         ):
             if getattr(self, name) not in choices:
                 raise ConfigError(
@@ -207,6 +215,7 @@ class TrainConfig:
         need("eval_every", self.eval_every >= 0, ">= 0")
         need("eval_episodes", self.eval_episodes >= 0, ">= 0")
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
+        need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
         if self.exp_name is not None and (
             not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.exp_name) or "__" in self.exp_name
         ):
@@ -233,6 +242,10 @@ def config_dict(config: TrainConfig) -> dict[str, Any]:
 
 def default_exp_name(config: TrainConfig) -> str:
     name = f"{config.algorithm}_{config.reward}_{config.obs_mode}"
+    if config.action_mode == "tcp":
+        name += "_tcp"
+    if config.scripted_starts > 0:
+        name += f"_ss{config.scripted_starts:g}"
     return name + ("_servo" if config.finisher == "servo" else "")
 
 
@@ -283,7 +296,9 @@ class EpisodeStats(gym.Wrapper):
         self._return, self._length = 0.0, 0
         self._terms: dict[str, float] = {}
         self._phases = dict.fromkeys(PHASES, 0)
-        return self.env.reset(**kwargs)
+        obs, info = self.env.reset(**kwargs)
+        self._scripted_start = int(info.get("scripted_start_steps", 0))
+        return obs, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
@@ -307,6 +322,7 @@ class EpisodeStats(gym.Wrapper):
                 "failure": info.get("failure"),
                 "reward_terms": {k: v / n for k, v in self._terms.items()},
                 "phases": {k: v / n for k, v in self._phases.items()},
+                "scripted_start_steps": self._scripted_start,
             }
         return obs, reward, terminated, truncated, info
 
@@ -317,6 +333,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
         "reward": config.reward,
         "n_obstacles": config.n_obstacles,
     }
+    if config.action_mode != "joint":
+        kwargs["action_mode"] = config.action_mode
     if config.obs_mode == "rgbd":
         kwargs.update(
             camera_width=config.image_size,
@@ -329,12 +347,24 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
 
 
 def make_env(
-    env_id: str, kwargs: dict[str, Any], finisher: str = "none", monitor: bool = False
+    env_id: str,
+    kwargs: dict[str, Any],
+    finisher: str = "none",
+    monitor: bool = False,
+    scripted_starts: float = 0.0,
 ) -> gym.Env:
-    """gym.make + EpisodeStats (+ ServoFinisher) (+ SB3 Monitor). Module level: picklable."""
+    """gym.make (+ ScriptedStarts) + EpisodeStats (+ ServoFinisher) (+ SB3 Monitor).
+
+    Module level, so SubprocVecEnv can pickle it. `scripted_starts` is for training envs only.
+    """
     import cfrs.envs  # noqa: F401  (registers the ids in a fresh subprocess)
 
-    env = EpisodeStats(gym.make(env_id, **kwargs))
+    env = gym.make(env_id, **kwargs)
+    if scripted_starts > 0:
+        from cfrs.envs.curriculum import ScriptedStarts
+
+        env = ScriptedStarts(env, scripted_starts)
+    env = EpisodeStats(env)
     if finisher == "servo":
         from cfrs.agents.finisher import ServoFinisher
 
@@ -346,14 +376,17 @@ def make_env(
     return env
 
 
-def _env_factory(config: TrainConfig, monitor: bool) -> Callable[[], gym.Env]:
-    return partial(make_env, config.env_id, env_kwargs(config), config.finisher, monitor)
+def _env_factory(
+    config: TrainConfig, monitor: bool, training: bool = False
+) -> Callable[[], gym.Env]:
+    starts = config.scripted_starts if training else 0.0
+    return partial(make_env, config.env_id, env_kwargs(config), config.finisher, monitor, starts)
 
 
 def make_vec_env(config: TrainConfig):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    factories = [_env_factory(config, monitor=True) for _ in range(config.n_envs)]
+    factories = [_env_factory(config, monitor=True, training=True) for _ in range(config.n_envs)]
     if config.n_envs == 1:
         return DummyVecEnv(factories)
     return SubprocVecEnv(factories, start_method="forkserver")
@@ -485,6 +518,7 @@ def _callbacks():
                 "stage": stats["stage"],
                 "failure": stats["failure"],
                 "servo_steps": stats.get("servo_steps", 0),
+                "scripted_start_steps": stats.get("scripted_start_steps", 0),
                 "reward_terms": stats["reward_terms"],
                 "phases": stats["phases"],
                 "time": time.time(),

@@ -86,6 +86,8 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"exp_name": "a__b"}, "exp_name"),
         ({"batch_size": "many"}, "batch_size"),
         ({"lr": 0.1}, "unknown fields"),
+        ({"scripted_starts": 1.5}, "scripted_starts"),
+        ({"action_mode": "cartesian"}, "action_mode"),
     ],
 )
 def test_bad_configs_name_the_field(values, field):
@@ -331,6 +333,30 @@ def test_two_envs_in_subprocesses(tmp_path):
     run = T.train(config)
     model, _ = T.load_model(run)
     assert model.num_timesteps == 400
+    assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+
+
+def test_tcp_actions_and_scripted_starts_train_and_evaluate_from_a(tmp_path):
+    config = _tiny(
+        tmp_path,
+        total_steps=200,
+        action_mode="tcp",
+        scripted_starts=1.0,
+        eval_every=0,
+        checkpoint_every=0,
+        final_eval_episodes=2,
+    )
+    assert T.default_exp_name(config) == "ddpg_cfrs_state_tcp_ss1"
+    run = T.train(config)
+    episodes = T.read_jsonl(run / "metrics.jsonl")
+    assert episodes and all(e["scripted_start_steps"] >= 1 for e in episodes)
+    # the evaluation env starts at A and keeps the run's action mode
+    model, loaded = T.load_model(run)
+    assert loaded.action_mode == "tcp" and loaded.scripted_starts == 1.0
+    eval_env = T.make_env(loaded.env_id, T.env_kwargs(loaded))
+    assert eval_env.unwrapped.action_mode == "tcp"
+    _, info = eval_env.reset(seed=T.EVAL_SEED_BASE)
+    assert "scripted_start_steps" not in info
     assert json.loads((run / "eval.json").read_text())["episodes"] == 2
 
 
