@@ -1,13 +1,17 @@
-"""Reward ablation (Section 5.3): state-based DDPG on the reach segment, URS vs UFRS vs CFRS.
+"""Reward ablation (Section 5.3): state-based DDPG/TD3 on the reach segment, URS vs UFRS vs CFRS.
 
-Each (reward, seed) run trains in its own process (`--parallel` at a time), logs every training
-episode and a periodic deterministic evaluation on held-out seeds, and the parent aggregates:
+Each (reward, seed) run is a `cfrs train` run (`cfrs.experiments.train.train`, the same code
+and agent builder a user runs) in its own process, `--parallel` at a time; the parent then
+aggregates the runs' periodic evaluations (eval_history.jsonl, validation seeds) and final
+evaluations (eval.json, 100 held-out layouts):
 
-    .venv/bin/python benchmarks/reward_ablation.py --steps 150000 --seeds 0,1,2 --parallel 2
+    .venv/bin/python benchmarks/reward_ablation.py --algo td3 --steps 150000 --seeds 0,1,2
 
-writes `runs/ablation/<algo>/` with per-run `episodes.jsonl` and `evals.jsonl`, `summary.json`,
-`learning_curves.png`, and prints the markdown table recorded in benchmarks/RESULTS.md.
-`--aggregate-only` redraws from existing run folders.
+writes the run folders under `runs/ablation/<algo>/`, `summary.json` and `learning_curves.png`
+there, and prints the markdown table recorded in benchmarks/RESULTS.md. `--aggregate-only`
+redraws from existing run folders. The assisted variants (`--action-mode tcp`,
+`--scripted-starts F`, `--finisher servo`, `--demos N`) are not the paper's method and are
+reported apart from the pure-RL runs; give each variant its own `--out`.
 """
 
 from __future__ import annotations
@@ -25,8 +29,6 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
-
-EVAL_SEED_BASE = 10_000_000  # evaluation layouts never seen in training
 
 
 def parse() -> argparse.Namespace:
@@ -55,6 +57,10 @@ def parse() -> argparse.Namespace:
         help="fraction of training episodes starting part-way along the scripted path "
         "(cfrs.envs.curriculum; not pure RL)",
     )
+    p.add_argument("--final-eval-episodes", type=int, default=100)
+    p.add_argument("--checkpoint-every", type=int, default=25_000)
+    p.add_argument("--finisher", default="none", choices=["none", "servo"])
+    p.add_argument("--segment", default="reach", choices=["reach", "transfer", "return"])
     p.add_argument("--action-mode", default="joint", choices=["joint", "tcp"])
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
@@ -62,134 +68,91 @@ def parse() -> argparse.Namespace:
     return p.parse_args()
 
 
-def make_env(args, reward: str, training: bool = False):
-    import gymnasium as gym
+def run_name(reward: str) -> str:
+    return reward
 
-    import cfrs.envs  # noqa: F401  (registers the ids)
-    from cfrs.envs.curriculum import ScriptedStarts
 
-    env = gym.make(
-        "cfrs/TextileReach-v0",
+def train_config(args, reward: str, seed: int):
+    """The `cfrs train` config of one (reward, seed) run: what a user would run."""
+    from cfrs.experiments.train import TrainConfig
+
+    return TrainConfig(
+        env_id=f"cfrs/Textile{args.segment.capitalize()}-v0",
         reward=reward,
+        algorithm=args.algo,
+        total_steps=args.steps,
+        seed=seed,
         n_obstacles=args.n_obstacles,
         max_episode_steps=args.max_episode_steps,
+        learning_rate=args.learning_rate,
+        ou_sigma=args.ou_sigma,
+        net_arch=(256, 256),
+        learning_starts=2000,
+        buffer_size=args.steps,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        final_eval_episodes=args.final_eval_episodes,
+        checkpoint_every=args.checkpoint_every,
         action_mode=args.action_mode,
+        scripted_starts=args.scripted_starts,
+        finisher=args.finisher,
+        out=args.out / args.algo,
+        exp_name=run_name(reward),
+        progress_bar=False,
     )
-    if training and args.scripted_starts > 0:
-        env = ScriptedStarts(env, args.scripted_starts)
-    return env
 
 
 def worker(args, reward: str, seed: int) -> None:
-    import torch
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+    from cfrs.experiments.train import train
 
-    from cfrs.agents import AgentConfig, exploration_callback, make_agent
-
-    torch.set_num_threads(1)
-    run_dir = args.out / args.algo / f"{reward}__seed{seed}"
-    run_dir.mkdir(parents=True, exist_ok=True)
-    env = make_env(args, reward, training=True)
-    eval_env = make_env(args, reward)
-    # the package's own builder: OU noise with dt = 1 and the epsilon decay, as `cfrs train`
-    agent = AgentConfig(
-        algorithm=args.algo,
-        learning_rate=args.learning_rate,
-        batch_size=64,
-        buffer_size=args.steps,
-        learning_starts=2000,
-        ou_sigma=args.ou_sigma,
-        net_arch=(256, 256),
-        seed=seed,
-        device="cpu",
-    )
-    model = make_agent(agent, env)
-
-    if args.demos:
-        add_demonstrations(model, env, args.demos)
-
-    episodes = open(run_dir / "episodes.jsonl", "w")
-    evals = open(run_dir / "evals.jsonl", "w")
-
-    def evaluate(step: int) -> None:
-        wins = hits = 0
-        lengths = []
-        for k in range(args.eval_episodes):
-            obs, _ = eval_env.reset(seed=EVAL_SEED_BASE + k)
-            done, n, info = False, 0, {}
-            while not done:
-                action, _ = model.predict(obs, deterministic=True)
-                obs, _, term, trunc, info = eval_env.step(action)
-                done, n = term or trunc, n + 1
-            wins += info["is_success"]
-            hits += info["collision"]
-            lengths.append(n)
-        rec = {
-            "step": step,
-            "success": wins / args.eval_episodes,
-            "collision": hits / args.eval_episodes,
-            "length": float(np.mean(lengths)),
-        }
-        evals.write(json.dumps(rec) + "\n")
-        evals.flush()
-
-    class Log(BaseCallback):
-        def __init__(self):
-            super().__init__()
-            self.ret = 0.0
-            self.t0 = time.time()
-
-        def _on_step(self) -> bool:
-            info = self.locals["infos"][0]
-            self.ret += float(self.locals["rewards"][0])
-            if self.locals["dones"][0]:
-                rec = {
-                    "step": self.num_timesteps,
-                    "return": self.ret,
-                    "success": bool(info.get("is_success")),
-                    "collision": bool(info.get("collision")),
-                    "e_pos": float(info["e_pos"]),
-                    "nearest": info.get("nearest", ""),
-                    "time": time.time() - self.t0,
-                }
-                episodes.write(json.dumps(rec) + "\n")
-                self.ret = 0.0
-            if self.num_timesteps % args.eval_every == 0:
-                episodes.flush()
-                evaluate(self.num_timesteps)
-            return True
-
-    evaluate(0)
-    model.learn(
-        total_timesteps=args.steps, callback=CallbackList([Log(), exploration_callback(agent)])
-    )
-    episodes.close()
-    evals.close()
+    callbacks = [demonstration_prefill(args.demos)] if args.demos else []
+    train(train_config(args, reward, seed), callbacks=callbacks)
 
 
-def add_demonstrations(model, env, n_episodes: int) -> int:
-    """Scripted-controller transitions into the replay buffer (DDPGfD-style prefill).
+def demonstration_prefill(n_episodes: int):
+    """Scripted-controller transitions into the replay buffer at the start (DDPGfD-style).
 
-    Demonstration layouts use seeds 20,000,000+ (disjoint from training and evaluation). The
+    Demonstration layouts use seeds 30,000,000+ (disjoint from training and evaluation). The
     rewards are the env's own, so every reward system sees its own signal along the same paths.
     """
+    from stable_baselines3.common.callbacks import BaseCallback
+
     from cfrs.envs.scripted import ScriptedPolicy
 
-    added = 0
-    for k in range(n_episodes):
-        obs, _ = env.reset(seed=20_000_000 + k)
-        policy = ScriptedPolicy(env.unwrapped)
-        policy.reset()
-        done = False
-        while not done:
-            action = policy(obs)
-            nxt, r, term, trunc, info = env.step(action)
-            info = {**info, "TimeLimit.truncated": bool(trunc and not term)}
-            model.replay_buffer.add(
-                obs[None], nxt[None], action[None], np.array([r]), np.array([term or trunc]), [info]
-            )
-            obs, done, added = nxt, term or trunc, added + 1
-    return added
+    class Prefill(BaseCallback):
+        def _on_training_start(self) -> None:
+            env = self.training_env.envs[0]
+            buffer = self.model.replay_buffer
+            for k in range(n_episodes):
+                obs, _ = env.reset(seed=30_000_000 + k)
+                policy = ScriptedPolicy(env.unwrapped)
+                policy.reset()
+                done = False
+                while not done:
+                    action = policy(obs)
+                    nxt, r, term, trunc, info = env.unwrapped.step_joints(action)
+                    info = {**info, "TimeLimit.truncated": bool(trunc and not term)}
+                    buffer.add(
+                        obs[None],
+                        nxt[None],
+                        action[None],
+                        np.array([r]),
+                        np.array([term or trunc]),
+                        [info],
+                    )
+                    obs, done = nxt, term or trunc
+            self.training_env.reset()
+
+        def _on_step(self) -> bool:
+            return True
+
+    return Prefill()
+
+
+def run_dir(args, reward: str, seed: int) -> Path | None:
+    """The newest run folder of (reward, seed) under the output folder."""
+    runs = sorted((args.out / args.algo).glob(f"*__{run_name(reward)}__{seed}__*"))
+    return runs[-1] if runs else None
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -214,14 +177,15 @@ def aggregate(args) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
     summary = {}
     for reward in rewards:
-        curves = [read_jsonl(root / f"{reward}__seed{s}" / "evals.jsonl") for s in seeds]
+        folders = [run_dir(args, reward, s) for s in seeds]
+        curves = [read_jsonl(f / "eval_history.jsonl") for f in folders if f is not None]
         curves = [c for c in curves if c]
         if not curves:
             continue
         n = min(len(c) for c in curves)
         steps = np.array([r["step"] for r in curves[0][:n]])
-        succ = np.array([[r["success"] for r in c[:n]] for c in curves])
-        coll = np.array([[r["collision"] for r in c[:n]] for c in curves])
+        succ = np.array([[r["success_rate"] for r in c[:n]] for c in curves])
+        coll = np.array([[r["collision_rate"] for r in c[:n]] for c in curves])
         for ax, data, name in ((axes[0], succ, "success"), (axes[1], coll, "collision")):
             mean = data.mean(0)
             ax.plot(steps, mean, label=reward.upper())
@@ -229,7 +193,15 @@ def aggregate(args) -> None:
             ax.set_title(f"evaluation {name} rate ({len(curves)} seeds, min-max band)")
         last = slice(-3, None)  # final performance: mean of the last three evaluations
         mean_succ = succ.mean(0)
+        finals = [
+            json.loads((f / "eval.json").read_text())
+            for f in folders
+            if f is not None and (f / "eval.json").is_file()
+        ]
         summary[reward] = {
+            "final_eval_episodes": [r["episodes"] for r in finals],
+            "final_eval_success_per_seed": [r["success_rate"] for r in finals],
+            "final_eval_collision_per_seed": [r["collision_rate"] for r in finals],
             "seeds": len(curves),
             "final_steps": int(steps[-1]),
             "final_success": float(succ[:, last].mean()),
@@ -242,16 +214,26 @@ def aggregate(args) -> None:
         ax.set_xlabel("env steps")
         ax.set_ylim(-0.02, 1.02)
         ax.legend()
-    fig.suptitle(f"reach segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state obs")
+    fig.suptitle(
+        f"{args.segment} segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state obs, "
+        f"{args.action_mode} actions, scripted starts {args.scripted_starts:g}, "
+        f"finisher {args.finisher}"
+    )
     fig.tight_layout()
     fig.savefig(root / "learning_curves.png", dpi=110)
     (root / "summary.json").write_text(json.dumps(summary, indent=2))
-    print("| reward | seeds | env steps | final success | final collision | steps to 80 % |")
-    print("|---|---:|---:|---:|---:|---|")
+    print(
+        "| reward | seeds | env steps | success (last 3 evals) | collision (last 3 evals) "
+        "| final eval success per seed | final eval collision per seed | steps to 80 % |"
+    )
+    print("|---|---:|---:|---:|---:|---|---|---|")
     for reward, s in summary.items():
+        per_seed = " / ".join(f"{v:.2f}" for v in s["final_eval_success_per_seed"])
+        per_seed_c = " / ".join(f"{v:.2f}" for v in s["final_eval_collision_per_seed"])
         print(
             f"| {reward.upper()} | {s['seeds']} | {s['final_steps']} | {s['final_success']:.2f} "
-            f"| {s['final_collision']:.2f} | {s['steps_to_80pct_mean_curve'] or 'not reached'} |"
+            f"| {s['final_collision']:.2f} | {per_seed} | {per_seed_c} "
+            f"| {s['steps_to_80pct_mean_curve'] or 'not reached'} |"
         )
 
 

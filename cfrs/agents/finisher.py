@@ -83,9 +83,16 @@ class ServoFinisher(gym.Wrapper):
         return info["e_pos"] < self.radius and info["e_rot"] < self.angle_deg
 
     def action(self) -> np.ndarray:
-        """The servo's action for the current (privileged) state."""
+        """The servo's action for the current (privileged) state, in the env's action mode.
+
+        With ``action_mode="tcp"`` the action is the TCP twist itself (gain x the pose error,
+        in units of the twist scale); the env's own Jacobian step then does the rest.
+        """
         cell = self.env.unwrapped
         pos, rot = cell.sim.tcp_pose()
+        if getattr(cell, "action_mode", "joint") == "tcp":
+            error = np.concatenate([cell.goal.pos - pos, kin.rotation_log(cell.goal.rot @ rot.T)])
+            return np.clip(self.gain * error / cell._twist_scale, -1.0, 1.0).astype(np.float32)
         return servo_action(
             cell.sim.qpos_arm(),
             pos,

@@ -323,6 +323,8 @@ class EpisodeStats(gym.Wrapper):
                 "reward_terms": {k: v / n for k, v in self._terms.items()},
                 "phases": {k: v / n for k, v in self._phases.items()},
                 "scripted_start_steps": self._scripted_start,
+                "final_e_pos": float(info.get("e_pos", float("nan"))),
+                "final_e_rot": float(info.get("e_rot", float("nan"))),
             }
         return obs, reward, terminated, truncated, info
 
@@ -519,6 +521,8 @@ def _callbacks():
                 "failure": stats["failure"],
                 "servo_steps": stats.get("servo_steps", 0),
                 "scripted_start_steps": stats.get("scripted_start_steps", 0),
+                "final_e_pos": stats.get("final_e_pos"),
+                "final_e_rot": stats.get("final_e_rot"),
                 "reward_terms": stats["reward_terms"],
                 "phases": stats["phases"],
                 "time": time.time(),

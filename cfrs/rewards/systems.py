@@ -12,10 +12,15 @@ of Eq. 2). Paying F itself would pay an agent to stand still (2000 steps x F bea
 success bonus). Two documented shapings, applied alike to all three systems:
 
 - ``potential`` (default): r = k (gamma G(s') - G(s)), potential-based shaping (Ng, Harada and
-  Russell 1999) with G >= 0 and scale k = `potential_scale`: standing still earns
-  k (gamma - 1) G <= 0, every step towards a better state earns more, and the optimal policy of
-  the terminal rewards is unchanged. Episodes end on collision, so a per-step *cost* would make
-  an early collision the cheapest way out ("suicide"); this form has no such incentive.
+  Russell 1999) with G >= 0, scale k = `potential_scale` and shaping discount `gamma` = 1 by
+  default: standing still earns exactly 0 anywhere, every step towards a better state earns
+  k times the gain, and nothing pays for time. Episodes end on collision, so a per-step *cost*
+  would make an early collision the cheapest way out ("suicide"); this form has no such
+  incentive. Why gamma = 1 and not the learner's 0.99 (which keeps the optimal policy exactly
+  invariant): with gamma < 1 standing still costs k (1 - gamma) G per step, and that cost is
+  largest where G is, next to the goal. A learner that cannot yet hit the 10 mm / 3 degree
+  target is then paid to back away from the goal, and it does: with 0.99, TD3 runs on every
+  segment ended further from the goal than they started (benchmarks/RESULTS.md).
 - ``offset``: r = F - 1 in [-1, 0] (UFRS, CFRS) and r = -e (URS, Eq. 2 as printed). Finishing
   sooner is always better, but unless `collision_penalty` exceeds the discounted cost of
   carrying on (about 1 / (1 - gamma) times the mean cost per step) a learner prefers to crash.
@@ -60,8 +65,10 @@ class RewardConfig:
     """potential: r = k (gamma G(s') - G(s)); offset: r = F - 1 (URS: -e). Neither pays stalling."""
     potential_scale: float = 10.0
     """k of the potential shaping (the goodness changes by about 0.5 over a segment)."""
-    gamma: float = 0.99
-    """Discount used by the potential shaping (match the learner's)."""
+    gamma: float = 1.0
+    """Discount of the potential shaping: 1 (default) makes standing still earn exactly 0;
+    the learner's 0.99 keeps policy invariance but pays a stalled learner to back away from
+    the goal (module docstring)."""
     success_bonus: float = 10.0
     """Added on the step a segment succeeds."""
     collision_penalty: float = 10.0

@@ -25,9 +25,9 @@ def test_servo_step_reduces_the_pose_error():
         assert kin.geodesic_angle_deg(new_rot, goal_rot) < kin.geodesic_angle_deg(rot, goal_rot)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_servo_finishes_reach_from_30_mm(seed):
-    env = ServoFinisher(gym.make("cfrs/TextileReach-v0"))
+@pytest.mark.parametrize(("seed", "action_mode"), [(0, "joint"), (1, "joint"), (0, "tcp")])
+def test_servo_finishes_reach_from_30_mm(seed, action_mode):
+    env = ServoFinisher(gym.make("cfrs/TextileReach-v0", action_mode=action_mode))
     env.reset(seed=seed)
     cell = env.unwrapped
     goal = cell.goal

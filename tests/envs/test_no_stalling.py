@@ -26,13 +26,15 @@ def rollout(env, seed, policy=None, max_steps=None):
 @pytest.mark.parametrize("env_id", ENV_IDS)
 @pytest.mark.parametrize("reward", ["urs", "ufrs", "cfrs"])
 def test_standing_still_never_earns(env_id, reward):
-    """Every step of standing still earns <= 0 (potential shaping, k (gamma - 1) G), while the
-    scripted success earns > 0: no length of stalling can beat it."""
+    """Standing still earns nothing that grows with time (potential shaping with gamma = 1:
+    k (G' - G) telescopes; only the arm's first settling, a fraction of a millimetre with the
+    spool's weight, moves G), while the scripted success earns > 1: no stall can beat it."""
     env = gym.make(env_id, reward=reward, n_obstacles=5)
     scripted, info = rollout(env, 7, ScriptedPolicy(env.unwrapped))
     assert info["is_success"] and scripted.sum() > 1.0
     still, info = rollout(env, 7, max_steps=100)
-    assert (still <= 1e-12).all() and not info["collision"]
+    assert np.abs(still[20:]).max() < 1e-9 and not info["collision"]
+    assert abs(still.sum()) < 0.01
     env.close()
 
 

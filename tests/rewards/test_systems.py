@@ -84,6 +84,22 @@ def test_potential_shaping_numbers():
         assert r_crash < -9.0
 
 
+def test_default_shaping_pays_nothing_for_time_anywhere():
+    # gamma = 1: standing still earns 0 near the goal and far from it, for every reward kind,
+    # so hovering next to the goal is never worse than stalling far away (it was with 0.99)
+    for kind in ("urs", "ufrs", "cfrs"):
+        for e in (0.8, 0.05, 0.012):
+            system = RewardSystem(RewardConfig(kind=kind))
+            system.reset(terms(e))
+            r, parts = system(terms(e), False, False)
+            assert r == 0.0 and parts["step"] == 0.0
+    # a round trip away and back nets exactly zero
+    system = RewardSystem(RewardConfig(kind="cfrs"))
+    system.reset(terms(0.3))
+    total = sum(system(terms(e), False, False)[0] for e in (0.5, 0.7, 0.4, 0.3))
+    assert total == pytest.approx(0.0, abs=1e-12)
+
+
 def test_better_state_earns_more_in_the_monotone_form():
     for kind in ("ufrs", "cfrs"):
         system = RewardSystem(RewardConfig(kind=kind))
