@@ -21,6 +21,8 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
     failures            count of failed episodes per failure kind ('collision', 'step limit',
                         'skill', 'physics', 'planning')
     records             one `EpisodeRecord` per episode
+    videos              the video files of the first ``video_episodes`` episodes when
+                        ``video`` names a folder (a frame at the reset, then one per env step)
 
 and optionally a CSV with one row per `EpisodeRecord`. Policies come from `make_policy`
 (`POLICIES`; `register_policy` adds more, e.g. trained agents).
@@ -33,16 +35,18 @@ import dataclasses
 import io
 import json
 import math
+import os
 import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, get_args
 
 import numpy as np
 
 from cfrs.atomic import atomic_write_text
+from cfrs.experiments.render import CameraChoice
 
 __all__ = [
     "POLICIES",
@@ -61,6 +65,9 @@ __all__ = [
 
 Z_95 = 1.959963984540054
 """Standard normal quantile of 0.975."""
+
+VIDEO_WIDTH, VIDEO_HEIGHT = 640, 480
+"""Size of a video camera's image (the Kinect's, as ``env.render()``)."""
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,20 @@ class EvalConfig:
     """Reward system of the env (the return is reported)."""
     obs_mode: Literal["state", "rgbd"] = "state"
     """Observation mode of the env (rgbd renders three cameras per step: slow)."""
+    video: Path | None = None
+    """Folder (created if missing) for videos of the first video_episodes episodes; unset: no
+    video. One file per episode, epKKKK_seedS_OUTCOME.FORMAT, OUTCOME being success or the
+    failure kind (collision, step-limit, skill, physics, planning), e.g.
+    ep0003_seed10000003_success.mp4; a rerun replaces an episode's earlier file. A frame of
+    the reset state, then one per env step (a scripted grasp or placement inside one step is
+    one frame), at real time; filming changes no episode."""
+    video_episodes: int = 3
+    """How many episodes to film, from the first (0: none; more than episodes: all)."""
+    video_format: Literal["mp4", "gif"] = "mp4"
+    """Video container: mp4 (H.264 through imageio-ffmpeg, streamed to disk) or gif (its
+    frames are kept in memory: keep episodes short with max_steps)."""
+    video_camera: CameraChoice = "kinect_0"
+    """Camera of the videos (640 x 480 pixels), or all three side by side."""
 
 
 @dataclass(frozen=True)
@@ -114,7 +135,7 @@ class EpisodeRecord:
     path_length_m: float
     """TCP path length (m)."""
     wall_s: float
-    """Wall time (s)."""
+    """Wall time (s: policy + env; filming excluded)."""
     min_distance_m: float
     """Least info["d_min"] over the episode: the closest approach of the arm (claw, carried
     spool) to the obstacles and the cell (m, capped at 0.5; negative when penetrating)."""
@@ -131,6 +152,8 @@ class EpisodeRecord:
     """Final TCP position error (m)."""
     e_rot: float
     """Final largest Euler-angle error (deg)."""
+    video: str = ""
+    """Video file of the episode ('' when it was not filmed)."""
 
 
 # ---- statistics -----------------------------------------------------------------------------
@@ -295,17 +318,48 @@ def _validate(config: EvalConfig) -> None:
     for n in config.n_obstacles:
         if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= MAX_OBSTACLES:
             raise ValueError(f"n_obstacles must be integers in 0..{MAX_OBSTACLES}, got {n!r}")
+    count = config.video_episodes
+    if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+        raise ValueError(f"video_episodes must be a non-negative integer, got {count!r}")
+    if config.video_format not in ("mp4", "gif"):
+        raise ValueError(f"video_format must be mp4 or gif, got {config.video_format!r}")
+    if config.video_camera not in get_args(CameraChoice):
+        cameras = ", ".join(get_args(CameraChoice))
+        raise ValueError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
+    if config.video is not None and Path(config.video).exists() and not Path(config.video).is_dir():
+        raise ValueError(f"video must be a folder, but {config.video} is a file")
 
 
 # ---- episodes -------------------------------------------------------------------------------
 
 
-def run_episode(env: Any, policy: Policy, episode: int, seed: int, n_obstacles: int):
-    """One seeded episode of ``policy`` in ``env``; its `EpisodeRecord`."""
+def run_episode(
+    env: Any,
+    policy: Policy,
+    episode: int,
+    seed: int,
+    n_obstacles: int,
+    capture: Callable[[], None] | None = None,
+) -> EpisodeRecord:
+    """One seeded episode of ``policy`` in ``env``; its `EpisodeRecord`.
+
+    ``capture()`` (e.g. filming) is called after the reset and after every env step; it must
+    leave the simulation as it is, and its time is not counted in ``wall_s``.
+    """
     from cfrs.envs.scripted import PlanningError
+
+    capture_s = 0.0
+
+    def observe() -> None:
+        nonlocal capture_s
+        if capture is not None:
+            t = time.perf_counter()
+            capture()
+            capture_s += time.perf_counter() - t
 
     start = time.perf_counter()
     obs, info = env.reset(seed=seed)
+    observe()
     sim = env.unwrapped.sim
     tcp = sim.tcp_pose()[0]
     steps, ret, length = 0, 0.0, 0.0
@@ -316,6 +370,7 @@ def run_episode(env: Any, policy: Policy, episode: int, seed: int, n_obstacles: 
         policy.reset(seed=seed)
         while not (terminated or truncated):
             obs, reward, terminated, truncated, info = env.step(policy(obs))
+            observe()
             steps += 1
             ret += float(reward)
             closest = min(closest, float(info.get("d_min", math.inf)))
@@ -347,7 +402,7 @@ def run_episode(env: Any, policy: Policy, episode: int, seed: int, n_obstacles: 
         steps=steps,
         episode_return=ret,
         path_length_m=length,
-        wall_s=time.perf_counter() - start,
+        wall_s=time.perf_counter() - start - capture_s,
         min_distance_m=closest,
         failure=failure,
         nearest=str(info.get("nearest", "")),
@@ -360,6 +415,44 @@ def run_episode(env: Any, policy: Policy, episode: int, seed: int, n_obstacles: 
 
 def _failure_kind(failure: str) -> str:
     return failure.split(":", 1)[0] if failure else ""
+
+
+def _real_time_fps(env: Any) -> int:
+    """Frames per second that play one frame per env step in simulated real time."""
+    cell = env.unwrapped
+    return max(1, round(1.0 / (cell.frame_skip * cell.sim.model.opt.timestep)))
+
+
+def run_filmed_episode(
+    env: Any, policy: Policy, episode: int, seed: int, n_obstacles: int, config: EvalConfig
+) -> EpisodeRecord:
+    """`run_episode`, filmed into ``config.video`` (see `EvalConfig.video`); the record
+    names the file. The outcome is known only at the end, so the finished (atomically
+    written) video is renamed to carry it."""
+    from cfrs.experiments.render import camera_frame, camera_indices, caption, video_writer
+
+    cell = env.unwrapped
+    cameras = camera_indices(cell.sim, config.video_camera)
+    folder, fmt = Path(config.video), config.video_format
+    stem = f"ep{episode:04d}_seed{seed}"
+    recording = folder / f"{stem}.{fmt}"
+    frames = 0
+    with video_writer(recording, fmt, _real_time_fps(env)) as append:
+
+        def capture() -> None:
+            nonlocal frames
+            frame = camera_frame(cell.sim, VIDEO_WIDTH, VIDEO_HEIGHT, cameras)
+            text = f"episode {episode}  seed {seed}  step {frames}  {cell.stage}"
+            append(caption(frame, f"{text}  t = {cell.sim.time:5.2f} s"))
+            frames += 1
+
+        record = run_episode(env, policy, episode, seed, n_obstacles, capture)
+    outcome = "success" if record.success else _failure_kind(record.failure).replace(" ", "-")
+    path = folder / f"{stem}_{outcome}.{fmt}"
+    for earlier in folder.glob(f"{stem}_*.{fmt}"):
+        earlier.unlink()
+    os.replace(recording, path)
+    return dataclasses.replace(record, video=str(path))
 
 
 TRAINED_SEED_BASE = 10_000_000
@@ -402,6 +495,8 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
             return make_policy(config.policy, env, seed)
 
     first_seed = config.seed if config.seed is not None else (TRAINED_SEED_BASE if trained else 0)
+    if config.video is not None:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless; a no-op once mujoco is imported
     envs: dict[int, Any] = {}
     policies: dict[int, Policy] = {}
     records: list[EpisodeRecord] = []
@@ -411,7 +506,11 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
             if n not in envs:
                 envs[n] = env_factory(n)
                 policies[n] = policy_factory(envs[n], first_seed)
-            records.append(run_episode(envs[n], policies[n], k, first_seed + k, n))
+            args = (envs[n], policies[n], k, first_seed + k, n)
+            if config.video is not None and k < config.video_episodes:
+                records.append(run_filmed_episode(*args, config))
+            else:
+                records.append(run_episode(*args))
     finally:
         for env in envs.values():
             env.close()
@@ -436,6 +535,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         "mean_min_distance_m": float(np.mean([r.min_distance_m for r in records])),
         "failures": dict(Counter(_failure_kind(r.failure) for r in records if r.failure)),
         "records": [dataclasses.asdict(r) for r in records],
+        "videos": [r.video for r in records if r.video],
     }
 
 
@@ -509,4 +609,6 @@ def main(config: EvalConfig) -> int:
     if failures:
         print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(failures.items())))
     print(f"wrote {path}" + (f" and {config.csv}" if config.csv is not None else ""))
+    if result["videos"]:
+        print(f"wrote {len(result['videos'])} videos to {config.video}")
     return 0

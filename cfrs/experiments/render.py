@@ -212,7 +212,23 @@ def video_writer(path: Path, fmt: str, fps: int) -> Iterator[Callable[[np.ndarra
                 writer.close()
 
 
-def _caption(frame: np.ndarray, text: str) -> np.ndarray:
+def camera_indices(sim: Any, camera: str) -> list[int]:
+    """Indices into ``sim.camera_names`` of a `CameraChoice` ('all': the three cameras)."""
+    names = sim.camera_names
+    return list(range(len(names))) if camera == "all" else [names.index(camera)]
+
+
+def camera_frame(sim: Any, width: int, height: int, cameras: list[int]) -> np.ndarray:
+    """One video frame of the simulation's current state: the ``cameras``' colour images
+    side by side, padded by a black row/column to even sizes (H.264 needs them)."""
+    rgb, _ = sim.render_rgbd(width, height, None, kinect=False)
+    frame = np.concatenate([rgb[k] for k in cameras], axis=1)
+    if frame.shape[0] % 2 or frame.shape[1] % 2:
+        frame = np.pad(frame, ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)))
+    return frame
+
+
+def caption(frame: np.ndarray, text: str) -> np.ndarray:
     """The frame with ``text`` on a dark strip at its top-left (as is without Pillow)."""
     try:
         from PIL import Image, ImageDraw, ImageFont
@@ -238,24 +254,19 @@ class FrameRecorder:
         self.env = env.unwrapped
         self.config = config
         self.append = append
-        names = self.env.sim.camera_names
-        cam = config.video_camera
-        self.cameras = list(range(len(names))) if cam == "all" else [names.index(cam)]
+        self.cameras = camera_indices(self.env.sim, config.video_camera)
         self.calls = 0
         self.frames = 0
 
     def capture(self) -> None:
         if self.calls % self.config.video_every == 0:
             c = self.config
-            rgb, _ = self.env.sim.render_rgbd(c.width, c.height, None, kinect=False)
-            frame = np.concatenate([rgb[k] for k in self.cameras], axis=1)
-            if frame.shape[0] % 2 or frame.shape[1] % 2:  # H.264 needs even sizes
-                frame = np.pad(frame, ((0, frame.shape[0] % 2), (0, frame.shape[1] % 2), (0, 0)))
+            frame = camera_frame(self.env.sim, c.width, c.height, self.cameras)
             e = self.env
             attached = ", spool attached" if e.sim.spool_attached else ""
             task = f"full task, {e.stage}" if e.segment == "full" else e.stage
             text = f"{task}{attached}  t = {e.sim.time:5.2f} s"
-            self.append(_caption(frame, text))
+            self.append(caption(frame, text))
             self.frames += 1
         self.calls += 1
 

@@ -1,10 +1,18 @@
-"""`cfrs eval`: Wilson intervals, a tiny end-to-end run, the CLI, bad inputs."""
+"""`cfrs eval`: Wilson intervals, a tiny end-to-end run, videos, the CLI, bad inputs."""
+
+import os
+
+# mujoco picks its OpenGL backend when it is first imported; EGL renders without a display.
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 import csv
 import dataclasses
 import json
 import math
 
+import gymnasium as gym
+import imageio.v3 as iio
 import numpy as np
 import pytest
 from scipy.stats import binomtest
@@ -127,6 +135,9 @@ def test_random_policy_is_reproducible():
         ({"max_steps": 0}, "max_steps must be a positive integer"),
         ({"n_obstacles": (3, 11)}, "n_obstacles must be integers in 0..10"),
         ({"n_obstacles": ()}, "at least one"),
+        ({"video_episodes": -1}, "video_episodes must be a non-negative integer"),
+        ({"video_format": "avi"}, "video_format must be mp4 or gif"),
+        ({"video_camera": "kinect_9"}, "video_camera must be one of kinect_0, kinect_1"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
@@ -152,3 +163,73 @@ def test_cli(tmp_path, capsys):
     assert math.isclose(result["success_rate"], 1.0)
     assert cli_main(["eval", "--episodes", "0", "--json", str(out)]) == 2
     assert "episodes must be a positive integer" in capsys.readouterr().err
+
+
+VIDEO_STEPS = 40
+
+
+def _without_timing(records):
+    """The records without their wall times and video files: what filming must not change."""
+    return [{k: v for k, v in r.items() if k not in ("wall_s", "video")} for r in records]
+
+
+@pytest.mark.render
+def test_video_films_the_first_episodes_without_changing_them(tmp_path, capsys):
+    folder = tmp_path / "videos"
+    folder.mkdir()
+    (folder / "ep0000_seed5_success.mp4").write_bytes(b"a video of an earlier run")
+    base = EvalConfig(
+        env="reach", policy="scripted", episodes=2, n_obstacles=(3,), seed=5, max_steps=VIDEO_STEPS
+    )
+    plain = evaluate.evaluate(base)
+    assert plain["videos"] == [] and all(r["video"] == "" for r in plain["records"])
+    out = tmp_path / "e.json"
+    assert main(dataclasses.replace(base, json=out, video=folder, video_episodes=1)) == 0
+    filmed = json.loads(out.read_text())
+    assert _without_timing(filmed["records"]) == _without_timing(plain["records"])
+
+    first, second = filmed["records"]
+    assert (first["steps"], first["failure"]) == (VIDEO_STEPS, "step limit")
+    path = folder / "ep0000_seed5_step-limit.mp4"
+    assert filmed["videos"] == [first["video"]] == [str(path)] and second["video"] == ""
+    assert sorted(p.name for p in folder.iterdir()) == [path.name]  # earlier file replaced
+    assert path.stat().st_size > 0
+    frames = iio.imread(path)
+    assert frames.shape == (VIDEO_STEPS + 1, 480, 640, 3)  # the reset, then every step
+
+    env = gym.make("cfrs/TextileReach-v0", n_obstacles=3)
+    try:
+        env.reset(seed=5)
+        reset_rgb = env.unwrapped.sim.render_rgbd(640, 480, None, kinect=False)[0][0]
+    finally:
+        env.close()
+    below_caption = slice(40, 480)
+    first_frame = frames[0, below_caption].astype(int)
+    assert np.abs(first_frame - reset_rgb[below_caption]).mean() < 3  # H.264 loses a little
+    assert np.abs(frames[-1, below_caption].astype(int) - first_frame).mean() > 1  # arm moved
+    assert f"wrote 1 videos to {folder}" in capsys.readouterr().out
+
+
+@pytest.mark.render
+def test_gif_of_all_cameras(tmp_path):
+    config = EvalConfig(
+        env="reach",
+        policy="zero",
+        episodes=1,
+        n_obstacles=(3,),
+        max_steps=2,
+        video=tmp_path,
+        video_format="gif",
+        video_camera="all",
+    )
+    (video,) = evaluate.evaluate(config)["videos"]
+    assert video == str(tmp_path / "ep0000_seed0_step-limit.gif")
+    assert iio.imread(video).shape[:3] == (3, 480, 3 * 640)
+
+
+def test_video_must_be_a_folder(tmp_path):
+    a_file = tmp_path / "video.mp4"
+    a_file.write_bytes(b"")
+    with pytest.raises(ValueError, match="video must be a folder"):
+        evaluate.evaluate(EvalConfig(video=a_file))
+    assert cli_main(["eval", "--video-episodes", "-1", "--json", str(tmp_path / "e.json")]) == 2
