@@ -58,6 +58,7 @@ __all__ = [
     "main",
     "make_env",
     "make_policy",
+    "outcome_rates",
     "register_policy",
     "resolve_env_id",
     "wilson_interval",
@@ -182,6 +183,23 @@ def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
     lo = 0.0 if k == 0 else max(0.0, centre - half)
     hi = 1.0 if k == n else min(1.0, centre + half)
     return lo, hi
+
+
+def outcome_rates(episodes: Any) -> dict[str, Any]:
+    """Success and collision counts, rates and 95 % Wilson intervals of episode records (any
+    mappings with boolean ``success`` and ``collision``); rates are NaN for no episodes."""
+    n = len(episodes)
+    successes = sum(bool(e["success"]) for e in episodes)
+    collisions = sum(bool(e["collision"]) for e in episodes)
+    return {
+        "episodes": n,
+        "successes": successes,
+        "success_rate": successes / n if n else float("nan"),
+        "success_ci95": list(wilson_interval(successes, n)) if n else [0.0, 1.0],
+        "collisions": collisions,
+        "collision_rate": collisions / n if n else float("nan"),
+        "collision_ci95": list(wilson_interval(collisions, n)) if n else [0.0, 1.0],
+    }
 
 
 # ---- policies -------------------------------------------------------------------------------

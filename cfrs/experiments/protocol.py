@@ -29,7 +29,7 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
-from cfrs.experiments.evaluate import POLICIES, env_segments, wilson_interval
+from cfrs.experiments.evaluate import POLICIES, env_segments, outcome_rates
 
 LABELS: dict[str, tuple[str, str]] = {
     "BS1": ("reach", "state"),
@@ -266,22 +266,6 @@ def load_entry(label: str, path: str | Path) -> Entry:
 # ---- tables ---------------------------------------------------------------------------------
 
 
-def rates(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Success and collision counts, rates and 95 % Wilson intervals of some episodes."""
-    n = len(episodes)
-    successes = sum(e["success"] for e in episodes)
-    collisions = sum(e["collision"] for e in episodes)
-    return {
-        "episodes": n,
-        "successes": successes,
-        "success_rate": successes / n,
-        "success_ci95": list(wilson_interval(successes, n)),
-        "collisions": collisions,
-        "collision_rate": collisions / n,
-        "collision_ci95": list(wilson_interval(collisions, n)),
-    }
-
-
 def _mean(values: list[Any]) -> float | None:
     return None if not values or any(v is None for v in values) else sum(values) / len(values)
 
@@ -299,7 +283,7 @@ def entry_row(entry: Entry) -> dict[str, Any]:
         "algorithm": entry.algorithm,
         "reward": entry.reward,
         "finisher": entry.finisher,
-        **rates(entry.episodes),
+        **outcome_rates(entry.episodes),
         "mean_steps": _mean([e["steps"] for e in entry.episodes]),
         "mean_episode_wall_s": _mean([e["wall_s"] for e in entry.episodes]),
         "training_time_s": entry.training.seconds,
@@ -356,7 +340,7 @@ def obstacle_table(entries: dict[str, Entry]) -> dict[str, Any]:
                 by_count.setdefault(int(e["n_obstacles"]), []).append(e)
         cells = {}
         for n, group in sorted(by_count.items()):
-            r = rates(group)
+            r = outcome_rates(group)
             cells[str(n)] = {k: r[k] for k in ("episodes", "successes", "success_rate")}
             cells[str(n)]["success_ci95"] = r["success_ci95"]
         table["rows"][name] = {"from": used, "cells": cells}

@@ -64,7 +64,7 @@ import numpy as np
 
 from cfrs.atomic import atomic_savefig, atomic_write_text
 from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
-from cfrs.experiments.evaluate import wilson_interval
+from cfrs.experiments.evaluate import outcome_rates
 
 EVAL_SEED_BASE = 10_000_000
 """Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""
@@ -413,18 +413,11 @@ def run_episodes(model, env: gym.Env, seeds: Sequence[int]) -> list[dict[str, An
 
 
 def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Rates with 95 % Wilson intervals (`cfrs.experiments.evaluate.wilson_interval`)."""
+    """Rates with 95 % Wilson intervals (`cfrs.experiments.evaluate.outcome_rates`), timeouts,
+    mean return and length."""
     n = len(records)
-    k_s = sum(r["success"] for r in records)
-    k_c = sum(r["collision"] for r in records)
     return {
-        "episodes": n,
-        "successes": k_s,
-        "success_rate": k_s / n if n else float("nan"),
-        "success_ci95": list(wilson_interval(k_s, n)) if n else [0.0, 1.0],
-        "collisions": k_c,
-        "collision_rate": k_c / n if n else float("nan"),
-        "collision_ci95": list(wilson_interval(k_c, n)) if n else [0.0, 1.0],
+        **outcome_rates(records),
         "timeouts": sum(r["truncated"] for r in records),
         "mean_return": float(np.mean([r["return"] for r in records])) if n else float("nan"),
         "mean_length": float(np.mean([r["length"] for r in records])) if n else float("nan"),
