@@ -374,3 +374,13 @@ def test_kill_before_the_first_checkpoint_restarts_in_the_same_folder(tmp_path):
     steps = [r["step"] for r in T.read_jsonl(run / "metrics.jsonl")]
     assert steps == sorted(steps) and steps[-1] <= 120
     assert T.load_model(run)[0].num_timesteps == 120
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
+)
+def test_shipped_configs_load(path):
+    from cfrs.configuration import load_toml
+
+    config = from_dict(T.TrainConfig, load_toml(T.TrainConfig, path))
+    assert config.total_steps >= 1000 and config.env_id.startswith("cfrs/Textile")
