@@ -166,6 +166,25 @@ def first_reaching(steps: np.ndarray, success: np.ndarray, level: float = 0.8) -
     return float(steps[hit[0]]) if hit.size else None
 
 
+def training_stats(runs: list[list[dict]], horizon: int, window: int = 20_000) -> dict:
+    """Training episodes pooled over seeds: collisions and successes in the first and the last
+    `window` env steps (up to `horizon`), the median final distance to the goal of the last
+    window's episodes that did not collide, and the closest any episode ended."""
+    episodes = [e for run in runs for e in run if e["step"] <= horizon]
+    first = [e for e in episodes if e["step"] <= window]
+    last = [e for e in episodes if e["step"] > horizon - window]
+    ends = [e["final_e_pos"] for e in last if not e["collision"] and e.get("final_e_pos")]
+    closest = [e["final_e_pos"] for e in episodes if e.get("final_e_pos") is not None]
+    return {
+        "collision_first": float(np.mean([e["collision"] for e in first])) if first else None,
+        "collision_last": float(np.mean([e["collision"] for e in last])) if last else None,
+        "success_first": float(np.mean([e["success"] for e in first])) if first else None,
+        "success_last": float(np.mean([e["success"] for e in last])) if last else None,
+        "median_final_e_pos_last_m": float(np.median(ends)) if ends else None,
+        "closest_final_e_pos_m": float(min(closest)) if closest else None,
+    }
+
+
 def aggregate(args) -> None:
     import matplotlib
 
@@ -179,6 +198,8 @@ def aggregate(args) -> None:
     for reward in rewards:
         folders = [run_dir(args, reward, s) for s in seeds]
         curves = [read_jsonl(f / "eval_history.jsonl") for f in folders if f is not None]
+        # a run trained past --steps is compared at --steps (its final eval.json is its own)
+        curves = [[r for r in c if r["step"] <= args.steps] for c in curves]
         curves = [c for c in curves if c]
         if not curves:
             continue
@@ -198,7 +219,9 @@ def aggregate(args) -> None:
             for f in folders
             if f is not None and (f / "eval.json").is_file()
         ]
+        training = [read_jsonl(f / "metrics.jsonl") for f in folders if f is not None]
         summary[reward] = {
+            "training_episodes": training_stats(training, int(steps[-1])),
             "final_eval_episodes": [r["episodes"] for r in finals],
             "final_eval_success_per_seed": [r["success_rate"] for r in finals],
             "final_eval_collision_per_seed": [r["collision_rate"] for r in finals],
@@ -234,6 +257,23 @@ def aggregate(args) -> None:
             f"| {reward.upper()} | {s['seeds']} | {s['final_steps']} | {s['final_success']:.2f} "
             f"| {s['final_collision']:.2f} | {per_seed} | {per_seed_c} "
             f"| {s['steps_to_80pct_mean_curve'] or 'not reached'} |"
+        )
+    print()
+    print(
+        "| reward | training collisions first / last 20k | training successes first / last "
+        "20k | median final e_pos, last 20k (m) | closest episode end (m) |"
+    )
+    print("|---|---|---|---:|---:|")
+
+    def fmt(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    for reward, s in summary.items():
+        t = s["training_episodes"]
+        print(
+            f"| {reward.upper()} | {fmt(t['collision_first'])} / {fmt(t['collision_last'])} "
+            f"| {fmt(t['success_first'])} / {fmt(t['success_last'])} "
+            f"| {fmt(t['median_final_e_pos_last_m'])} | {t['closest_final_e_pos_m'] or 0:.3f} |"
         )
 
 
