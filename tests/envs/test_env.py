@@ -194,10 +194,10 @@ def test_reward_kinds_share_the_task():
         env = make(reward=kind)
         env.reset(seed=9)
         _, r, _, _, info = env.step(np.zeros(6))
-        g = info["reward_terms"]["goodness"]
-        # potential shaping (default): holding still earns k (gamma - 1) G <= 0
-        assert r == pytest.approx(10.0 * (0.99 - 1.0) * g, abs=2e-3)
-        assert r <= 1e-3
+        assert 0.0 < info["reward_terms"]["goodness"] <= 1.5
+        # potential shaping (default, gamma 1): holding still earns k (G' - G) = 0 up to the
+        # arm's settling in the first step
+        assert r == pytest.approx(0.0, abs=2e-3)
         offset = make(reward=kind, reward_config=RewardConfig(kind=kind, shaping="offset"))
         offset.reset(seed=9)
         _, r, _, _, info = offset.step(np.zeros(6))
