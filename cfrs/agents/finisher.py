@@ -92,7 +92,7 @@ class ServoFinisher(gym.Wrapper):
         pos, rot = cell.sim.tcp_pose()
         if getattr(cell, "action_mode", "joint") == "tcp":
             error = np.concatenate([cell.goal.pos - pos, kin.rotation_log(cell.goal.rot @ rot.T)])
-            return np.clip(self.gain * error / cell._twist_scale, -1.0, 1.0).astype(np.float32)
+            return np.clip(self.gain * error / cell.twist_scale, -1.0, 1.0).astype(np.float32)
         return servo_action(
             cell.sim.qpos_arm(),
             pos,

@@ -174,7 +174,8 @@ class TextileCellEnv(gym.Env):
         self.depth_noise = depth_noise
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
-        self._twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
+        self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
+        """Metres (x, y, z) and radians (rotation vector) of a full TCP action (tcp mode)."""
         self.frame_skip = int(frame_skip)
         self.render_mode = render_mode
         self.reward_config = reward_config
@@ -264,7 +265,7 @@ class TextileCellEnv(gym.Env):
         Damped least squares at the servo target (the commanded pose, so gravity sag is not
         fed back twice), scaled down as a whole when a joint would exceed `max_joint_step`.
         """
-        twist = action * self._twist_scale
+        twist = action * self.twist_scale
         J = kin.jacobian(self._target)
         dq = np.linalg.solve(J.T @ J + 1e-4 * np.eye(6), J.T @ twist) / self.max_joint_step
         return dq / max(1.0, float(np.max(np.abs(dq))))
