@@ -20,11 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def read_jsonl(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+from cfrs.experiments.train import read_jsonl
 
 
 def window_stats(episodes: list[dict]) -> dict[str, float]:

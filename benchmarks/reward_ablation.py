@@ -30,6 +30,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
+from cfrs.experiments.train import read_jsonl  # noqa: E402  (torn last lines skipped)
+
 
 def parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -68,10 +70,6 @@ def parse() -> argparse.Namespace:
     return p.parse_args()
 
 
-def run_name(reward: str) -> str:
-    return reward
-
-
 def train_config(args, reward: str, seed: int):
     """The `cfrs train` config of one (reward, seed) run: what a user would run."""
     from cfrs.experiments.train import TrainConfig
@@ -97,7 +95,7 @@ def train_config(args, reward: str, seed: int):
         scripted_starts=args.scripted_starts,
         finisher=args.finisher,
         out=args.out / args.algo,
-        exp_name=run_name(reward),
+        exp_name=reward,
         progress_bar=False,
     )
 
@@ -151,14 +149,8 @@ def demonstration_prefill(n_episodes: int):
 
 def run_dir(args, reward: str, seed: int) -> Path | None:
     """The newest run folder of (reward, seed) under the output folder."""
-    runs = sorted((args.out / args.algo).glob(f"*__{run_name(reward)}__{seed}__*"))
+    runs = sorted((args.out / args.algo).glob(f"*__{reward}__{seed}__*"))
     return runs[-1] if runs else None
-
-
-def read_jsonl(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def first_reaching(steps: np.ndarray, success: np.ndarray, level: float = 0.8) -> float | None:
