@@ -250,27 +250,20 @@ def default_exp_name(config: TrainConfig) -> str:
 
 
 def agent_config(config: TrainConfig, seed: int | None = None, learning_starts: int | None = None):
-    """The learner's half of `config` (`cfrs.agents.AgentConfig`)."""
+    """The learner's half of `config` (`cfrs.agents.AgentConfig`): every AgentConfig field
+    that `TrainConfig` also has, by name (``policy_kwargs`` is not a file setting)."""
     from cfrs.agents import AgentConfig
 
-    return AgentConfig(
-        algorithm=config.algorithm,
-        learning_rate=config.learning_rate,
-        gamma=config.gamma,
-        tau=config.tau,
-        batch_size=config.batch_size,
-        buffer_size=config.buffer_size,
-        buffer_ram_fraction=config.buffer_ram_fraction,
-        learning_starts=config.learning_starts if learning_starts is None else learning_starts,
-        ou_theta=config.ou_theta,
-        ou_sigma=config.ou_sigma,
-        epsilon=config.epsilon,
-        epsilon_decay_steps=config.epsilon_decay_steps,
-        net_arch=config.net_arch,
-        features_dim=config.features_dim,
-        seed=config.seed if seed is None else seed,
-        device=config.device,
-    )
+    shared = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(AgentConfig)
+        if f.name != "policy_kwargs"
+    }
+    if seed is not None:
+        shared["seed"] = seed
+    if learning_starts is not None:
+        shared["learning_starts"] = learning_starts
+    return AgentConfig(**shared)
 
 
 def read_run_config(run_dir: str | Path) -> TrainConfig:

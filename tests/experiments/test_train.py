@@ -384,3 +384,24 @@ def test_shipped_configs_load(path):
 
     config = from_dict(T.TrainConfig, load_toml(T.TrainConfig, path))
     assert config.total_steps >= 1000 and config.env_id.startswith("cfrs/Textile")
+
+
+def test_agent_config_carries_every_learner_field():
+    from cfrs.agents import AgentConfig
+
+    config = T.TrainConfig(
+        algorithm="td3",
+        learning_rate=1e-4,
+        batch_size=32,
+        ou_sigma=0.3,
+        net_arch=(32, 16),
+        epsilon_decay_steps=5,
+        seed=7,
+        device="cpu",
+    )
+    agent = T.agent_config(config)
+    for f in dataclasses.fields(AgentConfig):
+        if f.name != "policy_kwargs":
+            assert getattr(agent, f.name) == getattr(config, f.name), f.name
+    assert T.agent_config(config, seed=9, learning_starts=3).seed == 9
+    assert T.agent_config(config, seed=9, learning_starts=3).learning_starts == 3
