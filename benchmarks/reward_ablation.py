@@ -67,7 +67,12 @@ def parse() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
-    return p.parse_args()
+    args = p.parse_args()
+    if args.demos and args.action_mode != "joint":
+        # the scripted demonstrator commands joint targets: its actions would be stored under
+        # the wrong action space
+        p.error("--demos needs --action-mode joint (demonstrations are joint-space actions)")
+    return args
 
 
 def train_config(args, reward: str, seed: int):
