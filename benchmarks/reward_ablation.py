@@ -50,8 +50,11 @@ def parse() -> argparse.Namespace:
         "--demos",
         type=int,
         default=0,
-        help="scripted episodes put into the replay buffer first (not pure RL)",
+        help="scripted demonstration episodes: in the replay buffer and a behaviour-cloning "
+        "term in the actor loss (cfrs.agents.demonstrations; not pure RL)",
     )
+    p.add_argument("--demo-bc-weight", type=float, default=1.0)
+    p.add_argument("--demo-q-filter", action="store_true")
     p.add_argument(
         "--scripted-starts",
         type=float,
@@ -68,10 +71,6 @@ def parse() -> argparse.Namespace:
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.demos and args.action_mode != "joint":
-        # the scripted demonstrator commands joint targets: its actions would be stored under
-        # the wrong action space
-        p.error("--demos needs --action-mode joint (demonstrations are joint-space actions)")
     return args
 
 
@@ -91,13 +90,16 @@ def train_config(args, reward: str, seed: int):
         ou_sigma=args.ou_sigma,
         net_arch=(256, 256),
         learning_starts=2000,
-        buffer_size=args.steps,
+        buffer_size=args.steps + 250 * args.demos,  # demonstrations are never overwritten
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
         final_eval_episodes=args.final_eval_episodes,
         checkpoint_every=args.checkpoint_every,
         action_mode=args.action_mode,
         scripted_starts=args.scripted_starts,
+        demo_episodes=args.demos,
+        demo_bc_weight=args.demo_bc_weight,
+        demo_q_filter=args.demo_q_filter,
         finisher=args.finisher,
         out=args.out / args.algo,
         exp_name=reward,
@@ -108,48 +110,7 @@ def train_config(args, reward: str, seed: int):
 def worker(args, reward: str, seed: int) -> None:
     from cfrs.experiments.train import train
 
-    callbacks = [demonstration_prefill(args.demos)] if args.demos else []
-    train(train_config(args, reward, seed), callbacks=callbacks)
-
-
-def demonstration_prefill(n_episodes: int):
-    """Scripted-controller transitions into the replay buffer at the start (DDPGfD-style).
-
-    Demonstration layouts use seeds 30,000,000+ (disjoint from training and evaluation). The
-    rewards are the env's own, so every reward system sees its own signal along the same paths.
-    """
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from cfrs.envs.scripted import ScriptedPolicy
-
-    class Prefill(BaseCallback):
-        def _on_training_start(self) -> None:
-            env = self.training_env.envs[0]
-            buffer = self.model.replay_buffer
-            for k in range(n_episodes):
-                obs, _ = env.reset(seed=30_000_000 + k)
-                policy = ScriptedPolicy(env.unwrapped)
-                policy.reset()
-                done = False
-                while not done:
-                    action = policy(obs)
-                    nxt, r, term, trunc, info = env.unwrapped.step_joints(action)
-                    info = {**info, "TimeLimit.truncated": bool(trunc and not term)}
-                    buffer.add(
-                        obs[None],
-                        nxt[None],
-                        action[None],
-                        np.array([r]),
-                        np.array([term or trunc]),
-                        [info],
-                    )
-                    obs, done = nxt, term or trunc
-            self.training_env.reset()
-
-        def _on_step(self) -> bool:
-            return True
-
-    return Prefill()
+    train(train_config(args, reward, seed))
 
 
 def run_dir(args, reward: str, seed: int) -> Path | None:

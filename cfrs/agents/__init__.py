@@ -1,4 +1,5 @@
-"""`cfrs.agents`: builds the learners (DDPG, TD3, SAC), their exploration and checkpoints.
+"""`cfrs.agents`: builds the learners (DDPG, TD3, SAC), their exploration and checkpoints,
+and the demonstration-aided variant of DDPG and TD3 (`cfrs.agents.demonstrations`).
 
 State-based and image-based agents differ only in the feature extractor (`RGBDExtractor`).
 """
@@ -20,6 +21,12 @@ from cfrs.agents.checkpoints import (
     save_checkpoint,
     save_replay,
 )
+from cfrs.agents.demonstrations import (
+    DemonstrationCallback,
+    DemonstrationError,
+    record_demonstrations,
+    with_demonstrations,
+)
 from cfrs.agents.extractors import RGBDExtractor
 from cfrs.agents.finisher import ServoFinisher
 from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
@@ -28,6 +35,8 @@ __all__ = [
     "ALGORITHMS",
     "AgentConfig",
     "CheckpointError",
+    "DemonstrationCallback",
+    "DemonstrationError",
     "EpsilonDecay",
     "NoiseScheduleCallback",
     "RGBDExtractor",
@@ -38,10 +47,12 @@ __all__ = [
     "make_agent",
     "ou_noise",
     "read_checkpoint",
+    "record_demonstrations",
     "replay_capacity",
     "resolve_buffer_size",
     "restore_checkpoint",
     "save_checkpoint",
     "save_replay",
     "transition_bytes",
+    "with_demonstrations",
 ]

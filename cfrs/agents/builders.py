@@ -47,6 +47,7 @@ import numpy as np
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
+from cfrs.agents.demonstrations import with_demonstrations
 from cfrs.agents.extractors import RGBDExtractor
 from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
 
@@ -91,6 +92,13 @@ class AgentConfig:
     """Hidden layers of actor and critic (SB3's DDPG default)."""
     features_dim: int = 256
     """Output size of the rgbd feature extractor."""
+    demo_episodes: int = 0
+    """Scripted demonstrations (ddpg/td3 only): > 0 builds the learner with the cloning term
+    of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
+    demo_bc_weight: float = 1.0
+    """Weight of the cloning term against the normalised Q term of the actor loss."""
+    demo_q_filter: bool = False
+    """Clone a demonstrated action only where the critic prefers it (Nair et al.'s filter)."""
     seed: int = 0
     """Seed of SB3's generators (torch, numpy, action space)."""
     device: str = "auto"
@@ -114,10 +122,14 @@ class AgentConfig:
             ("epsilon_decay_steps", self.epsilon_decay_steps > 0, "> 0"),
             ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
             ("features_dim", self.features_dim >= 1, ">= 1"),
+            ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
+            ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
         ]
         for name, ok, expected in checks:
             if not ok:
                 raise ValueError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
+        if self.demo_episodes > 0 and self.algorithm == "sac":
+            raise ValueError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
 
 
 def available_memory_bytes() -> int:
@@ -198,6 +210,8 @@ def make_agent(
     passes 1; a resumed run passes the size it was started with).
     """
     cls = ALGORITHMS[config.algorithm]
+    if config.demo_episodes > 0:
+        cls = with_demonstrations(cls)
     size = buffer_size if buffer_size is not None else resolve_buffer_size(config, env)
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
     if isinstance(env.observation_space, gym.spaces.Dict):
@@ -223,7 +237,11 @@ def make_agent(
         kwargs["action_noise"] = ScaledNoise(
             ou_noise(n_actions, sigma=config.ou_sigma, theta=config.ou_theta)
         )
-    return cls(policy_name(env.observation_space), env, **kwargs)
+    model = cls(policy_name(env.observation_space), env, **kwargs)
+    if config.demo_episodes > 0:
+        model.demo_bc_weight = config.demo_bc_weight
+        model.demo_q_filter = config.demo_q_filter
+    return model
 
 
 def exploration_callback(config: AgentConfig) -> NoiseScheduleCallback | None:

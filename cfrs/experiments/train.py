@@ -154,6 +154,20 @@ class TrainConfig:
     """Fraction of training episodes that begin part-way along the scripted path
     (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
     with it are named _ss and reported apart from the paper-faithful ones."""
+    demo_episodes: int = 0
+    """Scripted demonstration episodes (ddpg/td3, joint actions): put in the replay buffer,
+    and the actor gets a behaviour-cloning term (`cfrs.agents.demonstrations`,
+    DDPGfD-style). Privileged: runs with it are named _demo{N} and reported apart."""
+    demo_bc_weight: float = 1.0
+    """Weight of the cloning term against the normalised Q term (only with demo_episodes)."""
+    demo_noise: float = 0.3
+    """Std of the Gaussian noise added to the demonstrator's executed actions (normalised
+    units); the labels stay clean, so the demonstrations show how to get back onto the path
+    (DART). 0 records clean demonstrations, which an MLP clones badly (see RESULTS.md)."""
+    demo_q_filter: bool = False
+    """Clone only where the critic rates the demonstrated action above the actor's (Nair et
+    al. 2018); off by default: a young critic overrates its actor's actions and the filter
+    then drops nearly every demonstration (see `cfrs.agents.demonstrations`)."""
     finisher: Literal["none", "servo"] = "none"
     """servo: a Jacobian servo takes over within 50 mm / 10 deg of the goal (privileged state;
     a different method, reported separately); none: the policy alone (the paper's)."""
@@ -216,6 +230,16 @@ class TrainConfig:
         need("eval_episodes", self.eval_episodes >= 0, ">= 0")
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
+        need("demo_episodes", self.demo_episodes >= 0, ">= 0")
+        need("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0")
+        need("demo_noise", 0 <= self.demo_noise <= 2, "in [0, 2]")
+        if self.demo_episodes > 0 and self.algorithm == "sac":
+            raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.demo_episodes > 0 and self.action_mode != "joint":
+            raise ConfigError(
+                "demo_episodes: demonstrations need action_mode 'joint' (the scripted "
+                f"controller commands joint targets), got {self.action_mode!r}"
+            )
         if self.exp_name is not None and (
             not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.exp_name) or "__" in self.exp_name
         ):
@@ -246,6 +270,8 @@ def default_exp_name(config: TrainConfig) -> str:
         name += "_tcp"
     if config.scripted_starts > 0:
         name += f"_ss{config.scripted_starts:g}"
+    if config.demo_episodes > 0:
+        name += f"_demo{config.demo_episodes}"
     return name + ("_servo" if config.finisher == "servo" else "")
 
 
@@ -896,6 +922,17 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
                         run_dir / "eval_history.jsonl",
                     )
                 )
+            if config.demo_episodes > 0:
+                from cfrs.agents.demonstrations import DemonstrationCallback
+
+                cbs.insert(
+                    0,
+                    DemonstrationCallback(
+                        _env_factory(config, monitor=False),
+                        config.demo_episodes,
+                        config.demo_noise,
+                    ),
+                )
             if config.progress_bar:
                 cbs.append(ProgressBar(config.total_steps))
             cbs.extend(callbacks)
@@ -937,6 +974,7 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             "obs_mode": config.obs_mode,
             "algorithm": config.algorithm,
             "finisher": config.finisher,
+            "demo_episodes": config.demo_episodes,
             "env_steps": int(model.num_timesteps),
             "deterministic": True,
             "seed_start": EVAL_SEED_BASE,

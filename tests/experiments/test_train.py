@@ -44,6 +44,9 @@ def _probe():
         def _on_training_start(self) -> None:
             self.start_step = self.model.num_timesteps
             self.buffer_pos = self.model.replay_buffer.pos
+            buffer = self.model.replay_buffer
+            self.actions = buffer.actions[: buffer.pos, 0].copy()
+            self.rewards = buffer.rewards[: buffer.pos, 0].copy()
             self.learning_starts = self.model.learning_starts
             self.weights = {
                 k: v.detach().clone() for k, v in self.model.policy.state_dict().items()
@@ -88,6 +91,11 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"lr": 0.1}, "unknown fields"),
         ({"scripted_starts": 1.5}, "scripted_starts"),
         ({"action_mode": "cartesian"}, "action_mode"),
+        ({"demo_episodes": -1}, "demo_episodes"),
+        ({"demo_episodes": 5, "algorithm": "sac"}, "demo_episodes"),
+        ({"demo_episodes": 5, "action_mode": "tcp"}, "action_mode"),
+        ({"demo_bc_weight": -0.5}, "demo_bc_weight"),
+        ({"demo_noise": -0.1}, "demo_noise"),
     ],
 )
 def test_bad_configs_name_the_field(values, field):
@@ -358,6 +366,30 @@ def test_tcp_actions_and_scripted_starts_train_and_evaluate_from_a(tmp_path):
     _, info = eval_env.reset(seed=T.EVAL_SEED_BASE)
     assert "scripted_start_steps" not in info
     assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+
+
+def test_demonstrations_train_resume_without_doubling_the_buffer(tmp_path):
+    from cfrs.agents.demonstrations import record_demonstrations
+
+    config = _tiny(tmp_path, algorithm="td3", demo_episodes=2, learning_starts=20, eval_every=0)
+    assert T.default_exp_name(config) == "td3_cfrs_state_demo2"
+    with pytest.raises(Killed):
+        T.train(config, callbacks=[_killer(250)])
+    run = _only_run(tmp_path)
+    env = T.make_env(config.env_id, T.env_kwargs(config))
+    demos, successes = record_demonstrations(env, 2, noise=config.demo_noise)
+    assert successes == 2
+    probe = _probe()
+    T.train(T.TrainConfig(resume=run), callbacks=[probe])
+    # the restored buffer starts with the demonstrations, then the run's own 200 steps,
+    # and the resume did not add the demonstrations again
+    n = len(demos)
+    assert probe.start_step == 200 and probe.buffer_pos == n + 200
+    assert np.array_equal(probe.actions[:n], np.stack([d["action"] for d in demos]))
+    assert np.allclose(probe.rewards[:n], [d["reward"] for d in demos])
+    model, loaded = T.load_model(run)
+    assert type(model).__name__ == "TD3FromDemonstrations" and loaded.demo_episodes == 2
+    assert json.loads((run / "eval.json").read_text())["demo_episodes"] == 2
 
 
 def test_kill_before_the_first_checkpoint_restarts_in_the_same_folder(tmp_path):
