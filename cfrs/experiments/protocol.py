@@ -116,6 +116,8 @@ class Entry:
     algorithm: str | None
     reward: str | None
     finisher: str | None
+    learning_aids: list[str] | None
+    """Privileged aids of a trained run (`train.learning_aids`; [] none); None: not known."""
     episodes: list[dict[str, Any]]
     """Per episode: success, collision, steps, wall_s (or None), n_obstacles (or None)."""
     training: Training
@@ -177,7 +179,7 @@ def _read_json(label: str, path: Path) -> dict[str, Any]:
 
 def load_entry(label: str, path: str | Path) -> Entry:
     """The evaluation at `path` (eval JSON or run folder), checked against `label`."""
-    from cfrs.experiments.train import read_run_config
+    from cfrs.experiments.train import learning_aids, read_run_config
 
     flag, path = label.lower(), Path(path)
     if not path.exists():
@@ -212,12 +214,13 @@ def load_entry(label: str, path: str | Path) -> Entry:
         policy = "trained"
         if run_dir is None and _is_run_folder(source.parent):
             run_dir = source.parent
-        settings, n_default = data, None
+        settings, n_default = data, None  # data["learning_aids"] since session 3
     else:
         raise ValueError(f"{flag}: {source} is neither a cfrs eval nor a cfrs train result")
     if run_dir is not None:
         run = read_run_config(run_dir)
         settings = {k: getattr(run, k) for k in ("obs_mode", "algorithm", "reward", "finisher")}
+        settings["learning_aids"] = learning_aids(run)
         n_default = run.n_obstacles
 
     env_id, obs_mode = str(data.get("env_id")), settings.get("obs_mode")
@@ -258,6 +261,7 @@ def load_entry(label: str, path: str | Path) -> Entry:
         algorithm=settings.get("algorithm"),
         reward=settings.get("reward"),
         finisher=settings.get("finisher"),
+        learning_aids=settings.get("learning_aids"),
         episodes=episodes,
         training=training,
     )
@@ -283,6 +287,7 @@ def entry_row(entry: Entry) -> dict[str, Any]:
         "algorithm": entry.algorithm,
         "reward": entry.reward,
         "finisher": entry.finisher,
+        "learning_aids": entry.learning_aids,
         **outcome_rates(entry.episodes),
         "mean_steps": _mean([e["steps"] for e in entry.episodes]),
         "mean_episode_wall_s": _mean([e["wall_s"] for e in entry.episodes]),
@@ -434,6 +439,9 @@ def to_markdown(result: dict[str, Any]) -> str:
             for key in ("policy", "algorithm", "reward", "finisher")
             if row[key] is not None
         )
+        aids = row.get("learning_aids")
+        if aids:
+            what += f", learning aids {' '.join(aids)} (not the paper's method)"
         note = f"; training time unknown: {row['training_note']}" if row["training_note"] else ""
         lines.append(f"- {label}: `{row['source']}` ({row['env_id']}; {what}){note}")
 

@@ -264,15 +264,25 @@ def config_dict(config: TrainConfig) -> dict[str, Any]:
     return out
 
 
-def default_exp_name(config: TrainConfig) -> str:
-    name = f"{config.algorithm}_{config.reward}_{config.obs_mode}"
+def learning_aids(config: TrainConfig) -> list[str]:
+    """The privileged learning aids of a run, as its folder names them; [] is the paper's
+    method (pure RL from the policy's own observations)."""
+    aids = []
     if config.action_mode == "tcp":
-        name += "_tcp"
+        aids.append("tcp")
     if config.scripted_starts > 0:
-        name += f"_ss{config.scripted_starts:g}"
+        aids.append(f"ss{config.scripted_starts:g}")
     if config.demo_episodes > 0:
-        name += f"_demo{config.demo_episodes}"
-    return name + ("_servo" if config.finisher == "servo" else "")
+        aids.append(f"demo{config.demo_episodes}")
+    if config.finisher == "servo":
+        aids.append("servo")
+    return aids
+
+
+def default_exp_name(config: TrainConfig) -> str:
+    return "_".join(
+        [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *learning_aids(config)]
+    )
 
 
 def agent_config(config: TrainConfig, seed: int | None = None, learning_starts: int | None = None):
@@ -975,6 +985,7 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             "algorithm": config.algorithm,
             "finisher": config.finisher,
             "demo_episodes": config.demo_episodes,
+            "learning_aids": learning_aids(config),
             "env_steps": int(model.num_timesteps),
             "deterministic": True,
             "seed_start": EVAL_SEED_BASE,

@@ -237,3 +237,31 @@ def test_callback_records_and_skips_a_restored_buffer():
     callback.init_callback(fresh)
     callback.on_training_start({}, {})
     assert fresh.replay_buffer.size() == callback.transitions == fresh.demo_buffer.size()
+
+
+def test_image_demonstrations_fill_dict_buffers():
+    import cfrs.envs  # noqa: F401
+
+    env = gym.make(
+        "cfrs/TextileReach-v0",
+        obs_mode="rgbd",
+        camera_width=16,
+        camera_height=16,
+        renderer="raycast",
+        max_episode_steps=200,
+    )
+    try:
+        transitions, successes = D.record_demonstrations(env, 1, noise=0.3)
+        config = AgentConfig(algorithm="td3", demo_episodes=1, net_arch=(16,), features_dim=16)
+        model = make_agent(config, env, buffer_size=len(transitions) + 5)
+    finally:
+        env.close()
+    assert successes == 1 and set(transitions[0]["obs"]) == {"depth", "joints", "stage"}
+    assert D.fill_buffer(model.replay_buffer, transitions) == len(transitions)
+    depth = np.stack([t["obs"]["depth"] for t in transitions])
+    assert np.array_equal(model.replay_buffer.observations["depth"][: len(transitions), 0], depth)
+    demo = D.demonstration_buffer(model, transitions).sample(8)
+    assert demo.observations["depth"].shape == (8, 3, 16, 16)
+    labels = th.as_tensor(np.stack([t["label"] for t in transitions]))
+    # every sampled action is one of the clean labels, not an executed (noisy) action
+    assert all(th.isclose(labels, a).all(dim=1).any() for a in demo.actions)

@@ -92,10 +92,11 @@ def make_run(
     episode_times: tuple[float, ...] = (1000.0, 1050.0),
     n_obstacles: int = 3,
     length: int = 200,
+    **config_fields,
 ) -> Path:
     """A `cfrs train` run folder: config.toml, metrics.jsonl, model.zip and eval.json."""
     folder.mkdir(parents=True)
-    config = TrainConfig(env_id=env_id, obs_mode=obs_mode, n_obstacles=n_obstacles)
+    config = TrainConfig(env_id=env_id, obs_mode=obs_mode, n_obstacles=n_obstacles, **config_fields)
     (folder / "config.toml").write_text(to_toml(config))
     metrics = [
         {"step": k, "success": False, "collision": False, "time": t}
@@ -348,3 +349,24 @@ def test_cli_round_trip(tmp_path, capsys):
     assert not list(out.glob(".*.tmp"))
     assert cli_main(["protocol", "--bs1", str(paths["--bs2"]), "--out", str(out)]) == 2
     assert "bs1:" in capsys.readouterr().err
+
+
+def test_runs_with_learning_aids_say_so(tmp_path):
+    aided = make_run(
+        tmp_path / "aided",
+        REACH,
+        "state",
+        outcomes(9, 0, 10),
+        algorithm="td3",
+        demo_episodes=200,
+        finisher="servo",
+    )
+    pure = make_run(tmp_path / "pure", TRANSFER, "state", outcomes(1, 0, 10))
+    result = P.tabulate(P.ProtocolConfig(bs1=aided, bs2=pure, out=tmp_path))
+    assert result["entries"]["BS1"]["learning_aids"] == ["demo200", "servo"]
+    assert result["entries"]["BS2"]["learning_aids"] == []
+    markdown = P.to_markdown(result)
+    (line,) = [x for x in markdown.splitlines() if x.startswith("- BS1:")]
+    assert "learning aids demo200 servo (not the paper's method)" in line
+    (line,) = [x for x in markdown.splitlines() if x.startswith("- BS2:")]
+    assert "learning aids" not in line
