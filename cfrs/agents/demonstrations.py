@@ -58,7 +58,7 @@ from torch.nn import functional as F
 DEMO_SEED_BASE = 30_000_000
 """Layout seeds of demonstration k: DEMO_SEED_BASE + k (training < 10M <= evaluation < 20M)."""
 MAX_DEMO_STEPS = 2000
-"""Step cap of one demonstration (the env's own limit; a scripted reach takes ~46)."""
+"""Step cap of a demonstration when the env has no time limit (a scripted reach takes ~46)."""
 
 
 class DemonstrationError(RuntimeError):
@@ -96,7 +96,7 @@ def record_demonstrations(
     2017). `params` are the controller's settings (default `demonstrator_params()`).
     Returns (transitions, successes); each transition is a dict with obs, next_obs,
     action (executed), label (scripted), reward, terminated and truncated. Episodes that fail
-    (a collision, a planning error) are dropped and do not count.
+    (a collision, a planning error, the env's time limit) are dropped and do not count.
     """
     from cfrs.envs.scripted import PlanningError, ScriptedPolicy
 
@@ -111,6 +111,8 @@ def record_demonstrations(
     rng = np.random.default_rng(seed_base)
     params = demonstrator_params() if params is None else params
     low, high = env.action_space.low, env.action_space.high
+    # step_joints bypasses the TimeLimit wrapper: keep to the training episodes' limit
+    limit = getattr(env.spec, "max_episode_steps", None) or MAX_DEMO_STEPS
     transitions: list[dict[str, Any]] = []
     successes = 0
     for k in range(episodes):
@@ -120,7 +122,7 @@ def record_demonstrations(
         episode: list[dict[str, Any]] = []
         info: dict[str, Any] = {}
         try:
-            for _ in range(MAX_DEMO_STEPS):
+            for _ in range(limit):
                 label = np.clip(policy(obs), low, high).astype(np.float32)
                 action = label
                 if noise > 0:

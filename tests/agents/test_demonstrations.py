@@ -265,3 +265,14 @@ def test_image_demonstrations_fill_dict_buffers():
     labels = th.as_tensor(np.stack([t["label"] for t in transitions]))
     # every sampled action is one of the clean labels, not an executed (noisy) action
     assert all(th.isclose(labels, a).all(dim=1).any() for a in demo.actions)
+
+
+def test_demonstrations_keep_to_the_time_limit():
+    import cfrs.envs  # noqa: F401
+
+    env = gym.make("cfrs/TextileReach-v0", max_episode_steps=10)  # a scripted reach needs ~46
+    try:
+        with pytest.raises(D.DemonstrationError, match="none of 1"):
+            D.record_demonstrations(env, 1)
+    finally:
+        env.close()
