@@ -54,6 +54,7 @@ def parse() -> argparse.Namespace:
         "term in the actor loss (cfrs.agents.demonstrations; not pure RL)",
     )
     p.add_argument("--demo-bc-weight", type=float, default=1.0)
+    p.add_argument("--demo-bc-decay-steps", type=int, default=0)
     p.add_argument("--demo-q-filter", action="store_true")
     p.add_argument(
         "--scripted-starts",
@@ -99,6 +100,7 @@ def train_config(args, reward: str, seed: int):
         scripted_starts=args.scripted_starts,
         demo_episodes=args.demos,
         demo_bc_weight=args.demo_bc_weight,
+        demo_bc_decay_steps=args.demo_bc_decay_steps,
         demo_q_filter=args.demo_q_filter,
         finisher=args.finisher,
         out=args.out / args.algo,
@@ -199,6 +201,11 @@ def aggregate(args) -> None:
         f"{args.segment} segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state obs, "
         f"{args.action_mode} actions, scripted starts {args.scripted_starts:g}, "
         f"finisher {args.finisher}"
+        + (
+            f",\n{args.demos} demonstrations, cloning weight {args.demo_bc_weight:g}"
+            if args.demos
+            else ""
+        )
     )
     fig.tight_layout()
     fig.savefig(root / "learning_curves.png", dpi=110)

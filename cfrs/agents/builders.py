@@ -97,6 +97,8 @@ class AgentConfig:
     of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
     demo_bc_weight: float = 1.0
     """Weight of the cloning term against the normalised Q term of the actor loss."""
+    demo_bc_decay_steps: int = 0
+    """Env steps over which the cloning weight falls linearly to 0 (0: constant)."""
     demo_q_filter: bool = False
     """Clone a demonstrated action only where the critic prefers it (Nair et al.'s filter)."""
     seed: int = 0
@@ -124,6 +126,7 @@ class AgentConfig:
             ("features_dim", self.features_dim >= 1, ">= 1"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
+            ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -240,6 +243,7 @@ def make_agent(
     model = cls(policy_name(env.observation_space), env, **kwargs)
     if config.demo_episodes > 0:
         model.demo_bc_weight = config.demo_bc_weight
+        model.demo_bc_decay_steps = config.demo_bc_decay_steps
         model.demo_q_filter = config.demo_q_filter
     return model
 

@@ -33,8 +33,10 @@ demonstrations", to SB3's DDPG and TD3:
    a young critic overrating the very actions its actor was fitted to maximise, and the runs
    ended 0.1-0.3 m short like the pure-RL ones. Without the filter the learner can still
    outgrow the teacher off the demonstrated states, and the normalised Q term competes with
-   the cloning term on them. The critic update is TD3's (DDPG's: one critic, no target noise,
-   no policy delay), n-step discounts included.
+   the cloning term on them. With ``demo_bc_decay_steps`` the weight falls linearly to 0 over
+   that many env steps: the demonstrations then only start the learner, and what it keeps
+   afterwards it keeps for its own reward. The critic update is TD3's (DDPG's: one critic,
+   no target noise, no policy delay), n-step discounts included.
 
 The scripted controller reads the simulator (layout, plan, servo targets): runs with
 demonstrations are privileged, named ``_demo{N}`` and reported apart from the pure-RL numbers.
@@ -213,7 +215,15 @@ class DemonstrationLearner:
 
     demo_buffer: ReplayBuffer | None = None
     demo_bc_weight: float = 1.0
+    demo_bc_decay_steps: int = 0
     demo_q_filter: bool = False
+
+    def cloning_weight(self) -> float:
+        """`demo_bc_weight`, decayed linearly to 0 over `demo_bc_decay_steps` env steps (0:
+        constant); once it is 0 the actor follows the critic of its own reward alone."""
+        if self.demo_bc_decay_steps <= 0:
+            return self.demo_bc_weight
+        return self.demo_bc_weight * max(0.0, 1.0 - self.num_timesteps / self.demo_bc_decay_steps)
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
@@ -227,14 +237,16 @@ class DemonstrationLearner:
                 continue
             pi = self.actor(batch.observations)
             q = self.critic.q1_forward(batch.observations, pi)
+            weight = self.cloning_weight()
             if self.demo_buffer is None:
                 actor_loss = -q.mean()
-            else:
-                bc, fraction = self._cloning_loss(batch_size)
+            else:  # normalised Q term throughout, also once the cloning weight has decayed
                 actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6)
-                actor_loss = actor_loss + self.demo_bc_weight * bc
-                bc_losses.append(bc.item())
-                kept.append(fraction)
+                if weight > 0:
+                    bc, fraction = self._cloning_loss(batch_size)
+                    actor_loss = actor_loss + weight * bc
+                    bc_losses.append(bc.item())
+                    kept.append(fraction)
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
@@ -247,6 +259,8 @@ class DemonstrationLearner:
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         if actor_losses:
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
+        if self.demo_buffer is not None:
+            self.logger.record("train/bc_weight", self.cloning_weight())
         if bc_losses:
             self.logger.record("train/bc_loss", float(np.mean(bc_losses)))
             self.logger.record("train/q_filter_kept", float(np.mean(kept)))

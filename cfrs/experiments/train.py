@@ -160,6 +160,10 @@ class TrainConfig:
     DDPGfD-style). Privileged: runs with it are named _demo{N} and reported apart."""
     demo_bc_weight: float = 1.0
     """Weight of the cloning term against the normalised Q term (only with demo_episodes)."""
+    demo_bc_decay_steps: int = 0
+    """Env steps over which the cloning weight falls linearly to 0 (0: constant). After it the
+    actor learns from its reward alone: what it keeps of the demonstrations it keeps for
+    that reward."""
     demo_noise: float = 0.3
     """Std of the Gaussian noise added to the demonstrator's executed actions (normalised
     units); the labels stay clean, so the demonstrations show how to get back onto the path
@@ -233,6 +237,7 @@ class TrainConfig:
         need("demo_episodes", self.demo_episodes >= 0, ">= 0")
         need("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0")
         need("demo_noise", 0 <= self.demo_noise <= 2, "in [0, 2]")
+        need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
         if self.demo_episodes > 0 and self.action_mode != "joint":

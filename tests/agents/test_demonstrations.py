@@ -276,3 +276,26 @@ def test_demonstrations_keep_to_the_time_limit():
             D.record_demonstrations(env, 1)
     finally:
         env.close()
+
+
+def test_cloning_weight_decays_linearly_to_zero_and_then_stops_cloning():
+    from stable_baselines3.common.logger import configure
+
+    model = _model(demo_bc_weight=2.0, demo_bc_decay_steps=1000)
+    assert model.demo_bc_decay_steps == 1000  # from the AgentConfig
+    model.set_logger(configure(None, []))
+    D.fill_buffer(model.replay_buffer, _transitions(40, action=0.2))
+    model.demo_buffer = D.demonstration_buffer(model, _transitions(40, action=0.6))
+    for steps, weight in ((0, 2.0), (250, 1.5), (1000, 0.0), (5000, 0.0)):
+        model.num_timesteps = steps
+        assert model.cloning_weight() == pytest.approx(weight)
+    model.num_timesteps = 250
+    model.train(gradient_steps=2, batch_size=8)
+    assert "train/bc_loss" in model.logger.name_to_value
+    model.logger.name_to_value.clear()
+    model.num_timesteps = 1000
+    model.train(gradient_steps=2, batch_size=8)
+    assert model.logger.name_to_value["train/bc_weight"] == 0.0
+    assert "train/bc_loss" not in model.logger.name_to_value  # no cloning term any more
+    model.demo_bc_decay_steps = 0
+    assert model.cloning_weight() == 2.0  # 0: constant

@@ -96,6 +96,7 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"demo_episodes": 5, "action_mode": "tcp"}, "action_mode"),
         ({"demo_bc_weight": -0.5}, "demo_bc_weight"),
         ({"demo_noise": -0.1}, "demo_noise"),
+        ({"demo_bc_decay_steps": -1}, "demo_bc_decay_steps"),
     ],
 )
 def test_bad_configs_name_the_field(values, field):
