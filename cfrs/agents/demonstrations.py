@@ -151,7 +151,10 @@ def record_demonstrations(
             transitions.extend(episode)
             successes += 1
     if not transitions:
-        raise DemonstrationError(f"none of {episodes} scripted episodes succeeded")
+        raise DemonstrationError(
+            f"none of {episodes} scripted episodes succeeded within the time limit of {limit} "
+            "steps (max_episode_steps; a scripted reach takes ~46, transfer ~170)"
+        )
     return transitions, successes
 
 

@@ -372,7 +372,15 @@ def test_tcp_actions_and_scripted_starts_train_and_evaluate_from_a(tmp_path):
 def test_demonstrations_train_resume_without_doubling_the_buffer(tmp_path):
     from cfrs.agents.demonstrations import record_demonstrations
 
-    config = _tiny(tmp_path, algorithm="td3", demo_episodes=2, learning_starts=20, eval_every=0)
+    # a scripted reach takes ~46 steps: the episodes (and so the demonstrations) need room
+    config = _tiny(
+        tmp_path,
+        algorithm="td3",
+        demo_episodes=2,
+        learning_starts=20,
+        eval_every=0,
+        max_episode_steps=80,
+    )
     assert T.default_exp_name(config) == "td3_cfrs_state_demo2"
     with pytest.raises(Killed):
         T.train(config, callbacks=[_killer(250)])
