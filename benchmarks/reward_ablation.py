@@ -203,6 +203,11 @@ def aggregate(args) -> None:
         f"finisher {args.finisher}"
         + (
             f",\n{args.demos} demonstrations, cloning weight {args.demo_bc_weight:g}"
+            + (
+                f" decayed to 0 over {args.demo_bc_decay_steps} steps"
+                if args.demo_bc_decay_steps
+                else ""
+            )
             if args.demos
             else ""
         )
