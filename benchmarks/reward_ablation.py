@@ -53,6 +53,7 @@ def parse() -> argparse.Namespace:
         help="scripted demonstration episodes: in the replay buffer and a behaviour-cloning "
         "term in the actor loss (cfrs.agents.demonstrations; not pure RL)",
     )
+    p.add_argument("--n-steps", type=int, default=1, help="n-step TD targets")
     p.add_argument("--demo-bc-weight", type=float, default=1.0)
     p.add_argument("--demo-bc-decay-steps", type=int, default=0)
     p.add_argument("--demo-q-filter", action="store_true")
@@ -98,6 +99,7 @@ def train_config(args, reward: str, seed: int):
         checkpoint_every=args.checkpoint_every,
         action_mode=args.action_mode,
         scripted_starts=args.scripted_starts,
+        n_steps=args.n_steps,
         demo_episodes=args.demos,
         demo_bc_weight=args.demo_bc_weight,
         demo_bc_decay_steps=args.demo_bc_decay_steps,

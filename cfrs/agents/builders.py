@@ -92,6 +92,9 @@ class AgentConfig:
     """Hidden layers of actor and critic (SB3's DDPG default)."""
     features_dim: int = 256
     """Output size of the rgbd feature extractor."""
+    n_steps: int = 1
+    """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
+    State observations only: SB3 has no n-step buffer for Dict spaces."""
     demo_episodes: int = 0
     """Scripted demonstrations (ddpg/td3 only): > 0 builds the learner with the cloning term
     of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
@@ -124,6 +127,7 @@ class AgentConfig:
             ("epsilon_decay_steps", self.epsilon_decay_steps > 0, "> 0"),
             ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
             ("features_dim", self.features_dim >= 1, ">= 1"),
+            ("n_steps", self.n_steps >= 1, ">= 1"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
             ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
@@ -218,6 +222,11 @@ def make_agent(
     size = buffer_size if buffer_size is not None else resolve_buffer_size(config, env)
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
     if isinstance(env.observation_space, gym.spaces.Dict):
+        if config.n_steps > 1:
+            raise ValueError(
+                "n_steps: n-step returns need state observations (SB3 has no "
+                f"n-step buffer for Dict spaces), got n_steps={config.n_steps}"
+            )
         policy_kwargs.setdefault("features_extractor_class", RGBDExtractor)
         policy_kwargs.setdefault("features_extractor_kwargs", {"features_dim": config.features_dim})
         policy_kwargs.setdefault("normalize_images", False)
@@ -230,6 +239,7 @@ def make_agent(
         gamma=config.gamma,
         train_freq=1,
         gradient_steps=-1,
+        n_steps=config.n_steps,
         policy_kwargs=policy_kwargs,
         seed=config.seed,
         device=config.device,

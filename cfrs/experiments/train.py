@@ -154,6 +154,10 @@ class TrainConfig:
     """Fraction of training episodes that begin part-way along the scripted path
     (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
     with it are named _ss and reported apart from the paper-faithful ones."""
+    n_steps: int = 1
+    """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
+    one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
+    in fewer updates."""
     demo_episodes: int = 0
     """Scripted demonstration episodes (ddpg/td3, joint actions): put in the replay buffer,
     and the actor gets a behaviour-cloning term (`cfrs.agents.demonstrations`,
@@ -234,6 +238,12 @@ class TrainConfig:
         need("eval_episodes", self.eval_episodes >= 0, ">= 0")
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
+        need("n_steps", self.n_steps >= 1, ">= 1")
+        if self.n_steps > 1 and self.obs_mode == "rgbd":
+            raise ConfigError(
+                "n_steps: n-step returns need obs_mode 'state' (SB3 has no n-step buffer for "
+                "the rgbd Dict observations)"
+            )
         need("demo_episodes", self.demo_episodes >= 0, ">= 0")
         need("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0")
         need("demo_noise", 0 <= self.demo_noise <= 2, "in [0, 2]")

@@ -85,3 +85,26 @@ def test_auto_buffer_size_for_state_is_1e6():
 def test_bad_agent_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         AgentConfig(**{field: value})
+
+
+def test_n_step_targets_reach_sb3():
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    one = make_agent(AgentConfig(algorithm="td3"), FakeEnv(), buffer_size=100)
+    assert one.n_steps == 1 and not isinstance(one.replay_buffer, NStepReplayBuffer)
+    model = make_agent(AgentConfig(algorithm="td3", n_steps=5), FakeEnv(), buffer_size=100)
+    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert model.replay_buffer.n_steps == 5 and model.replay_buffer.gamma == model.gamma == 0.99
+    # a 3-step episode of rewards 1, 2, 4: the first transition's target sums all three
+    buffer = model.replay_buffer
+    obs = np.zeros((1, 47), np.float32)
+    for k, r in enumerate((1.0, 2.0, 4.0)):
+        done = np.array([k == 2])
+        buffer.add(obs, obs, np.zeros((1, 6), np.float32), np.array([r]), done, [{}])
+    sample = buffer._get_samples(np.array([0]))
+    assert float(sample.rewards[0, 0]) == pytest.approx(1 + 0.99 * 2 + 0.99**2 * 4)
+    assert float(sample.dones[0, 0]) == 1.0  # the episode ended inside the window
+    with pytest.raises(ValueError, match="n_steps"):
+        make_agent(AgentConfig(n_steps=3), FakeEnv(obs_mode="rgbd"), buffer_size=10)
+    with pytest.raises(ValueError, match="n_steps"):
+        AgentConfig(n_steps=0)

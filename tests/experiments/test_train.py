@@ -97,6 +97,8 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"demo_bc_weight": -0.5}, "demo_bc_weight"),
         ({"demo_noise": -0.1}, "demo_noise"),
         ({"demo_bc_decay_steps": -1}, "demo_bc_decay_steps"),
+        ({"n_steps": 0}, "n_steps"),
+        ({"n_steps": 3, "obs_mode": "rgbd"}, "n_steps"),
     ],
 )
 def test_bad_configs_name_the_field(values, field):
@@ -337,6 +339,12 @@ def test_sigkill_mid_run_then_resume(tmp_path):
 
 
 @pytest.mark.slow
+def test_n_step_run_kill_resume_keeps_its_buffer(tmp_path):
+    run = _check_round_trip(tmp_path, _tiny(tmp_path, n_steps=3), kill_at=250, ckpt_step=200)
+    model, config = T.load_model(run)
+    assert config.n_steps == 3 and model.n_steps == 3
+
+
 def test_two_envs_in_subprocesses(tmp_path):
     config = _tiny(tmp_path, n_envs=2, total_steps=400, eval_every=0, checkpoint_every=200)
     run = T.train(config)
