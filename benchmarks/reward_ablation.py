@@ -72,8 +72,7 @@ def parse() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
-    args = p.parse_args()
-    return args
+    return p.parse_args()
 
 
 def train_config(args, reward: str, seed: int):
@@ -147,6 +146,16 @@ def training_stats(runs: list[list[dict]], horizon: int, window: int = 20_000) -
     }
 
 
+def demonstration_caption(args) -> str:
+    """The demonstration settings for the plot title ('' without demonstrations)."""
+    if not args.demos:
+        return ""
+    caption = f",\n{args.demos} demonstrations, cloning weight {args.demo_bc_weight:g}"
+    if args.demo_bc_decay_steps:
+        caption += f" decayed to 0 over {args.demo_bc_decay_steps} steps"
+    return caption
+
+
 def aggregate(args) -> None:
     import matplotlib
 
@@ -202,17 +211,7 @@ def aggregate(args) -> None:
     fig.suptitle(
         f"{args.segment} segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state obs, "
         f"{args.action_mode} actions, scripted starts {args.scripted_starts:g}, "
-        f"finisher {args.finisher}"
-        + (
-            f",\n{args.demos} demonstrations, cloning weight {args.demo_bc_weight:g}"
-            + (
-                f" decayed to 0 over {args.demo_bc_decay_steps} steps"
-                if args.demo_bc_decay_steps
-                else ""
-            )
-            if args.demos
-            else ""
-        )
+        f"finisher {args.finisher}{demonstration_caption(args)}"
     )
     fig.tight_layout()
     fig.savefig(root / "learning_curves.png", dpi=110)

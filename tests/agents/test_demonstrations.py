@@ -11,6 +11,7 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3 import DDPG, SAC, TD3
 
+import cfrs.envs  # noqa: F401  (registers the env ids)
 from cfrs.agents import AgentConfig, make_agent
 from cfrs.agents import demonstrations as D
 from tests.agents.fakes import FakeEnv
@@ -18,8 +19,6 @@ from tests.agents.fakes import FakeEnv
 
 @pytest.fixture(scope="module")
 def reach_demos():
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0", n_obstacles=3)
     try:
         transitions, successes = D.record_demonstrations(env, 2)
@@ -39,8 +38,6 @@ def test_scripted_demonstrations_succeed_and_replay_exactly(reach_demos):
     assert actions.dtype == np.float32 and np.all(np.abs(actions) <= 1.0)
     assert np.abs(actions).max() > 0.5  # the arm really moves
     # the stored rewards are the env's own: replaying the actions gives them back exactly
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0", n_obstacles=3)
     try:
         obs, _ = env.reset(seed=D.DEMO_SEED_BASE)
@@ -56,8 +53,6 @@ def test_scripted_demonstrations_succeed_and_replay_exactly(reach_demos):
 
 
 def test_noisy_demonstrations_label_the_correction_and_repeat_exactly():
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0", n_obstacles=3)
     try:
         first, ok = D.record_demonstrations(env, 1, noise=0.3)
@@ -76,8 +71,6 @@ def test_noisy_demonstrations_label_the_correction_and_repeat_exactly():
 
 
 def test_demonstrations_refuse_twist_actions():
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0", action_mode="tcp")
     try:
         with pytest.raises(D.DemonstrationError, match="action_mode"):
@@ -193,8 +186,6 @@ def test_ddpg_variant_keeps_ddpg_settings():
 
 def test_fill_buffer_stores_transitions_in_order(reach_demos):
     transitions, _ = reach_demos
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0")
     model = make_agent(
         AgentConfig(algorithm="td3", demo_episodes=2, net_arch=(16,)), env, buffer_size=1000
@@ -216,8 +207,6 @@ def test_callback_records_and_skips_a_restored_buffer():
 
     def make_env():
         demos_env_calls.append(1)
-        import cfrs.envs  # noqa: F401
-
         return gym.make("cfrs/TextileReach-v0")
 
     callback = D.DemonstrationCallback(make_env, episodes=1)
@@ -240,8 +229,6 @@ def test_callback_records_and_skips_a_restored_buffer():
 
 
 def test_image_demonstrations_fill_dict_buffers():
-    import cfrs.envs  # noqa: F401
-
     env = gym.make(
         "cfrs/TextileReach-v0",
         obs_mode="rgbd",
@@ -268,8 +255,6 @@ def test_image_demonstrations_fill_dict_buffers():
 
 
 def test_demonstrations_keep_to_the_time_limit():
-    import cfrs.envs  # noqa: F401
-
     env = gym.make("cfrs/TextileReach-v0", max_episode_steps=10)  # a scripted reach needs ~46
     try:
         with pytest.raises(D.DemonstrationError, match="none of 1"):
