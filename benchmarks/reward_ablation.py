@@ -35,7 +35,11 @@ from cfrs.experiments.train import read_jsonl  # noqa: E402  (torn last lines sk
 
 def parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--rewards", default="urs,ufrs,cfrs")
+    p.add_argument(
+        "--rewards",
+        default="urs,ufrs,cfrs",
+        help="ablation arms: a reward, with _pg for phase goals, e.g. urs,cfrs,urs_pg,cfrs_pg",
+    )
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--steps", type=int, default=150_000)
     p.add_argument("--algo", default="ddpg", choices=["ddpg", "td3"])
@@ -68,20 +72,35 @@ def parse() -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=25_000)
     p.add_argument("--finisher", default="none", choices=["none", "servo"])
     p.add_argument("--segment", default="reach", choices=["reach", "transfer", "return"])
-    p.add_argument("--action-mode", default="joint", choices=["joint", "tcp"])
+    p.add_argument("--action-mode", default="joint", choices=["joint", "tcp", "tcp_task"])
+    p.add_argument("--library", default="sb3", choices=["sb3", "sbx"])
+    p.add_argument("--noise", default="ou", choices=["ou", "gaussian"])
+    p.add_argument("--gaussian-sigma", type=float, default=0.1)
+    p.add_argument("--epsilon", type=float, default=0.9, help="noise decay factor (1: none)")
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--keep-best", action="store_true", help="model selection (TrainConfig)")
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
     return p.parse_args()
 
 
-def train_config(args, reward: str, seed: int):
-    """The `cfrs train` config of one (reward, seed) run: what a user would run."""
+def train_config(args, arm: str, seed: int):
+    """The `cfrs train` config of one (arm, seed) run: what a user would run. An arm is a
+    reward, with the suffix _pg for phase goals."""
     from cfrs.experiments.train import TrainConfig
 
+    reward, _, variant = arm.partition("_")
     return TrainConfig(
         env_id=f"cfrs/Textile{args.segment.capitalize()}-v0",
         reward=reward,
+        phase_goals=variant == "pg",
+        library=args.library,
+        noise=args.noise,
+        gaussian_sigma=args.gaussian_sigma,
+        epsilon=args.epsilon,
+        batch_size=args.batch_size,
+        keep_best=args.keep_best,
         algorithm=args.algo,
         total_steps=args.steps,
         seed=seed,
@@ -105,7 +124,7 @@ def train_config(args, reward: str, seed: int):
         demo_q_filter=args.demo_q_filter,
         finisher=args.finisher,
         out=args.out / args.algo,
-        exp_name=reward,
+        exp_name=arm,
         progress_bar=False,
     )
 
@@ -180,7 +199,7 @@ def aggregate(args) -> None:
         coll = np.array([[r["collision_rate"] for r in c[:n]] for c in curves])
         for ax, data, name in ((axes[0], succ, "success"), (axes[1], coll, "collision")):
             mean = data.mean(0)
-            ax.plot(steps, mean, label=reward.upper())
+            ax.plot(steps, mean, label=reward.upper().replace("_PG", " + phase goals"))
             ax.fill_between(steps, data.min(0), data.max(0), alpha=0.2)
             ax.set_title(f"evaluation {name} rate ({len(curves)} seeds, min-max band)")
         last = slice(-3, None)  # final performance: mean of the last three evaluations

@@ -6,6 +6,7 @@ State-based and image-based agents differ only in the feature extractor (`RGBDEx
 
 from cfrs.agents.builders import (
     ALGORITHMS,
+    LIBRARIES,
     AgentConfig,
     exploration_callback,
     make_agent,
@@ -15,6 +16,7 @@ from cfrs.agents.builders import (
 )
 from cfrs.agents.checkpoints import (
     CheckpointError,
+    library_of,
     load_replay,
     read_checkpoint,
     restore_checkpoint,
@@ -33,6 +35,7 @@ from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, 
 
 __all__ = [
     "ALGORITHMS",
+    "LIBRARIES",
     "AgentConfig",
     "CheckpointError",
     "DemonstrationCallback",
@@ -43,6 +46,7 @@ __all__ = [
     "ScaledNoise",
     "ServoFinisher",
     "exploration_callback",
+    "library_of",
     "load_replay",
     "make_agent",
     "ou_noise",

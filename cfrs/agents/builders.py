@@ -1,4 +1,4 @@
-"""Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3.
+"""Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3 or SBX.
 
 State-based and image-based agents differ only in the feature extractor: ``MlpPolicy`` on the
 47-dim state vector, ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict.
@@ -32,6 +32,22 @@ cameras 2 * (3*64*64*3 + 2*3*64*64 + 24 + 12) + 36 = 122 988 B (~123 kB; ~211 kB
 the state obs on any machine with more than ~1 GB free, ~93 000 rgbd-64 transitions with
 23 GB free and ``ram_fraction=0.5``. NumPy allocates the buffer lazily, so the pages are
 touched only as it fills.
+
+SBX (``library="sbx"``)
+-----------------------
+Stable-Baselines-Jax runs the same algorithms with flax networks and a jitted update loop,
+1.7-2x more env steps per second than SB3 for the same MLP on this project's CPUs. It reuses
+SB3's rollout loop, replay buffers (also the n-step one) and NumPy action noise, so
+`make_agent` passes it the same hyper-parameters and noise objects, and the noise-schedule
+callback and `cfrs.agents.checkpoints.save_replay` work unchanged. The critic learning rate
+is set to ``learning_rate`` explicitly (sbx's DDPG defaults to 1e-3; SB3 has one rate).
+What SBX cannot do here: the rgbd Dict observation (its ``MultiInputPolicy`` only
+concatenates the raw arrays into an MLP and takes no torch `RGBDExtractor`) and the
+demonstration learners (they subclass SB3's torch TD3/DDPG). Differences that remain inside
+sbx: flax's weight initialisation, JAX's random streams, and TD3's target networks move at
+every gradient step (SB3 moves them with the delayed actor update). ``device`` is a torch
+setting; JAX runs on its own default device. sbx is imported only when asked for, so the
+SB3 path never imports JAX.
 """
 
 from __future__ import annotations
@@ -54,6 +70,9 @@ from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, 
 Algorithm = Literal["ddpg", "td3", "sac"]
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
 """Algorithm name -> SB3 class."""
+Library = Literal["sb3", "sbx"]
+LIBRARIES: tuple[str, ...] = ("sb3", "sbx")
+"""The learner libraries: Stable-Baselines3 (torch) or SBX (JAX)."""
 MAX_BUFFER_SIZE = 1_000_000
 """Upper bound of the automatic replay-buffer size."""
 _SCALAR_BYTES = 3 * 4
@@ -66,6 +85,9 @@ class AgentConfig:
 
     algorithm: Algorithm = "ddpg"
     """ddpg (the paper's), td3 or sac."""
+    library: Library = "sb3"
+    """sb3 (Stable-Baselines3, torch) or sbx (Stable-Baselines-Jax: faster on CPU; state
+    observations only, no demonstrations)."""
     learning_rate: float = 0.003
     """Adam learning rate of actor and critic (Table 5: 0.003)."""
     gamma: float = 0.99
@@ -82,6 +104,10 @@ class AgentConfig:
     """Env steps of uniformly random actions before the first gradient step."""
     ou_theta: float = 0.2
     """OU mean-reversion rate (Table 5: 0.2; mu is 0)."""
+    noise: Literal["ou", "gaussian"] = "ou"
+    """Exploration noise of ddpg/td3: ou (Table 5) or gaussian (the TD3 paper's)."""
+    gaussian_sigma: float = 0.1
+    """Standard deviation of the gaussian noise (normalised action units)."""
     ou_sigma: float = 0.2
     """OU diffusion per unit of the normalised action."""
     epsilon: float = 0.9
@@ -114,6 +140,7 @@ class AgentConfig:
     def __post_init__(self) -> None:
         checks = [
             ("algorithm", self.algorithm in ALGORITHMS, f"one of {list(ALGORITHMS)}"),
+            ("library", self.library in LIBRARIES, f"one of {list(LIBRARIES)}"),
             ("learning_rate", self.learning_rate > 0, "> 0"),
             ("gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]"),
             ("tau", 0.0 < self.tau <= 1.0, "in (0, 1]"),
@@ -123,6 +150,8 @@ class AgentConfig:
             ("learning_starts", self.learning_starts >= 0, ">= 0"),
             ("ou_theta", self.ou_theta >= 0, ">= 0"),
             ("ou_sigma", self.ou_sigma >= 0, ">= 0"),
+            ("noise", self.noise in ("ou", "gaussian"), "ou or gaussian"),
+            ("gaussian_sigma", self.gaussian_sigma >= 0, ">= 0"),
             ("epsilon", 0.0 < self.epsilon <= 1.0, "in (0, 1]"),
             ("epsilon_decay_steps", self.epsilon_decay_steps > 0, "> 0"),
             ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
@@ -137,6 +166,11 @@ class AgentConfig:
                 raise ValueError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ValueError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.demo_episodes > 0 and self.library == "sbx":
+            raise ValueError(
+                "demo_episodes: demonstrations need library sb3 (the cloning learner "
+                "subclasses SB3's torch TD3/DDPG), not sbx"
+            )
 
 
 def available_memory_bytes() -> int:
@@ -208,18 +242,64 @@ def policy_name(observation_space: gym.Space) -> str:
     return "MultiInputPolicy" if isinstance(observation_space, gym.spaces.Dict) else "MlpPolicy"
 
 
+def sbx_class(algorithm: str) -> type[OffPolicyAlgorithm]:
+    """The SBX class of `algorithm` (imports sbx, and with it JAX)."""
+    import sbx
+
+    return {"ddpg": sbx.DDPG, "td3": sbx.TD3, "sac": sbx.SAC}[algorithm]
+
+
+def _action_noise(config: AgentConfig, env) -> ScaledNoise:
+    n_actions = int(np.prod(env.action_space.shape))
+    if config.noise == "gaussian":
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        sigma = np.full(n_actions, config.gaussian_sigma)
+        return ScaledNoise(NormalActionNoise(np.zeros(n_actions), sigma))
+    return ScaledNoise(ou_noise(n_actions, sigma=config.ou_sigma, theta=config.ou_theta))
+
+
+def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPolicyAlgorithm:
+    """The SBX model: SB3's hyper-parameters and noise, an MLP on the state vector."""
+    if isinstance(env.observation_space, gym.spaces.Dict):
+        raise ValueError(
+            "library: sbx takes state observations only; its MultiInputPolicy flattens the "
+            "rgbd Dict into an MLP and cannot use the torch RGBDExtractor (use library sb3)"
+        )
+    kwargs = dict(
+        learning_rate=config.learning_rate,
+        qf_learning_rate=config.learning_rate,
+        buffer_size=size,
+        learning_starts=config.learning_starts,
+        batch_size=config.batch_size,
+        tau=config.tau,
+        gamma=config.gamma,
+        train_freq=1,
+        gradient_steps=-1,
+        n_steps=config.n_steps,
+        policy_kwargs={"net_arch": list(config.net_arch), **config.policy_kwargs},
+        seed=config.seed,
+        verbose=verbose,
+    )
+    if config.algorithm in ("ddpg", "td3"):
+        kwargs["action_noise"] = _action_noise(config, env)
+    return sbx_class(config.algorithm)("MlpPolicy", env, **kwargs)
+
+
 def make_agent(
     config: AgentConfig, env, *, buffer_size: int | None = None, verbose: int = 0
 ) -> OffPolicyAlgorithm:
-    """The SB3 model for `config` on `env` (a gymnasium env or SB3 VecEnv).
+    """The SB3 (or SBX) model for `config` on `env` (a gymnasium env or SB3 VecEnv).
 
     ``buffer_size`` overrides both `config.buffer_size` and the automatic size (evaluation
     passes 1; a resumed run passes the size it was started with).
     """
+    size = buffer_size if buffer_size is not None else resolve_buffer_size(config, env)
+    if config.library == "sbx":
+        return _make_sbx_agent(config, env, size, verbose)
     cls = ALGORITHMS[config.algorithm]
     if config.demo_episodes > 0:
         cls = with_demonstrations(cls)
-    size = buffer_size if buffer_size is not None else resolve_buffer_size(config, env)
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
     if isinstance(env.observation_space, gym.spaces.Dict):
         if config.n_steps > 1:
@@ -246,10 +326,7 @@ def make_agent(
         verbose=verbose,
     )
     if config.algorithm in ("ddpg", "td3"):
-        n_actions = int(np.prod(env.action_space.shape))
-        kwargs["action_noise"] = ScaledNoise(
-            ou_noise(n_actions, sigma=config.ou_sigma, theta=config.ou_theta)
-        )
+        kwargs["action_noise"] = _action_noise(config, env)
     model = cls(policy_name(env.observation_space), env, **kwargs)
     if config.demo_episodes > 0:
         model.demo_bc_weight = config.demo_bc_weight

@@ -16,11 +16,20 @@ unpickling can happen; the model itself is rebuilt from the config (`make_agent`
 arrays are copied into it. The replay buffer is saved the same way (`save_replay`), as the
 filled part of each array. Both writers go through a temporary file and ``os.replace``, so a
 kill at any moment leaves either the previous file or the complete new one.
+
+An SBX (JAX) model is stored in the same file format with ``"library": "sbx"`` in the JSON:
+the leaves of its flax train states and its PRNG keys as arrays, each listed under its tree
+path (`cfrs.agents.jax_checkpoints`), plus the same counters. The three functions below
+tell the two kinds of model apart themselves, so callers need not, and a checkpoint of one
+library is refused by a model of the other. SBX uses SB3's replay buffers, so `save_replay`
+and `load_replay` serve both.
 """
 
 from __future__ import annotations
 
 import json
+import sys
+import zipfile
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -33,6 +42,8 @@ from cfrs.atomic import atomic_open
 
 FORMAT = "cfrs-checkpoint-v1"
 """Format tag written into every checkpoint."""
+SB3, SBX = "sb3", "sbx"
+"""The ``library`` recorded in a checkpoint (files without one are SB3's)."""
 REPLAY_FORMAT = "cfrs-replay-v1"
 _STATE_KEY = "__state__"
 
@@ -46,6 +57,12 @@ class Checkpoint(NamedTuple):
     """The decoded JSON: format, counters, structure, ``meta``."""
     arrays: dict[str, np.ndarray]
     """The numeric arrays the structure refers to."""
+    path: Path | None = None
+    """The file it was read from (for error messages)."""
+
+    @property
+    def library(self) -> str:
+        return self.state.get("library", SB3)
 
     @property
     def meta(self) -> dict[str, Any]:
@@ -114,7 +131,7 @@ def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
             arrays = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise
-    except (OSError, ValueError, EOFError) as exc:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise CheckpointError(f"{path}: not a readable checkpoint: {exc}") from None
     if _STATE_KEY not in arrays:
         raise CheckpointError(f"{path}: no {_STATE_KEY} record; not a cfrs checkpoint")
@@ -133,18 +150,42 @@ def _optimizers(model: OffPolicyAlgorithm) -> dict[str, th.optim.Optimizer]:
     return out
 
 
+def library_of(model: OffPolicyAlgorithm) -> str:
+    """The model's library: sbx or sb3 (sbx is not imported: no sbx loaded, no SBX model)."""
+    jax_base = sys.modules.get("sbx.common.off_policy_algorithm")
+    if jax_base is not None and isinstance(model, jax_base.OffPolicyAlgorithmJax):
+        return SBX
+    return SB3
+
+
+def _counters(model: OffPolicyAlgorithm) -> dict[str, int]:
+    return {
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+        "episode_num": int(model._episode_num),
+    }
+
+
+def _restore_counters(model: OffPolicyAlgorithm, state: dict[str, Any]) -> None:
+    model.num_timesteps = state["num_timesteps"]
+    model._n_updates = state["n_updates"]
+    model._episode_num = state["episode_num"]
+
+
 def save_checkpoint(model: OffPolicyAlgorithm, path: str | Path, meta: dict | None = None) -> None:
     """Write the model's weights, optimizer states and counters to `path` (.npz, atomic)."""
+    if library_of(model) == SBX:
+        _save_sbx(model, Path(path), meta)
+        return
     arrays: dict[str, np.ndarray] = {}
     extra: dict[str, Any] = {}
     if getattr(model, "log_ent_coef", None) is not None:
         extra["log_ent_coef"] = model.log_ent_coef
     state = {
         "format": FORMAT,
+        "library": SB3,
         "algorithm": type(model).__name__,
-        "num_timesteps": int(model.num_timesteps),
-        "n_updates": int(getattr(model, "_n_updates", 0)),
-        "episode_num": int(model._episode_num),
+        **_counters(model),
         "policy": _encode(model.policy.state_dict(), arrays),
         "optimizers": {k: _encode(o.state_dict(), arrays) for k, o in _optimizers(model).items()},
         "extra": _encode(extra, arrays),
@@ -158,16 +199,31 @@ def read_checkpoint(path: str | Path) -> Checkpoint:
     state, arrays = _read_npz(Path(path))
     if state.get("format") != FORMAT:
         raise CheckpointError(f"{path}: format {state.get('format')!r}, expected {FORMAT!r}")
-    return Checkpoint(state, arrays)
+    return Checkpoint(state, arrays, Path(path))
+
+
+def _source(checkpoint: Checkpoint) -> str:
+    return str(checkpoint.path) if checkpoint.path is not None else "checkpoint"
 
 
 def restore_checkpoint(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> None:
     """Copy weights, optimizer states and counters of `checkpoint` into `model` (same config)."""
-    state, arrays = checkpoint
+    state, arrays = checkpoint.state, checkpoint.arrays
+    library = library_of(model)
+    if checkpoint.library != library:
+        raise CheckpointError(
+            f"{_source(checkpoint)}: holds a {checkpoint.library} {state['algorithm']} model; "
+            f"it cannot be restored into a {library} model (build it with "
+            f"library={checkpoint.library!r})"
+        )
     if state["algorithm"] != type(model).__name__:
         raise CheckpointError(
-            f"checkpoint holds a {state['algorithm']} model, not a {type(model).__name__}"
+            f"{_source(checkpoint)}: holds a {state['algorithm']} model, "
+            f"not a {type(model).__name__}"
         )
+    if library == SBX:
+        _restore_sbx(model, checkpoint)
+        return
     model.policy.load_state_dict(_decode(state["policy"], arrays))
     optimizers = _optimizers(model)
     saved = state["optimizers"]
@@ -179,9 +235,57 @@ def restore_checkpoint(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> Non
     if "log_ent_coef" in extra:
         with th.no_grad():
             model.log_ent_coef.copy_(extra["log_ent_coef"].to(model.log_ent_coef.device))
-    model.num_timesteps = state["num_timesteps"]
-    model._n_updates = state["n_updates"]
-    model._episode_num = state["episode_num"]
+    _restore_counters(model, state)
+
+
+# ---- SBX model --------------------------------------------------------------------------------
+
+
+def _save_sbx(model: OffPolicyAlgorithm, path: Path, meta: dict | None) -> None:
+    from cfrs.agents.jax_checkpoints import model_leaves
+
+    arrays: dict[str, np.ndarray] = {}
+    trees: dict[str, list[list[str]]] = {}
+    for name, leaves in model_leaves(model).items():
+        trees[name] = []
+        for leaf_path, array in leaves:
+            key = f"t{len(arrays)}"
+            arrays[key] = array
+            trees[name].append([leaf_path, key])
+    state = {
+        "format": FORMAT,
+        "library": SBX,
+        "algorithm": type(model).__name__,
+        **_counters(model),
+        "reset_idx": int(getattr(model, "reset_idx", 0)),
+        "trees": trees,
+        "meta": meta or {},
+    }
+    _write_npz(path, arrays, state)
+
+
+def _restore_sbx(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> None:
+    from cfrs.agents.jax_checkpoints import leaf_mismatches, load_leaves
+
+    state, arrays = checkpoint.state, checkpoint.arrays
+    try:
+        saved = {
+            name: [(leaf_path, arrays[key]) for leaf_path, key in leaves]
+            for name, leaves in state["trees"].items()
+        }
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{_source(checkpoint)}: damaged tree record: {exc!r}") from None
+    problems = leaf_mismatches(model, saved)
+    if problems:
+        more = f"; and {len(problems) - 4} more" if len(problems) > 4 else ""
+        shown = "; ".join(problems[:4]) + more
+        raise CheckpointError(
+            f"{_source(checkpoint)}: does not fit this {type(model).__name__} model (built "
+            f"from another config, e.g. net_arch?): {shown}"
+        )
+    load_leaves(model, saved)
+    _restore_counters(model, state)
+    model.reset_idx = state.get("reset_idx", 0)
 
 
 # ---- replay buffer -----------------------------------------------------------------------------

@@ -10,11 +10,19 @@ import numpy as np
 from gymnasium import spaces
 
 from cfrs.envs import kinematics as kin
+from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout, sample_layout
 from cfrs.envs.simulation import Simulation
 from cfrs.fuzzy import PHASES, PhaseSchedule
-from cfrs.rewards import CostModel, CostParams, RewardConfig, RewardSystem
+from cfrs.rewards import (
+    CostModel,
+    CostParams,
+    Leg,
+    RewardConfig,
+    RewardSystem,
+    leg_position_scale,
+)
 
 ObsMode = Literal["state", "rgbd"]
 STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
@@ -33,12 +41,25 @@ STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
     ("phase", 3, "CFRS phase weights: start, avoid, align"),
     ("carrying", 1, "1 while the spool is attached to the claw"),
     ("progress", 1, "fraction of the current stage's distance covered, in [0, 1]"),
+    ("route_phase", 3, "one-hot of the latched phase of the route: start, avoid, align"),
+    ("route_done", 1, "fraction of the route's goals already passed, in [0, 1)"),
+    ("leg_delta", 3, "active phase goal - tcp_pos (m)"),
+    ("leg_dir", 3, "leg_delta / (|leg_delta| + 5 cm): direction, linear in the last cm"),
+    ("rot_error", 3, "rotation vector of goal_rot tcp_rot^T (rad, world frame)"),
 )
 STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
 SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
+ACTION_MODES: tuple[str, ...] = ("joint", "tcp", "tcp_task")
+"""joint: joint-target deltas (the paper's); tcp: a TCP twist; tcp_task: a TCP step and a
+bounded tool tilt about the goal orientation (`TextileCellEnv._twist_of_task_action`)."""
+TASK_TILT = 0.04
+"""Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands away from the goal
+orientation: inside the 3 deg success test, so the action space holds the orientation. With
+0.25 rad learners drove the tilt to its bound (benchmarks/RESULTS.md): a tilt costs little
+shaping, and only the success bonus, which they had not yet found, depends on it."""
 DEPTH_SCALE = 1000.0
 """rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
 
@@ -81,10 +102,24 @@ class TextileCellEnv(gym.Env):
     fields in order (`STATE_FIELDS`, index ranges from `state_layout()`): q (6, rad), dq (6,
     rad/s), tcp_pos (3, m), tcp_rot6 (6), goal_pos (3, m), goal_rot6 (6), goal_delta (3, m),
     e_pos (1, m), e_rot (1, deg/180), d_min (1, m), nearest_dir (3), stage one-hot (3),
-    phase weights (3), carrying (1), progress (1).
+    phase weights (3), carrying (1), progress (1), then the route: the latched phase one-hot
+    (3), the fraction of its goals passed (1), the vector to the active phase goal (3, m),
+    that vector over (its length + 5 cm) (3), and the orientation error as a world-frame
+    rotation vector (3, rad); 60 in all. Without phase goals the route is the segment goal
+    alone (phase align), so both arms of the ablation see the same fields.
     `obs_mode="rgbd"`: `Dict` with `rgb` uint8 (3, H, W, 3), `depth` uint16 (3, H, W) in mm
     (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
-    one-hot. With `renderer="raycast"` (no OpenGL) there is no `rgb`.
+    one-hot, `route` float32 (7,): the latched phase one-hot, the fraction of goals passed
+    and the vector to the active phase goal (what a controller knows of its own route).
+    With `renderer="raycast"` (no OpenGL) there is no `rgb`.
+
+    ## Phase goals
+    `phase_goals=True` gives each segment a route of phase goals (`cfrs.envs.phase_goals`):
+    a lift-off point (start), via points past the obstacles (avoid) and the goal (align),
+    from `phase_route` ("scripted": the scripted planner's plan; a mapping stage -> goals;
+    or a callable env -> goals). The active goal latches forward within its tolerance
+    (info["route_index"], info["route_phase"]); the reward's potential is staged
+    (`cfrs.rewards.systems`). Success is still the segment goal's 10 mm / 3 deg.
 
     ## Rewards
     `reward="urs"` (Eq. 2), `"ufrs"` (one rule base) or `"cfrs"` (the cascade), from
@@ -106,7 +141,8 @@ class TextileCellEnv(gym.Env):
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
-    frame_skip, physics_dt, reward_config, cost_params, render_mode.
+    frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
+    render_mode.
 
     ## Version history
     v0: first version.
@@ -125,13 +161,16 @@ class TextileCellEnv(gym.Env):
         renderer: Literal["egl", "raycast"] = "egl",
         depth_noise: bool = False,
         max_joint_step: float = 0.05,
-        action_mode: Literal["joint", "tcp"] = "joint",
+        action_mode: Literal["joint", "tcp", "tcp_task"] = "joint",
         max_tcp_step: float = 0.02,
         max_tcp_rotation: float = 0.05,
+        max_task_tilt: float = TASK_TILT,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
         reward_config: RewardConfig | None = None,
         cost_params: CostParams | None = None,
+        phase_goals: bool = False,
+        phase_route: pg.RouteSource = "scripted",
         render_mode: str | None = None,
     ):
         if segment not in tasks.SEGMENTS:
@@ -149,18 +188,31 @@ class TextileCellEnv(gym.Env):
                 raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
         if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
             raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
-        if action_mode not in ("joint", "tcp"):
-            raise ValueError(f"action_mode must be 'joint' or 'tcp', got {action_mode!r}")
+        if action_mode not in ACTION_MODES:
+            raise ValueError(
+                f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}"
+            )
         if not 0.0 < max_tcp_step <= 0.2:
             raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
         if not 0.0 < max_tcp_rotation <= 0.5:
             raise ValueError(f"max_tcp_rotation must be in (0, 0.5] rad, got {max_tcp_rotation}")
+        if not 0.0 < max_task_tilt <= 0.5:
+            raise ValueError(f"max_task_tilt must be in (0, 0.5] rad, got {max_task_tilt}")
         if not 0.0 < max_joint_step <= 0.5:
             raise ValueError(f"max_joint_step must be in (0, 0.5] rad, got {max_joint_step}")
         if not 0.0 < physics_dt <= 0.01:
             raise ValueError(f"physics_dt must be in (0, 0.01] s, got {physics_dt}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if not isinstance(phase_goals, bool | np.bool_):
+            raise ValueError(f"phase_goals must be True or False, got {phase_goals!r}")
+        if isinstance(phase_route, str) and phase_route != "scripted":
+            phase_route = pg.load_routes(phase_route)
+        elif not (isinstance(phase_route, str | dict) or callable(phase_route)):
+            raise ValueError(
+                "phase_route must be 'scripted', a TOML path, a mapping stage -> phase goals "
+                f"or a callable, got {phase_route!r}"
+            )
         if reward_config is None:
             reward_config = RewardConfig(kind=reward)
         elif reward_config.kind != reward:
@@ -174,6 +226,7 @@ class TextileCellEnv(gym.Env):
         self.depth_noise = depth_noise
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
+        self.max_task_tilt = float(max_task_tilt)
         self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
         """Metres (x, y, z) and radians (rotation vector) of a full TCP action (tcp mode)."""
         self.frame_skip = int(frame_skip)
@@ -181,6 +234,15 @@ class TextileCellEnv(gym.Env):
         self.reward_config = reward_config
         self.cost_params = cost_params or CostParams()
         self.stages = tasks.STAGES if segment == "full" else (segment,)
+        self.phase_goals = bool(phase_goals)
+        if phase_route == "scripted":
+            from cfrs.envs.scripted import ScriptedRoute
+
+            phase_route = ScriptedRoute()
+        self._route_source = phase_route
+        self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
+        self._leg_scales: list[tuple[float, float]] = []
+        """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
 
         self.sim = Simulation(CELL)
         self.sim.model.opt.timestep = physics_dt
@@ -200,6 +262,7 @@ class TextileCellEnv(gym.Env):
             parts["depth"] = spaces.Box(0, np.iinfo(np.uint16).max, (3, h, w), np.uint16)
             parts["joints"] = spaces.Box(-2 * math.pi, 2 * math.pi, (6,), np.float32)
             parts["stage"] = spaces.Box(0.0, 1.0, (3,), np.float32)
+            parts["route"] = spaces.Box(-np.inf, np.inf, (7,), np.float32)
             self.observation_space = spaces.Dict(parts)
 
         self.layout: Layout | None = None
@@ -232,8 +295,52 @@ class TextileCellEnv(gym.Env):
     def _begin_stage(self) -> None:
         self.goal = tasks.goal_pose(self.layout, self.stage)
         self._target = self.sim.qpos_arm()
+        route = self._route()
+        self.tracker = pg.RouteTracker(route)
+        previous = [self.sim.tcp_pose()[0]] + [g.position for g in route[:-1]]
+        # Each leg's r_pos runs from its goal to its start plus the largest orientation
+        # error (pi rad): a tilted tool then always costs more, never saturates r_pos.
+        turn = self.cost_params.rotation_weight * math.pi
+        self._leg_scales = [
+            leg_position_scale(float(np.linalg.norm(g.position - p)) + turn, g.tolerance)
+            for g, p in zip(route, previous, strict=True)
+        ]
         self._measure()
-        self.rewards.reset(self._last["terms"])
+        self.tracker.update(self._last["pos"])
+        self._measure()
+        self.rewards.reset(self._last["terms"], self._leg())
+
+    def _route(self) -> tuple[pg.PhaseGoal, ...]:
+        """The current stage's phase goals, checked (`phase_goals.validate_route`)."""
+        goal = pg.PhaseGoal("align", tuple(map(float, self.goal.pos)), SUCCESS_DISTANCE)
+        if not self.phase_goals:
+            return (goal,)
+        source = self._route_source
+        if callable(source):
+            route = source(self)
+        elif self.stage in source:
+            route = source[self.stage]
+        else:
+            raise pg.PhaseGoalError(f"phase_route has no phase goals for stage {self.stage!r}")
+        return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(self.layout, p))
+
+    def _support_of_goal(self) -> tuple[str, ...]:
+        """What the segment's goal is meant to touch, left out of d_min on the last leg.
+
+        C holds the carried spool 10 mm above the platform, so measured to the platform the
+        safety cost of Eq. 4 is ~0.98 at the goal itself and the potential falls on the way
+        down (F 0.3-0.57 at C): the reward would pay to hover. A contact with the platform
+        still ends the episode as a collision.
+        """
+        if self.stage == "transfer" and self.tracker.is_last:
+            return ("platform",)
+        return ()
+
+    def _leg(self) -> Leg | None:
+        """The active leg for the staged potential (None without phase goals)."""
+        if not self.phase_goals:
+            return None
+        return Leg(self.tracker.index, self.tracker.phase, self._last["leg_terms"])
 
     def _measure(self) -> None:
         """Everything the observation, the reward and info need, computed once per step."""
@@ -242,9 +349,24 @@ class TextileCellEnv(gym.Env):
         q = sim.qpos_arm()
         e_pos = float(np.linalg.norm(self.goal.pos - pos))
         e_rot = float(kin.max_euler_error_deg(rot, self.goal.rot))
-        prox = sim.min_distance()
+        prox = sim.min_distance(ignore=self._support_of_goal())
         terms = self.costs(e_pos, e_rot, q, prox.distance)
-        self._last = {"pos": pos, "rot": rot, "q": q, "prox": prox, "terms": terms}
+        leg_delta = self.tracker.goal.position - pos
+        if self.phase_goals:
+            scale = self._leg_scales[self.tracker.index]
+            e_leg = float(np.linalg.norm(leg_delta))
+            leg_terms = self.costs(e_leg, e_rot, q, prox.distance, scale)
+        else:
+            leg_terms = terms
+        self._last = {
+            "pos": pos,
+            "rot": rot,
+            "q": q,
+            "prox": prox,
+            "terms": terms,
+            "leg_delta": leg_delta,
+            "leg_terms": leg_terms,
+        }
 
     def step(self, action):
         if self.layout is None:
@@ -257,7 +379,23 @@ class TextileCellEnv(gym.Env):
         action = np.clip(action, -1.0, 1.0)
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
+        elif self.action_mode == "tcp_task":
+            action = self._joint_action_of_twist(self._twist_of_task_action(action))
         return self.step_joints(action)
+
+    def _twist_of_task_action(self, action: np.ndarray) -> np.ndarray:
+        """tcp_task: the normalised twist of a (translation step, tilt) action.
+
+        The translation is a step as in tcp mode; the rotation part names the commanded
+        tool orientation itself, `exp(action[3:] * TASK_TILT) R_goal`: zero holds the goal's
+        orientation, and the tilt is bounded whatever the policy outputs. The commanded
+        tool turns towards it by at most `max_tcp_rotation` a step.
+        """
+        _, rot_cmd = kin.forward(self._target)
+        wanted = kin.rotation_exp(action[3:] * self.max_task_tilt) @ self.goal.rot
+        turn = kin.rotation_log(wanted @ rot_cmd.T) / self.twist_scale[3:]
+        turn /= max(1.0, float(np.max(np.abs(turn))))
+        return np.concatenate([action[:3], turn])
 
     def _joint_action_of_twist(self, action: np.ndarray) -> np.ndarray:
         """The joint-space action that moves the commanded TCP by `action` x the twist scale.
@@ -286,6 +424,8 @@ class TextileCellEnv(gym.Env):
             extra.update(physics_unstable=True, failure=f"physics: {status.reason}")
             tasks.start_state(self.sim, self.layout, self.stage)  # keep the state finite
         self._measure()
+        if self.tracker.update(self._last["pos"]):
+            self._measure()
         terms = self._last["terms"]
         report = self.sim.collisions()
         collision = report.in_collision and not status.unstable
@@ -294,7 +434,9 @@ class TextileCellEnv(gym.Env):
         reached = terms.e_pos < SUCCESS_DISTANCE and terms.e_rot < SUCCESS_ANGLE_DEG
         reached = reached and not collision and not status.unstable
         last_stage = self._stage_index == len(self.stages) - 1
-        reward, parts = self.rewards(terms, success=reached, collision=collision or status.unstable)
+        reward, parts = self.rewards(
+            terms, success=reached, collision=collision or status.unstable, leg=self._leg()
+        )
         terminated = collision or status.unstable
         success = False
         if reached:
@@ -324,6 +466,8 @@ class TextileCellEnv(gym.Env):
 
     def _phase_weights(self) -> tuple[float, float, float]:
         t = self._last["terms"]
+        if self.phase_goals:
+            return self.schedule.latched_weights(self.tracker.phase, min(max(t.r_aff, 0.0), 1.0))
         return self.schedule.weights_scalar(self.rewards.progress(t), t.e_pos, t.r_aff)
 
     def _observe(self, reward_terms: dict, collision: bool, success: bool):
@@ -344,6 +488,8 @@ class TextileCellEnv(gym.Env):
             "stage": self.stage,
             "nearest": last["prox"].object,
             "reward_terms": dict(reward_terms),
+            "route_index": self.tracker.index,
+            "route_phase": self.tracker.phase,
         }
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
@@ -367,8 +513,19 @@ class TextileCellEnv(gym.Env):
                 stage_hot,
                 weights,
                 [float(self.sim.spool_attached), self.rewards.progress(t)],
+                self._route_features(),
+                kin.rotation_log(goal.rot @ last["rot"].T),
             ]
         ).astype(np.float32)
+
+    def _route_features(self) -> np.ndarray:
+        """Latched phase one-hot, fraction of goals passed, vector to the active goal (m)
+        and that vector over (its length + 5 cm)."""
+        tracker, delta = self.tracker, self._last["leg_delta"]
+        hot = np.zeros(3)
+        hot[pg.PHASES.index(tracker.phase)] = 1.0
+        done = tracker.index / len(tracker.route)
+        return np.concatenate([hot, [done], delta, delta / (np.linalg.norm(delta) + 0.05)])
 
     def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
         rng = self.np_random if self.depth_noise else None
@@ -384,6 +541,7 @@ class TextileCellEnv(gym.Env):
         out["depth"] = np.rint(mm, out=mm).astype(np.uint16)
         out["joints"] = self._last["q"].astype(np.float32)
         out["stage"] = stage_hot
+        out["route"] = self._route_features()[:7].astype(np.float32)
         return out
 
     # ---- rendering ------------------------------------------------------------------------

@@ -76,9 +76,11 @@ from cfrs.envs.simulation import Simulation
 __all__ = [
     "Plan",
     "PlanningError",
+    "RouteFollower",
     "SceneChecker",
     "ScriptedParams",
     "ScriptedPolicy",
+    "ScriptedRoute",
     "StraightLinePolicy",
     "crosses_beam",
     "plan_stage",
@@ -575,3 +577,68 @@ class StraightLinePolicy(_TrackingPolicy):
             path = planner.joint_path([q0, tasks.configuration(goal, q0)], step)
             route = "joint"
         return Plan(path, goal, goal, route, math.nan, "", ())
+
+
+# ---- phase goals ------------------------------------------------------------------------------
+
+
+class ScriptedRoute:
+    """The default source of phase goals: the scripted plan of the env's current stage,
+    reduced to its corners (`phase_goals.route_from_path`).
+
+    The plan is the collision-checked one `ScriptedPolicy` follows (crossing heights, via
+    points past the beam, the carried spool's drop), so the route's legs inherit its
+    clearance. Only the route reaches the policy (as its phase and the vector to the active
+    goal); the plan's joint path does not. Holds its own scratch simulation.
+    """
+
+    def __init__(self, params: ScriptedParams | None = None, tolerance: float | None = None):
+        self.params = params or ScriptedParams()
+        self.tolerance = tolerance
+        self._checker: SceneChecker | None = None
+
+    def __call__(self, env: Any) -> list:
+        from cfrs.envs import phase_goals
+
+        e = env.unwrapped
+        if self._checker is None:
+            self._checker = SceneChecker(e.sim)
+        plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
+        tcp = np.array([kin.forward(q)[0] for q in plan.path])
+        kwargs = {} if self.tolerance is None else {"tolerance": self.tolerance}
+        return phase_goals.route_from_path(tcp, plan.goal.pos, **kwargs)
+
+
+class RouteFollower:
+    """Proportional follower of the env's phase-goal route: the reference for what a policy
+    on the route features can do (privileged only in that it reads the env's tracker).
+
+    Each step it commands the TCP twist ``(delta / max_tcp_step, rot_error /
+    max_tcp_rotation)`` towards the active phase goal, scaled as a whole into [-1, 1]; in
+    joint action mode the twist goes through the env's own Jacobian map. It shows that the
+    straight legs between the default phase goals are collision-free
+    (benchmarks/RESULTS.md), which is what lets a learner solve the task leg by leg.
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env.unwrapped
+        if not self.env.phase_goals:
+            raise ValueError("RouteFollower needs an env made with phase_goals=True")
+
+    def reset(self, seed: int | None = None) -> None:
+        """Nothing to plan: the env's route is the plan."""
+
+    def __call__(self, obs: Any = None) -> np.ndarray:
+        e = self.env
+        pos, rot = e.sim.tcp_pose()
+        delta = e.tracker.goal.position - pos
+        rotvec = kin.rotation_log(e.goal.rot @ rot.T)
+        if e.action_mode == "tcp_task":  # hold the goal orientation: zero tilt
+            step = delta / e.twist_scale[:3]
+            step /= max(1.0, float(np.max(np.abs(step))))
+            return np.concatenate([step, np.zeros(3)]).astype(np.float32)
+        twist = np.concatenate([delta, rotvec]) / e.twist_scale
+        twist /= max(1.0, float(np.max(np.abs(twist))))
+        if e.action_mode == "tcp":
+            return twist.astype(np.float32)
+        return e._joint_action_of_twist(twist).astype(np.float32)

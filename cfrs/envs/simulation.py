@@ -623,13 +623,18 @@ class Simulation:
         out -= r[:, None]
         return out
 
-    def min_distance(self, cutoff: float = 0.5) -> Proximity:
+    def min_distance(self, cutoff: float = 0.5, ignore: tuple[str, ...] = ()) -> Proximity:
         """Exact minimum distance from the arm, claw and carried spool to the obstacles and
-        the static cell (see the module docstring), capped at ``cutoff`` (m)."""
+        the static cell (see the module docstring), capped at ``cutoff`` (m). ``ignore``
+        leaves out the parts with those labels (e.g. "platform" while a spool is set on it)."""
         m, d = self.model, self.data
         robot, _ = self._robot_side()
         other = self._env_active
-        lb = self.distance_lower_bounds().ravel()
+        lb = self.distance_lower_bounds()
+        if ignore:
+            skip = np.array([self._geom_label[int(g)] in ignore for g in other])
+            lb[:, skip] = np.inf
+        lb = lb.ravel()
         fromto = self._fromto
         best, pair, best_ft = cutoff, None, None
         n_other = self._n_other

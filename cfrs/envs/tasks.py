@@ -7,6 +7,8 @@ Segments
     ``full`` (0)      reach, grasp, transfer, place, return in one episode.
 
 Skills (run in the physics, not by the policy)
+    Both start by removing the hand-over offset (up to the success test's 10 mm / 3 deg):
+    the measured TCP is moved onto B (or C), tool down, in 1 mm steps.
     grasp: from B descend vertically 0.20 m until the TCP is at the spool's centre (the claws
     0.10 m inside the core), expand the claws, weld the spool to the claw (an equality
     constraint that engages only when `Simulation.grasp_check` finds the claws inside the core),
@@ -60,6 +62,9 @@ PLACE_DROP = 0.003
 """Height (m) from which the placement releases the spool onto the platform."""
 CLAW_STEPS = 10
 """Control steps over which the claw target ramps open or closed."""
+MAX_ALIGN_OFFSET = 0.015
+"""Largest hand-over offset (m) the skills' alignment removes: the 10 mm success radius and
+a margin; further off, the skill was not handed a reached goal and fails."""
 SKILL_STEP_M = 0.004
 """TCP advance per control step during the scripted skills (m; 0.1 m/s at 25 Hz)."""
 
@@ -164,6 +169,31 @@ def _vertical_move(sim: Simulation, dz: float, n_substeps: int, claw: float) -> 
     return _follow(sim, path, n_substeps, claw)
 
 
+def _align(sim: Simulation, target: np.ndarray, n_substeps: int, claw: float) -> SkillResult:
+    """Bring the measured TCP onto `target`, tool down, before a vertical move.
+
+    The env hands over within 10 mm / 3 deg of B or C; the claws clear the 60 mm core by a
+    few millimetres only, so the skill first removes that offset (a short Cartesian move of
+    the commanded pose by the measured error, which cancels the servos' steady sag) and
+    then descends along the spool axis.
+    """
+    q_cmd = sim.data.ctrl[sim.arm_actuators].copy()
+    p_cmd, _ = kin.forward(q_cmd)
+    p_meas, _ = sim.tcp_pose()
+    offset = float(np.linalg.norm(np.asarray(target) - p_meas))
+    if offset > MAX_ALIGN_OFFSET:
+        return SkillResult(False, f"{offset * 1000:.0f} mm from the pose above the spool's axis", 0)
+    try:
+        path = cartesian_path(q_cmd, p_cmd + (np.asarray(target) - p_meas), TOOL_DOWN, 0.001)
+    except kin.UnreachableError as exc:
+        return SkillResult(False, f"unreachable: {exc}", 0)
+    result = _follow(sim, path, n_substeps, claw)
+    if not result.ok:
+        return result
+    settle = _settle(sim, n_substeps, claw)
+    return SkillResult(settle.ok, settle.reason, result.steps + settle.steps)
+
+
 def _weld(result) -> SkillResult:
     """A `GraspResult` (attach or release: no physics steps) as a skill step."""
     return SkillResult(result.ok, result.reason, 0)
@@ -183,7 +213,9 @@ def _sequence(steps: list[tuple[str, Callable[[], SkillResult]]]) -> SkillResult
 def grasp(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
     """Descend into the core, expand, attach, lift back to B (see module docstring)."""
     depth = layout.spec.pregrasp_height + layout.spec.grasp_depth
+    b = layout.pregrasp_pose().pos
     return _sequence([
+        ("grasp alignment", lambda: _align(sim, b, n_substeps, CLAW_CLOSED)),
         ("grasp descent", lambda: _vertical_move(sim, -depth, n_substeps, CLAW_CLOSED)),
         ("grasp", lambda: _move_claw(sim, n_substeps, CLAW_OPEN)),
         ("grasp", lambda: _weld(sim.attach_spool())),
@@ -196,7 +228,9 @@ def place(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
     centred, release, retract, lift clear of the core. The descent stops `PLACE_DROP` short of
     contact: the spool then settles onto the platform."""
     lower = layout.spec.place_clearance - PLACE_DROP
+    c = layout.place_pose().pos
     return _sequence([
+        ("placement alignment", lambda: _align(sim, c, n_substeps, CLAW_OPEN)),
         ("placement", lambda: _vertical_move(sim, -lower, n_substeps, CLAW_OPEN)),
         ("release", lambda: _move_claw(sim, n_substeps, CLAW_CLOSED)),
         ("placement", lambda: _weld(sim.release_spool())),

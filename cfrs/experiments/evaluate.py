@@ -79,7 +79,8 @@ class EvalConfig:
     """Env id (one of cfrs.envs.ENV_IDS) or segment name: full, reach, transfer, return."""
     policy: str = "scripted"
     """Policy: scripted (privileged reference controller), straight (straight TCP line to the
-    goal), random (uniform actions), zero (hold still), or the folder of a `cfrs train` run (or
+    goal), route (proportional follower of the phase-goal route; sets phase_goals), random
+    (uniform actions), zero (hold still), or the folder of a `cfrs train` run (or
     a model file of one): it then runs deterministically in the env it was trained in (id,
     observations, image size, reward, finisher), and --env, --reward, --obs-mode are ignored."""
     episodes: int = 20
@@ -99,6 +100,9 @@ class EvalConfig:
     """Reward system of the env (the return is reported)."""
     obs_mode: Literal["state", "rgbd"] = "state"
     """Observation mode of the env (rgbd renders three cameras per step: slow)."""
+    phase_goals: bool = False
+    """Give the env's segments routes of phase goals (`cfrs.envs.phase_goals`); the route
+    policy turns it on by itself."""
     video: Path | None = None
     """Folder (created if missing) for videos of the first video_episodes episodes; unset: no
     video. One file per episode, epKKKK_seedS_OUTCOME.FORMAT, OUTCOME being success or the
@@ -248,6 +252,12 @@ def _scripted(env: Any, seed: int = 0) -> Policy:
     return ScriptedPolicy(env)
 
 
+def _route(env: Any, seed: int = 0) -> Policy:
+    from cfrs.envs.scripted import RouteFollower
+
+    return RouteFollower(env)
+
+
 def _straight(env: Any, seed: int = 0) -> Policy:
     from cfrs.envs.scripted import StraightLinePolicy
 
@@ -257,6 +267,7 @@ def _straight(env: Any, seed: int = 0) -> Policy:
 POLICIES: dict[str, Callable[[Any, int], Policy]] = {
     "scripted": _scripted,
     "straight": _straight,
+    "route": _route,
     "random": RandomPolicy,
     "zero": ZeroPolicy,
 }
@@ -313,6 +324,8 @@ def make_env(config: EvalConfig, n_obstacles: int) -> Any:
         "reward": config.reward,
         "obs_mode": config.obs_mode,
     }
+    if config.phase_goals or config.policy == "route":
+        kwargs["phase_goals"] = True
     if config.max_steps is not None:
         kwargs["max_episode_steps"] = config.max_steps
     return gym.make(resolve_env_id(config.env), **kwargs)

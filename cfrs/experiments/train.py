@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import re
 import sys
@@ -91,7 +92,10 @@ class TrainConfig:
     obs_mode: Literal["state", "rgbd"] = "state"
     """state: the 47-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
     algorithm: Literal["ddpg", "td3", "sac"] = "ddpg"
-    """Learner: ddpg (the paper's), td3 or sac (Stable-Baselines3)."""
+    """Learner: ddpg (the paper's), td3 or sac."""
+    library: Literal["sb3", "sbx"] = "sb3"
+    """sb3 (Stable-Baselines3, PyTorch; every feature) or sbx (Stable-Baselines-Jax: the same
+    algorithms 1.7-2x faster per second on a CPU; state observations, no demonstrations)."""
     total_steps: int = 400_000
     """Env steps (agent decisions) to train for; the paper trains 400 k iterations."""
     seed: int = 1
@@ -129,6 +133,11 @@ class TrainConfig:
     """OU noise mean-reversion rate (Table 5: theta = 0.2, mu = 0)."""
     ou_sigma: float = 0.2
     """OU noise diffusion per unit of the normalised action."""
+    noise: Literal["ou", "gaussian"] = "ou"
+    """Exploration noise of ddpg/td3: ou (Table 5) or gaussian (independent per step, the
+    TD3 paper's), both scaled by the epsilon decay."""
+    gaussian_sigma: float = 0.1
+    """Standard deviation of the gaussian noise per unit of the normalised action."""
     epsilon: float = 0.9
     """Exploring factor (Table 5): the noise scale is epsilon ** (step / epsilon_decay_steps)."""
     epsilon_decay_steps: int = 40_000
@@ -147,9 +156,27 @@ class TrainConfig:
     """Episodes per periodic evaluation (deterministic policy)."""
     final_eval_episodes: int = 100
     """Episodes of the final evaluation written to eval.json (0: skip)."""
-    action_mode: Literal["joint", "tcp"] = "joint"
+    final_video: bool = False
+    """After the final evaluation, film its first successful episode (or its first episode,
+    if none succeeded) into videos/ of the run folder (`cfrs eval --video`)."""
+    explain: bool = False
+    """Print a newcomer's reading of the results and what to run next (`make demo`)."""
+    keep_best: bool = False
+    """Model selection: model.zip is the periodic-evaluation model with the best success
+    rate minus collision rate (the latest among equals), saved as best.npz when it is
+    evaluated; the last model is kept as model_last.zip. Validation seeds (20 000 000 + k)
+    are disjoint from the final evaluation's, so eval.json stays a held-out estimate.
+    Guards against TD3's late collapses (benchmarks/RESULTS.md)."""
+    action_mode: Literal["joint", "tcp", "tcp_task"] = "joint"
     """joint: the paper's six joint-target deltas (up to 0.05 rad a step); tcp: a TCP twist
-    (up to 2 cm and 0.05 rad a step) turned into joint deltas by the env's Jacobian."""
+    (up to 2 cm and 0.05 rad a step) turned into joint deltas by the env's Jacobian;
+    tcp_task: a TCP step (up to 2 cm) and a tool tilt about the goal orientation bounded by
+    2.3 deg (the env holds the orientation the task needs)."""
+    phase_goals: bool = False
+    """Give each segment a route of phase goals (lift-off, via points past the obstacles,
+    goal; `cfrs.envs.phase_goals`) with a latched phase and a staged potential. Part of the
+    reward, not a learning aid: the policy sees only its latched phase and the vector to the
+    active goal, which a controller knows of its own route."""
     scripted_starts: float = 0.0
     """Fraction of training episodes that begin part-way along the scripted path
     (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
@@ -201,7 +228,9 @@ class TrainConfig:
             ("algorithm", ("ddpg", "td3", "sac")),
             ("renderer", ("egl", "raycast")),
             ("finisher", ("none", "servo")),
-            ("action_mode", ("joint", "tcp")),
+            ("action_mode", ("joint", "tcp", "tcp_task")),
+            ("library", ("sb3", "sbx")),
+            ("noise", ("ou", "gaussian")),
         ):
             if getattr(self, name) not in choices:
                 raise ConfigError(
@@ -229,6 +258,7 @@ class TrainConfig:
         need("learning_starts", self.learning_starts >= 0, ">= 0")
         need("ou_theta", self.ou_theta >= 0, ">= 0")
         need("ou_sigma", self.ou_sigma >= 0, ">= 0")
+        need("gaussian_sigma", self.gaussian_sigma >= 0, ">= 0")
         need("epsilon", 0 < self.epsilon <= 1, "in (0, 1]")
         need("epsilon_decay_steps", self.epsilon_decay_steps >= 1, ">= 1")
         need("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes")
@@ -250,6 +280,11 @@ class TrainConfig:
         need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.library == "sbx" and (self.obs_mode != "state" or self.demo_episodes > 0):
+            raise ConfigError(
+                "library: sbx takes state observations and no demonstrations "
+                f"(obs_mode {self.obs_mode!r}, demo_episodes {self.demo_episodes}); use sb3"
+            )
         if self.demo_episodes > 0 and self.action_mode != "joint":
             raise ConfigError(
                 "demo_episodes: demonstrations need action_mode 'joint' (the scripted "
@@ -281,10 +316,10 @@ def config_dict(config: TrainConfig) -> dict[str, Any]:
 
 def learning_aids(config: TrainConfig) -> list[str]:
     """The privileged learning aids of a run, as its folder names them; [] is the paper's
-    method (pure RL from the policy's own observations)."""
+    method (pure RL from the policy's own observations). TCP-twist actions are a choice of
+    action space (the paper says only "6 motion-space actions"), and phase goals are part of
+    the reward: neither is an aid, both are named in the run folder (`default_exp_name`)."""
     aids = []
-    if config.action_mode == "tcp":
-        aids.append("tcp")
     if config.scripted_starts > 0:
         aids.append(f"ss{config.scripted_starts:g}")
     if config.demo_episodes > 0:
@@ -295,8 +330,11 @@ def learning_aids(config: TrainConfig) -> list[str]:
 
 
 def default_exp_name(config: TrainConfig) -> str:
+    choices = ["pg"] if config.phase_goals else []
+    if config.action_mode != "joint":
+        choices.append(config.action_mode.replace("_", ""))
     return "_".join(
-        [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *learning_aids(config)]
+        [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *choices, *learning_aids(config)]
     )
 
 
@@ -381,6 +419,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
     }
     if config.action_mode != "joint":
         kwargs["action_mode"] = config.action_mode
+    if config.phase_goals:
+        kwargs["phase_goals"] = True
     if config.obs_mode == "rgbd":
         kwargs.update(
             camera_width=config.image_size,
@@ -606,10 +646,24 @@ def _callbacks():
     class PeriodicEval(BaseCallback):
         """Deterministic episodes on validation seeds every `every` env steps."""
 
-        def __init__(self, config: TrainConfig, every: int, episodes: int, path: Path):
+        def __init__(
+            self,
+            config: TrainConfig,
+            every: int,
+            episodes: int,
+            path: Path,
+            best: tuple[Path, dict[str, Any]] | None = None,
+        ):
             super().__init__()
             self.config, self.every, self.episodes, self.path = config, every, episodes, path
             self.env: gym.Env | None = None
+            self.best = best
+            """(best.npz, checkpoint meta) with keep_best; the best score is read back from
+            the history, so a resumed run keeps comparing against it."""
+            self.best_score = -math.inf
+            if best is not None and path.is_file():
+                scores = [_score(r) for r in read_jsonl(path)]
+                self.best_score = max(scores, default=-math.inf)
 
         def _on_training_start(self) -> None:
             self._mark = self.num_timesteps // self.every
@@ -629,6 +683,12 @@ def _callbacks():
             record = {"step": int(self.num_timesteps), **summary}
             with self.path.open("a", encoding="utf-8") as fh:
                 fh.write(json.dumps(record) + "\n")
+            if self.best is not None and _score(summary) >= self.best_score:
+                from cfrs.agents.checkpoints import save_checkpoint
+
+                self.best_score = _score(summary)
+                path, meta = self.best
+                save_checkpoint(self.model, path, {**meta, "validation": summary})
             self.logger.record("eval/success_rate", summary["success_rate"])
             self.logger.record("eval/collision_rate", summary["collision_rate"])
             self.logger.record("eval/episodic_return", summary["mean_return"])
@@ -665,6 +725,11 @@ def _callbacks():
 
 
 # ---- files --------------------------------------------------------------------------------------
+
+
+def _score(summary: dict[str, Any]) -> float:
+    """Model-selection score of a periodic evaluation: success rate minus collision rate."""
+    return float(summary["success_rate"]) - float(summary["collision_rate"])
 
 
 def read_jsonl(path: Path) -> list[dict[str, Any]]:
@@ -906,6 +971,11 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
         start_step = checkpoint.num_timesteps
     _truncate_jsonl(run_dir / "metrics.jsonl", start_step)
     _truncate_jsonl(run_dir / "eval_history.jsonl", start_step)
+    best_path = run_dir / "best.npz"
+    if best_path.is_file() and read_checkpoint(best_path).num_timesteps > start_step:
+        # Saved past the checkpoint resumed from, whose history was just cut: the next
+        # evaluation that matches the best kept score writes it anew.
+        best_path.unlink()
 
     training_done = start_step >= config.total_steps
     env = None
@@ -945,6 +1015,7 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
                         config.eval_every,
                         config.eval_episodes,
                         run_dir / "eval_history.jsonl",
+                        (best_path, meta) if config.keep_best else None,
                     )
                 )
             if config.demo_episodes > 0:
@@ -971,7 +1042,11 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
             elapsed = time.perf_counter() - started
             from cfrs.agents.checkpoints import save_checkpoint
 
-            save_checkpoint(model, final, {**meta, "train_seconds": elapsed})
+            done_meta = {**meta, "train_seconds": elapsed}
+            if config.keep_best and best_path.is_file():
+                save_checkpoint(model, run_dir / "model_last.zip", done_meta)
+                done_meta["selected_step"] = _restore_best(model, best_path)
+            save_checkpoint(model, final, done_meta)
             model.logger.close()
             env.close()
             env = None
@@ -980,6 +1055,25 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
         if env is not None:
             env.close()
     return run_dir
+
+
+def _restore_best(model, best: Path) -> int:
+    """Load best.npz's weights into `model`, keeping its step counter (model.zip then still
+    marks the run as done); returns the step the weights come from."""
+    from cfrs.agents.checkpoints import read_checkpoint, restore_checkpoint
+
+    steps = model.num_timesteps
+    checkpoint = read_checkpoint(best)
+    restore_checkpoint(model, checkpoint)
+    model.num_timesteps = steps
+    return checkpoint.num_timesteps
+
+
+def _selected_step(path: Path) -> int | None:
+    """The step whose weights model.zip holds when keep_best chose them (else None)."""
+    from cfrs.agents.checkpoints import read_checkpoint
+
+    return read_checkpoint(path).meta.get("selected_step")
 
 
 def _finish(run_dir: Path, config: TrainConfig) -> None:
@@ -1002,13 +1096,33 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             "demo_episodes": config.demo_episodes,
             "learning_aids": learning_aids(config),
             "env_steps": int(model.num_timesteps),
+            "selected_step": _selected_step(run_dir / "model.zip"),
             "deterministic": True,
             "seed_start": EVAL_SEED_BASE,
             **summarise(records),
             "records": records,
         }
         atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=1) + "\n")
+        if config.final_video:
+            _film_one(run_dir, config, records)
     plot_learning_curve(run_dir)
+
+
+def _film_one(run_dir: Path, config: TrainConfig, records: Sequence[dict[str, Any]]) -> None:
+    """Film the first successful final-evaluation episode again, by its seed, into videos/."""
+    from cfrs.experiments import evaluate
+
+    chosen = next((r for r in records if r["success"]), records[0])
+    evaluate.evaluate(
+        evaluate.EvalConfig(
+            policy=str(run_dir),
+            episodes=1,
+            seed=int(chosen["seed"]),
+            n_obstacles=(config.n_obstacles,),
+            video=run_dir / "videos",
+            video_episodes=1,
+        )
+    )
 
 
 def main(config: TrainConfig) -> int:
@@ -1025,4 +1139,36 @@ def main(config: TrainConfig) -> int:
             f"{r['collision_rate']:.3f} [{clo:.3f}, {chi:.3f}]  over {r['episodes']} episodes",
             file=sys.stderr,
         )
+        if config.explain:
+            print(_explanation(run_dir, config, r))
     return 0
+
+
+def _explanation(run_dir: Path, config: TrainConfig, r: dict[str, Any]) -> str:
+    """What a newcomer should read in the run's results, and what to run next."""
+    aids = learning_aids(config)
+    method = (
+        "pure RL (no demonstrations, scripted starts or servo)"
+        if not aids
+        else f"learning aids {', '.join(aids)} (not the paper's method)"
+    )
+    videos = sorted((run_dir / "videos").glob("*")) if (run_dir / "videos").is_dir() else []
+    lines = [
+        "",
+        f"What this was: {config.algorithm.upper()} ({config.library}) with the "
+        f"{config.reward.upper()} reward{' and phase goals' if config.phase_goals else ''}, "
+        f"{config.total_steps} env steps on {config.env_id}, {method}.",
+        f"Held-out layouts (never seen in training): {r['successes']}/{r['episodes']} reached "
+        "the goal within 10 mm and 3 deg, "
+        f"{r['collisions']} collided; the brackets above are 95 % Wilson intervals.",
+        f"Learning curve: {run_dir / 'learning_curve.png'}",
+    ]
+    if videos:
+        lines.append(f"Video: {videos[0]}")
+    lines += [
+        "Next: cfrs train --config configs/cfrs_full.toml   (the whole task: reach, grasp, "
+        "transfer, placement, return)",
+        f"      cfrs eval --policy {run_dir} --episodes 200 --n-obstacles 3,4,5,6,7",
+        "      benchmarks/RESULTS.md has the results over seeds and the reward ablation.",
+    ]
+    return "\n".join(lines)

@@ -140,6 +140,25 @@ class PhaseSchedule:
             s_safety = _smoothstep_scalar(safety, *safe)
         return self._blend(s_start, s_align, s_safety)
 
+    def latched_weights(self, phase: str, safety: float) -> tuple[float, float, float]:
+        """Phase weights when a route tracker has latched `phase` (phase goals): that phase's
+        rule base, except that mid-course a too-short safety distance still hands over to the
+        start rules (the paper's other switch), blended as in `weights_scalar`. The goal does
+        not move with the blend; only the rule base does."""
+        if phase not in PHASES:
+            raise ValueError(f"unknown phase {phase!r}; one of {list(PHASES)}")
+        if not math.isfinite(safety):
+            raise ValueError(f"phase signal 'safety' is {safety}")
+        if phase == "align":
+            return (0.0, 0.0, 1.0)
+        if phase == "start":
+            return (1.0, 0.0, 0.0)
+        if self.switching == "hard":
+            s_safety = float(safety > self.safety_cost)
+        else:
+            s_safety = _smoothstep_scalar(safety, *self._bands()[2])
+        return (s_safety, 1.0 - s_safety, 0.0)
+
     def weights(
         self, progress: ArrayLike, goal_distance: ArrayLike, safety: ArrayLike
     ) -> NDArray[np.float64]:
@@ -268,6 +287,17 @@ class ScalarCascade:
     def weights(self, progress: float, goal_distance: float, safety: float) -> tuple[float, ...]:
         return self.schedule.weights_scalar(progress, goal_distance, safety)
 
+    def blend(
+        self, values: tuple[float, ...], w: tuple[float, ...]
+    ) -> tuple[float, tuple[float, ...], tuple[tuple[float, ...], ...]]:
+        """The cascade's output for given phase weights `w` (e.g. `latched_weights`)."""
+        # Only phases with weight evaluate (usually one, two inside a blend).
+        per_phase = tuple(
+            ev(*values) if wp > 0.0 else None for wp, ev in zip(w, self._evaluators, strict=True)
+        )
+        reward = sum(wp * out[-1] for wp, out in zip(w, per_phase, strict=True) if out is not None)
+        return reward, w, per_phase
+
     def __call__(
         self, *values: float, progress: float, goal_distance: float, safety: float | None = None
     ) -> tuple[float, tuple[float, ...], tuple[tuple[float, ...], ...]]:
@@ -279,9 +309,4 @@ class ScalarCascade:
                 raise ValueError(f"input {self.inputs[self._safety_slot]!r} is {x}")
             safety = 0.0 if x < 0.0 else 1.0 if x > 1.0 else x
         w = self.weights(float(progress), float(goal_distance), float(safety))
-        # Only phases with weight evaluate (usually one, two inside a blend).
-        per_phase = tuple(
-            ev(*values) if wp > 0.0 else None for wp, ev in zip(w, self._evaluators, strict=True)
-        )
-        reward = sum(wp * out[-1] for wp, out in zip(w, per_phase, strict=True) if out is not None)
-        return reward, w, per_phase
+        return self.blend(values, w)

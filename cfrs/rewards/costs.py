@@ -98,6 +98,24 @@ def safety_cost(d_min: ArrayLike, params: CostParams) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(z))
 
 
+def leg_position_scale(length: float, tolerance: float) -> tuple[float, float]:
+    """(knee, log range) of r_pos on one leg of a phase-goal route.
+
+    r_pos = log(1 + e / knee) / log(1 + length / knee) is 1 at the leg's start (e = length),
+    0.5 at the goal's tolerance and 0 at the goal: each phase rates its own leg over the
+    whole fuzzy universe. With the segment-wide scale a 10 cm leg uses only r_pos 0.27-0.59,
+    and the alignment table is flat (VG) for r_pos <= 0.5, i.e. within 5 cm of B; here the
+    flat part ends at the tolerance (the success radius on the last leg). From
+    (1 + tol/knee)^2 = 1 + length/knee: knee = tol^2 / (length - 2 tol); legs shorter than
+    2.5 tolerances are rated as 2.5 tolerances long.
+    """
+    if not (tolerance > 0.0 and math.isfinite(length)):
+        raise ValueError(f"leg scale needs tolerance > 0 and a finite length, got {tolerance}")
+    length = max(length, 2.5 * tolerance)
+    knee = tolerance**2 / (length - 2.0 * tolerance)
+    return knee, math.log1p(length / knee)
+
+
 class CostModel:
     """Per-step cost terms in plain Python (the env's hot path); agrees with the array forms."""
 
@@ -111,10 +129,20 @@ class CostModel:
             raise ValueError("joint safe range: every low must be below its high")
         self._inv_sigma2 = 1.0 / params.sigma**2
 
-    def __call__(self, e_pos: float, e_rot_deg: float, q, d_min: float) -> CostTerms:
+    def __call__(
+        self,
+        e_pos: float,
+        e_rot_deg: float,
+        q,
+        d_min: float,
+        position_scale: tuple[float, float] | None = None,
+    ) -> CostTerms:
+        """The terms of one state; `position_scale` = (knee, log range) replaces the
+        params' r_pos scale (a leg of a phase-goal route, `leg_position_scale`)."""
         p = self.params
         e = e_pos + p.rotation_weight * math.radians(e_rot_deg)
-        r_pos = min(math.log1p(e / p.pos_scale) / p.log_range, 1.0)
+        knee, log_range = position_scale or (p.pos_scale, p.log_range)
+        r_pos = min(math.log1p(e / knee) / log_range, 1.0)
         total = 0.0
         for qi, lo, hi in zip(q, self.low, self.high, strict=True):
             total += math.exp(min(-(hi - qi) * (qi - lo) * self._inv_sigma2, 700.0))

@@ -25,6 +25,15 @@ success bonus). Two documented shapings, applied alike to all three systems:
   sooner is always better, but unless `collision_penalty` exceeds the discounted cost of
   carrying on (about 1 / (1 - gamma) times the mean cost per step) a learner prefers to crash.
 
+Phase goals (`cfrs.envs.phase_goals`). With a route of phase goals the potential is staged:
+Phi = index * G_max + G_leg, where index counts the goals already passed, G_leg is the
+goodness with r_pos measured to the active goal (`Leg.terms`), and G_max is the largest
+goodness (1 for the fuzzy systems, `URS_RANGE` for URS). Since 0 <= G <= G_max, passing a goal
+never lowers Phi. CFRS then rates each leg with its own phase's rule base
+(`PhaseSchedule.latched_weights`: the safety switch still blends in the start rules);
+UFRS keeps its single rule base and URS its distance, so "phase goals" and "rule tables" can
+be ablated apart.
+
 Terminal terms, identical for all three systems: + `success_bonus` when the segment succeeds,
 - `collision_penalty` on a collision. The default inference form is ``weighted`` (Eq. 7):
 the paper's min + centroid form is not monotone in the costs (zero cost earns less than some
@@ -35,7 +44,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 from cfrs.fuzzy import (
     PHASES,
@@ -99,6 +108,17 @@ class RewardConfig:
             raise ValueError("objective_weights takes three values (C1, C2, C3)")
 
 
+class Leg(NamedTuple):
+    """The active leg of a route of phase goals (what the staged potential needs)."""
+
+    index: int
+    """Goals already passed (0 on the first leg)."""
+    phase: str
+    """start, avoid or align: the latched phase."""
+    terms: CostTerms
+    """Cost terms with the position error measured to the leg's goal."""
+
+
 class RewardSystem:
     """Stateful per-episode reward: ``reset`` at the segment's start, then one call per step.
 
@@ -118,16 +138,35 @@ class RewardSystem:
         self._previous_goodness: float | None = None
         self._start_error = 1.0
 
-    def reset(self, terms: CostTerms) -> None:
+    @property
+    def max_goodness(self) -> float:
+        """G_max: the largest goodness (the step of the staged potential per goal passed)."""
+        return URS_RANGE if self.config.kind == "urs" else 1.0
+
+    def reset(self, terms: CostTerms, leg: Leg | None = None) -> None:
         """Remember the segment's starting error (for progress) and the shaping potential."""
         self._start_error = max(terms.e_pos, 1e-6)
-        self._previous_goodness = self.goodness(terms)[0]
+        self._previous_goodness = self.potential(terms, leg)[0]
+
+    def potential(self, terms: CostTerms, leg: Leg | None = None) -> tuple[float, dict]:
+        """Phi: the goodness of the segment (no route), or index * G_max + the goodness of
+        the active leg (phase goals)."""
+        if leg is None:
+            return self.goodness(terms)
+        g, parts = self.goodness(leg.terms, phase=leg.phase)
+        parts["leg_goodness"] = g
+        return leg.index * self.max_goodness + g, parts
 
     def progress(self, terms: CostTerms) -> float:
         return min(max(1.0 - terms.e_pos / self._start_error, 0.0), 1.0)
 
-    def goodness(self, terms: CostTerms) -> tuple[float, dict[str, float]]:
-        """Goodness G >= 0 of a state (fuzzy F in [0, 1]; URS: 1.5 m - e, >= 0) and its terms."""
+    def goodness(
+        self, terms: CostTerms, phase: str | None = None
+    ) -> tuple[float, dict[str, float]]:
+        """Goodness G >= 0 of a state (fuzzy F in [0, 1]; URS: 1.5 m - e, >= 0) and its terms.
+
+        `phase` (CFRS with phase goals): the latched phase picks the rule base instead of the
+        progress and goal-distance signals."""
         kind = self.config.kind
         if kind == "urs":
             return max(URS_RANGE - terms.e_pose, 0.0), {}
@@ -135,25 +174,31 @@ class RewardSystem:
         if kind == "ufrs":
             r_t, f = self._single(*x)
             return f, {"r_t": r_t}
-        f, w, per_phase = self._cascade(
-            *x, progress=self.progress(terms), goal_distance=terms.e_pos
-        )
+        if phase is None:
+            f, w, per_phase = self._cascade(
+                *x, progress=self.progress(terms), goal_distance=terms.e_pos
+            )
+        else:
+            w = self._cascade.schedule.latched_weights(phase, min(max(terms.r_aff, 0.0), 1.0))
+            f, w, per_phase = self._cascade.blend(x, w)
         out = {f"w_{p}": wp for p, wp in zip(PHASES, w, strict=True)}
         out["r_t"] = sum(wp * o[0] for wp, o in zip(w, per_phase, strict=True) if o is not None)
         return f, out
 
     def __call__(
-        self, terms: CostTerms, success: bool, collision: bool
+        self, terms: CostTerms, success: bool, collision: bool, leg: Leg | None = None
     ) -> tuple[float, dict[str, float]]:
+        """Reward of a step that ended in `terms` (and on `leg` of a route, if any)."""
         cfg = self.config
-        f, parts = self.goodness(terms)
+        f, parts = self.potential(terms, leg)
         if cfg.shaping == "potential":
             previous = f if self._previous_goodness is None else self._previous_goodness
             step = cfg.potential_scale * (cfg.gamma * f - previous)
         elif cfg.kind == "urs":
-            step = -terms.e_pose  # Eq. 2, with CostParams.rotation_weight's orientation term
+            pose_error = terms.e_pose if leg is None else leg.terms.e_pose
+            step = -pose_error  # Eq. 2, with CostParams.rotation_weight's orientation term
         else:
-            step = f - 1.0
+            step = (f if leg is None else parts["leg_goodness"]) - 1.0
         self._previous_goodness = f
         terminal = (cfg.success_bonus if success else 0.0) - (
             cfg.collision_penalty if collision else 0.0

@@ -8,6 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from cfrs.envs.cell_env import STATE_DIM
+
 
 def rgbd_space(height: int = 24, width: int = 32, rgb: bool = True) -> spaces.Dict:
     """The cell env's ``obs_mode="rgbd"`` space (see `cfrs.envs.cell_env`)."""
@@ -25,7 +27,7 @@ class FakeEnv(gym.Env):
 
     def __init__(self, obs_mode: str = "state", length: int = 20, **space_kwargs):
         self.observation_space = (
-            spaces.Box(-np.inf, np.inf, (47,), np.float32)
+            spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
             if obs_mode == "state"
             else rgbd_space(**space_kwargs)
         )
@@ -44,7 +46,7 @@ class FakeEnv(gym.Env):
                 else:
                     obs[key] = self.np_random.uniform(-1, 1, space.shape).astype(np.float32)
             return obs
-        return self.np_random.normal(size=47).astype(np.float32)
+        return self.np_random.normal(size=STATE_DIM).astype(np.float32)
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

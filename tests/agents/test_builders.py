@@ -6,15 +6,17 @@ from stable_baselines3.td3.policies import TD3Policy
 
 from cfrs.agents import AgentConfig, RGBDExtractor, make_agent, replay_capacity, transition_bytes
 from cfrs.agents.builders import available_memory_bytes, space_bytes
+from cfrs.envs.cell_env import STATE_DIM
 from tests.agents.fakes import FakeEnv, rgbd_space
 
 ACTION = spaces.Box(-1.0, 1.0, (6,), np.float32)
-STATE = spaces.Box(-np.inf, np.inf, (47,), np.float32)
+STATE = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
 
 
 def test_transition_bytes_by_hand():
     # state: obs + next_obs 2 * 47 * 4, action 6 * 4, reward/done/timeout 3 * 4
-    assert transition_bytes(STATE, ACTION) == 2 * 188 + 24 + 12 == 412
+    state47 = spaces.Box(-np.inf, np.inf, (47,), np.float32)
+    assert transition_bytes(state47, ACTION) == 2 * 188 + 24 + 12 == 412
     # rgbd 64 x 64, three cameras: rgb 3*64*64*3 B, depth 3*64*64*2 B, joints 24 B, stage 12 B
     obs = 36_864 + 24_576 + 24 + 12
     assert space_bytes(rgbd_space(64, 64)) == obs
@@ -97,7 +99,7 @@ def test_n_step_targets_reach_sb3():
     assert model.replay_buffer.n_steps == 5 and model.replay_buffer.gamma == model.gamma == 0.99
     # a 3-step episode of rewards 1, 2, 4: the first transition's target sums all three
     buffer = model.replay_buffer
-    obs = np.zeros((1, 47), np.float32)
+    obs = np.zeros((1, STATE_DIM), np.float32)
     for k, r in enumerate((1.0, 2.0, 4.0)):
         done = np.array([k == 2])
         buffer.add(obs, obs, np.zeros((1, 6), np.float32), np.array([r]), done, [{}])

@@ -17,6 +17,7 @@ from cfrs.agents import (
     save_checkpoint,
     save_replay,
 )
+from cfrs.envs.cell_env import STATE_DIM
 from tests.agents.fakes import FakeEnv, rgbd_space
 
 
@@ -62,7 +63,7 @@ def test_round_trip_restores_weights_optimizers_counters(tmp_path, algorithm):
     if algorithm == "sac":
         assert th.equal(fresh.log_ent_coef, model.log_ent_coef)
         assert fresh.ent_coef_optimizer.param_groups[0]["params"][0] is fresh.log_ent_coef
-    obs = np.random.default_rng(0).normal(size=(5, 47)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(5, STATE_DIM)).astype(np.float32)
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], fresh.predict(obs, deterministic=True)[0]
     )

@@ -14,6 +14,7 @@ from stable_baselines3 import DDPG, SAC, TD3
 import cfrs.envs  # noqa: F401  (registers the env ids)
 from cfrs.agents import AgentConfig, make_agent
 from cfrs.agents import demonstrations as D
+from cfrs.envs.cell_env import STATE_DIM
 from tests.agents.fakes import FakeEnv
 
 
@@ -103,8 +104,8 @@ def _transitions(n: int, action: float, seed: int = 0) -> list[dict]:
     for i in range(n):
         out.append(
             dict(
-                obs=rng.normal(size=47).astype(np.float32),
-                next_obs=rng.normal(size=47).astype(np.float32),
+                obs=rng.normal(size=STATE_DIM).astype(np.float32),
+                next_obs=rng.normal(size=STATE_DIM).astype(np.float32),
                 action=np.full(6, action, np.float32),
                 label=np.full(6, action, np.float32),
                 reward=1.0,
@@ -243,7 +244,7 @@ def test_image_demonstrations_fill_dict_buffers():
         model = make_agent(config, env, buffer_size=len(transitions) + 5)
     finally:
         env.close()
-    assert successes == 1 and set(transitions[0]["obs"]) == {"depth", "joints", "stage"}
+    assert successes == 1 and set(transitions[0]["obs"]) == {"depth", "joints", "stage", "route"}
     assert D.fill_buffer(model.replay_buffer, transitions) == len(transitions)
     depth = np.stack([t["obs"]["depth"] for t in transitions])
     assert np.array_equal(model.replay_buffer.observations["depth"][: len(transitions), 0], depth)

@@ -66,7 +66,7 @@ def test_tcp_mode_is_deterministic_and_bounded_per_joint():
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
-        ({"action_mode": "cartesian"}, "action_mode must be 'joint' or 'tcp'"),
+        ({"action_mode": "cartesian"}, "action_mode must be one of"),
         ({"max_tcp_step": 0.0}, "max_tcp_step"),
         ({"max_tcp_rotation": 1.0}, "max_tcp_rotation"),
     ],

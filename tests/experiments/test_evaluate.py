@@ -148,7 +148,7 @@ def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
 
 
 def test_make_policy_registry():
-    with pytest.raises(ValueError, match="one of scripted, straight, random, zero"):
+    with pytest.raises(ValueError, match="one of scripted, straight, route, random, zero"):
         make_policy("td3", None)
     with pytest.raises(ValueError, match="already registered"):
         evaluate.register_policy("zero", evaluate.ZeroPolicy)

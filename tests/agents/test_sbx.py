@@ -1,0 +1,210 @@
+"""The SBX (JAX) learners: built like the SB3 ones, and checkpointed in the same safe format.
+
+The first test per algorithm pays for importing JAX and for jit-compiling the update loop
+twice (each freshly built model traces its own networks), so it takes several seconds.
+"""
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from stable_baselines3.common.buffers import NStepReplayBuffer
+
+from cfrs.agents import (
+    AgentConfig,
+    CheckpointError,
+    ScaledNoise,
+    exploration_callback,
+    load_replay,
+    make_agent,
+    read_checkpoint,
+    restore_checkpoint,
+    save_checkpoint,
+    save_replay,
+)
+from tests.agents.fakes import FakeEnv
+
+pytest.importorskip("sbx")
+
+from cfrs.agents.jax_checkpoints import model_leaves
+from cfrs.envs.cell_env import STATE_DIM
+
+ROOT = Path(__file__).resolve().parents[2]
+OBS = np.random.default_rng(0).normal(size=(8, STATE_DIM)).astype(np.float32)
+
+
+def _config(algorithm: str, **changes) -> AgentConfig:
+    base = AgentConfig(
+        library="sbx",
+        algorithm=algorithm,
+        net_arch=(32, 32),
+        learning_starts=50,
+        batch_size=16,
+        buffer_size=300,
+        epsilon=0.5,
+        epsilon_decay_steps=100,
+        seed=0,
+    )
+    return dataclasses.replace(base, **changes)
+
+
+def _env() -> FakeEnv:
+    return FakeEnv(length=25)
+
+
+def _actions(model) -> np.ndarray:
+    return model.predict(OBS, deterministic=True)[0]
+
+
+def _learn(model, config: AgentConfig, steps: int, reset: bool = True):
+    """`model.learn` with the noise-decay callback, as `cfrs.experiments.train` runs it."""
+    callback = exploration_callback(config)
+    model.learn(steps, callback=callback, reset_num_timesteps=reset)
+    return callback
+
+
+def _reseed_like_a_resume(model, seed: int) -> None:
+    """Give a live model what a resumed run gets outside its checkpoint: numpy, torch, the
+    action space and the env seeded from `seed`, a new episode, and the JAX keys kept."""
+    keys = model.key, model.policy.key, model.policy.noise_key
+    model.set_random_seed(seed)
+    model.key, model.policy.key, model.policy.noise_key = keys
+    model._last_obs = None
+
+
+def _assert_same_leaves(a, b) -> None:
+    la, lb = model_leaves(a), model_leaves(b)
+    assert la.keys() == lb.keys()
+    for name in la:
+        assert [p for p, _ in la[name]] == [p for p, _ in lb[name]]
+        for (path, x), (_, y) in zip(la[name], lb[name], strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"{name}{path}")
+
+
+@pytest.mark.parametrize("algorithm", ["sac", "td3"])
+def test_restored_copy_acts_and_trains_exactly_like_the_original(tmp_path, algorithm):
+    """Actions, counters and every leaf survive the file; then the restored copy and the
+    original, reseeded alike, stay bit-identical through 40 more steps. That needs the
+    stored JAX keys: with the key make_agent drew instead, TD3's target noise and SAC's
+    action samples differ and the weights part after the first update."""
+    config = _config(algorithm)
+    model = make_agent(config, _env())
+    _learn(model, config, 150)
+    ckpt, replay = tmp_path / "step.npz", tmp_path / "replay.npz"
+    save_checkpoint(model, ckpt, {"note": "hello"})
+    save_replay(model.replay_buffer, replay)
+
+    resumed_config = dataclasses.replace(config, seed=123)  # train.py reseeds a resume
+    restored = make_agent(resumed_config, _env())
+    checkpoint = read_checkpoint(ckpt)
+    assert checkpoint.state["library"] == "sbx" and checkpoint.meta == {"note": "hello"}
+    restore_checkpoint(restored, checkpoint)
+    load_replay(restored.replay_buffer, replay)
+    np.testing.assert_allclose(_actions(restored), _actions(model), rtol=0, atol=1e-6)
+    assert restored.num_timesteps == model.num_timesteps == 150
+    assert restored._n_updates == model._n_updates == 100
+    assert restored._episode_num == model._episode_num == 6
+    _assert_same_leaves(restored, model)
+    pos = model.replay_buffer.pos
+    np.testing.assert_array_equal(
+        restored.replay_buffer.observations[:pos], model.replay_buffer.observations[:pos]
+    )
+
+    # straight on, before anything else draws from numpy's global generator
+    callback = _learn(restored, resumed_config, 40, reset=False)
+    _reseed_like_a_resume(model, 123)
+    _learn(model, resumed_config, 40, reset=False)
+    assert restored.num_timesteps == model.num_timesteps == 190
+    _assert_same_leaves(restored, model)
+    np.testing.assert_array_equal(_actions(restored), _actions(model))
+    if algorithm == "td3":  # the noise schedule drives the sbx model's numpy noise
+        assert isinstance(restored.action_noise, ScaledNoise)
+        assert callback.scale == pytest.approx(0.5 ** (190 / 100))
+        assert restored.action_noise.scale == model.action_noise.scale == callback.scale
+
+
+def test_hyperparameters_reach_sbx():
+    import sbx
+
+    ddpg = make_agent(_config("ddpg", learning_rate=0.003, n_steps=3), _env())
+    assert isinstance(ddpg, sbx.DDPG)
+    assert ddpg.lr_schedule(1) == ddpg.qf_learning_rate == 0.003  # sbx's own default is 1e-3
+    assert (ddpg.gamma, ddpg.tau, ddpg.batch_size, ddpg.buffer_size) == (0.99, 0.005, 16, 300)
+    assert (ddpg.learning_starts, ddpg.seed) == (50, 0)
+    assert ddpg.train_freq.frequency == 1 and ddpg.gradient_steps == -1
+    assert ddpg.policy.n_critics == 1 and ddpg.policy.net_arch_pi == [32, 32]
+    assert isinstance(ddpg.action_noise, ScaledNoise)
+    assert isinstance(ddpg.replay_buffer, NStepReplayBuffer)  # sbx builds SB3's n-step buffer
+    assert ddpg.replay_buffer.n_steps == 3
+    sac = make_agent(_config("sac", learning_rate=0.001), _env())
+    assert isinstance(sac, sbx.SAC) and sac.action_noise is None
+    assert sac.policy.actor_state.opt_state.hyperparams["learning_rate"] == np.float32(0.001)
+    assert sac.policy.n_critics == 2
+
+
+def test_mismatched_or_damaged_checkpoints_are_refused(tmp_path):
+    path = tmp_path / "small.npz"
+    save_checkpoint(make_agent(_config("td3"), _env()), path)
+    wider = make_agent(_config("td3", net_arch=(64, 64)), _env())
+    with pytest.raises(CheckpointError, match=r"small\.npz.*net_arch.*float32\[60, 32\]"):
+        restore_checkpoint(wider, read_checkpoint(path))
+    deeper = make_agent(_config("td3", net_arch=(32, 32, 32)), _env())
+    with pytest.raises(CheckpointError, match="leaves, the model has"):
+        restore_checkpoint(deeper, read_checkpoint(path))
+    with pytest.raises(CheckpointError, match="holds a TD3 model, not a SAC"):
+        restore_checkpoint(make_agent(_config("sac"), _env()), read_checkpoint(path))
+
+    checkpoint = read_checkpoint(path)
+    del checkpoint.arrays["t3"]
+    with pytest.raises(CheckpointError, match="damaged tree record"):
+        restore_checkpoint(make_agent(_config("td3"), _env()), checkpoint)
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(path.read_bytes()[:500])
+    with pytest.raises(CheckpointError, match=r"truncated\.npz: not a readable checkpoint"):
+        read_checkpoint(truncated)
+
+
+def test_checkpoints_of_the_other_library_are_refused(tmp_path):
+    sb3_path, sbx_path = tmp_path / "sb3.npz", tmp_path / "sbx.npz"
+    sb3_config = _config("td3", library="sb3")
+    save_checkpoint(make_agent(sb3_config, _env()), sb3_path)
+    save_checkpoint(make_agent(_config("td3"), _env()), sbx_path)
+    assert read_checkpoint(sb3_path).library == "sb3"
+    with pytest.raises(CheckpointError, match=r"sb3\.npz: holds a sb3 TD3 .* into a sbx model"):
+        restore_checkpoint(make_agent(_config("td3"), _env()), read_checkpoint(sb3_path))
+    with pytest.raises(CheckpointError, match=r"holds a sbx TD3 .* library='sbx'"):
+        restore_checkpoint(make_agent(sb3_config, _env()), read_checkpoint(sbx_path))
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="library: must be one of"):
+        AgentConfig(library="jax")
+    with pytest.raises(ValueError, match="demo_episodes: demonstrations need library sb3"):
+        AgentConfig(library="sbx", algorithm="td3", demo_episodes=2)
+    with pytest.raises(ValueError, match="library: sbx takes state observations only"):
+        make_agent(_config("sac"), FakeEnv("rgbd", height=8, width=8))
+
+
+def test_the_sb3_path_never_imports_jax(tmp_path):
+    code = (
+        "import sys\n"
+        "from cfrs.agents import AgentConfig, make_agent, save_checkpoint, read_checkpoint,"
+        " restore_checkpoint\n"
+        "from tests.agents.fakes import FakeEnv\n"
+        "model = make_agent(AgentConfig(buffer_size=10, net_arch=(8,)), FakeEnv())\n"
+        "save_checkpoint(model, sys.argv[1])\n"
+        "restore_checkpoint(model, read_checkpoint(sys.argv[1]))\n"
+        "loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('jax', 'sbx', 'flax'))\n"
+        "assert not loaded, loaded\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "ckpt.npz")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]

@@ -1,0 +1,258 @@
+"""Phase goals: route reduction, validation, latching, the staged potential in the env."""
+
+import itertools
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cfrs.envs  # noqa: F401  (registers the ids)
+from cfrs.envs import phase_goals as pg
+from cfrs.envs.cell_env import STATE_DIM, state_layout
+from cfrs.envs.layout import CELL, sample_layout
+from cfrs.envs.scripted import RouteFollower
+
+SEGMENT_IDS = {
+    "reach": "cfrs/TextileReach-v0",
+    "transfer": "cfrs/TextileTransfer-v0",
+    "return": "cfrs/TextileReturn-v0",
+}
+
+
+def make(segment="reach", **kwargs):
+    kwargs.setdefault("phase_goals", True)
+    kwargs.setdefault("action_mode", "tcp")
+    return gym.make(SEGMENT_IDS.get(segment, "cfrs/TextileFull-v0"), **kwargs)
+
+
+# ---- route_from_path --------------------------------------------------------------------------
+
+
+def test_route_from_an_up_over_down_path_keeps_its_corners():
+    up = np.linspace([0, 0, 1.0], [0, 0, 1.2], 11)
+    over = np.linspace([0, 0, 1.2], [0.5, 0, 1.2], 26)
+    down = np.linspace([0.5, 0, 1.2], [0.5, 0, 1.0], 11)
+    path = np.vstack([up, over[1:], down[1:]])
+    route = pg.route_from_path(path, [0.5, 0, 1.0])
+    assert [g.phase for g in route] == ["start", "avoid", "align"]
+    np.testing.assert_allclose(route[0].pos, [0, 0, 1.2], atol=1e-12)
+    np.testing.assert_allclose(route[1].pos, [0.5, 0, 1.2], atol=1e-12)
+    np.testing.assert_allclose(route[2].pos, [0.5, 0, 1.0], atol=1e-12)
+    assert route[0].tolerance == pg.DEFAULT_TOLERANCE and route[2].tolerance == 0.01
+
+
+def test_a_straight_path_still_gets_all_three_phases():
+    path = np.linspace([0, 0, 1.0], [0.6, 0, 1.0], 61)
+    route = pg.route_from_path(path, [0.6, 0, 1.0])
+    assert [g.phase for g in route] == ["start", "avoid", "align"]
+    np.testing.assert_allclose(route[0].pos, [pg.LIFTOFF_DISTANCE, 0, 1.0], atol=1e-12)
+    np.testing.assert_allclose(route[1].pos, [0.6 - pg.ALIGN_DISTANCE, 0, 1.0], atol=1e-12)
+
+
+def test_corners_near_the_goal_or_each_other_are_dropped():
+    # A 1 cm kink 2 cm before the goal is within 2 tolerances of it: no extra goal.
+    path = np.array([[0, 0, 1.0], [0.3, 0, 1.0], [0.3, 0.01, 1.02], [0.3, 0, 1.04]])
+    route = pg.route_from_path(path, [0.3, 0, 1.04], corner_tolerance=0.005)
+    assert all(np.linalg.norm(g.position - [0.3, 0, 1.04]) > 2 * g.tolerance for g in route[:-1])
+
+
+def test_rdp_keeps_the_polyline_within_its_tolerance():
+    t = np.linspace(0, np.pi, 200)
+    arc = np.stack([0.5 * np.cos(t), 0.5 * np.sin(t), np.full_like(t, 1.1)], axis=1)
+    keep = pg._corners(arc, 0.02)
+    for a, b in itertools.pairwise(keep):
+        seg = arc[b] - arc[a]
+        rel = arc[a : b + 1] - arc[a]
+        dist = np.linalg.norm(np.cross(rel, seg / np.linalg.norm(seg)), axis=1)
+        assert dist.max() <= 0.02 + 1e-12
+    assert 4 <= len(keep) <= 12
+
+
+# ---- validation -------------------------------------------------------------------------------
+
+
+GOAL = np.array([0.3, -0.5, 1.05])
+
+
+@pytest.mark.parametrize(
+    ("route", "message"),
+    [
+        ([], "at least one"),
+        ([pg.PhaseGoal("start", (np.nan, 0, 1.1)), pg.PhaseGoal("align", tuple(GOAL))], "finite"),
+        ([pg.PhaseGoal("lift", (0.3, 0, 1.1)), pg.PhaseGoal("align", tuple(GOAL))], "phase"),
+        (
+            [pg.PhaseGoal("avoid", (0.3, 0, 1.1)), pg.PhaseGoal("start", (0.3, 0.1, 1.1))],
+            "in order",
+        ),
+        ([pg.PhaseGoal("start", (0.3, 0, 1.1))], "last phase goal must be 'align'"),
+        ([pg.PhaseGoal("align", (0.3, -0.4, 1.05))], "not the segment goal"),
+        ([pg.PhaseGoal("start", (0.3, 0, 3.0)), pg.PhaseGoal("align", tuple(GOAL))], "workspace"),
+        (
+            [pg.PhaseGoal("avoid", (0.3, -0.2, 1.02)), pg.PhaseGoal("align", tuple(GOAL))],
+            "inside an obstacle",
+        ),  # inside the beam
+        (
+            [pg.PhaseGoal("start", (0.3, 0, 1.1), 0.0), pg.PhaseGoal("align", tuple(GOAL))],
+            "tolerance",
+        ),
+    ],
+)
+def test_bad_routes_are_refused_by_name(route, message):
+    layout = sample_layout(np.random.default_rng(0), 3, CELL)
+    with pytest.raises(pg.PhaseGoalError, match=message):
+        pg.validate_route(route, GOAL, lambda p: pg.point_is_free(layout, p))
+
+
+def test_point_is_free_sees_the_obstacles():
+    layout = sample_layout(np.random.default_rng(1), 5, CELL)
+    x, y, _ = layout.obstacles[0]
+    assert not pg.point_is_free(layout, [x, y, CELL.table_z + 0.06])
+    assert pg.point_is_free(layout, [x, y, CELL.table_z + 0.20])
+    assert not pg.point_is_free(layout, [0.3, -0.2, 1.0])  # the beam
+    assert pg.point_is_free(layout, [0.3, -0.2, 1.12])  # above it
+
+
+def test_routes_from_toml_round_trip_and_errors(tmp_path):
+    path = tmp_path / "routes.toml"
+    path.write_text(
+        '[[reach]]\nphase = "start"\npos = [0.4, 0.2, 1.15]\ntolerance = 0.04\n'
+        '[[reach]]\nphase = "align"\npos = [0.3, -0.5, 1.05]\n'
+    )
+    routes = pg.load_routes(path)
+    assert routes["reach"] == [
+        pg.PhaseGoal("start", (0.4, 0.2, 1.15), 0.04),
+        pg.PhaseGoal("align", (0.3, -0.5, 1.05), pg.DEFAULT_TOLERANCE),
+    ]
+    path.write_text('[[reach]]\nphase = "start"\n')
+    with pytest.raises(pg.PhaseGoalError, match="needs phase and pos"):
+        pg.load_routes(path)
+    path.write_text('[[lift]]\nphase = "start"\npos = [0, 0, 1]\n')
+    with pytest.raises(pg.PhaseGoalError, match="unknown stage 'lift'"):
+        pg.load_routes(path)
+
+
+def test_a_user_route_that_misses_the_goal_fails_at_reset():
+    env = make(phase_route={"reach": [pg.PhaseGoal("align", (0.3, -0.5, 1.05))]})
+    with pytest.raises(pg.PhaseGoalError, match="not the segment goal"):
+        env.reset(seed=0)
+    with pytest.raises(ValueError, match="phase_goals must be True or False"):
+        make(phase_goals="yes")
+
+
+# ---- latching ---------------------------------------------------------------------------------
+
+
+def test_tracker_latches_forward_and_never_back():
+    route = [
+        pg.PhaseGoal("start", (0, 0, 1.2), 0.03),
+        pg.PhaseGoal("avoid", (0.5, 0, 1.2), 0.03),
+        pg.PhaseGoal("align", (0.5, 0, 1.0), 0.01),
+    ]
+    tr = pg.RouteTracker(route)
+    assert tr.update(np.array([0, 0, 1.1])) == 0 and tr.index == 0
+    assert tr.update(np.array([0, 0.02, 1.19])) == 1 and tr.phase == "avoid"
+    assert tr.update(np.array([0, 0, 1.2])) == 0 and tr.index == 1  # back at goal 0: stays
+    assert tr.update(np.array([0.5, 0, 1.0])) == 0 and tr.index == 1  # skipping a goal: no
+    assert tr.update(np.array([0.5, 0, 1.19])) == 1 and tr.is_last
+    assert tr.update(np.array([0.5, 0, 1.0])) == 0 and tr.index == 2  # the last goal ends
+
+
+# ---- the env ----------------------------------------------------------------------------------
+
+
+def follow(env, seed, max_steps=400):
+    """Roll out the route follower; per step (potential before, after, route index, reward)."""
+    obs, info = env.reset(seed=seed)
+    policy = RouteFollower(env)
+    rows = []
+    for _ in range(max_steps):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        rows.append((info["route_index"], reward, info["reward_terms"], info))
+        if terminated or truncated:
+            break
+    return rows, info
+
+
+@pytest.mark.parametrize("segment", ["reach", "transfer", "return"])
+def test_staged_potential_rises_along_the_route_and_never_drops_at_a_switch(segment):
+    env = make(segment, n_obstacles=5)
+    rows, info = follow(env, seed=3)
+    assert info["is_success"] and not info["collision"]
+    route = env.unwrapped.tracker.route
+    assert len(route) >= 3 and route[0].phase == "start"
+    index = np.array([r[0] for r in rows])
+    assert np.all(np.diff(index) >= 0) and index[-1] == len(route) - 1
+    potential = np.array([r[2]["goodness"] for r in rows])
+    switches = np.flatnonzero(np.diff(index) > 0) + 1
+    for k in switches:
+        goal = route[index[k - 1]]
+        leg = (
+            np.linalg.norm(goal.position - route[index[k - 1] - 1].position) if index[k - 1] else 1
+        )
+        assert potential[k] - potential[k - 1] >= -goal.tolerance / leg
+    # The staged potential ends above every goal passed, and the episode's shaping sums
+    # to k (Phi_end - Phi_start) plus the success bonus (gamma = 1).
+    assert potential[-1] > len(route) - 1
+    steps = sum(r[2]["step"] for r in rows)
+    total = sum(r[1] for r in rows)
+    assert total == pytest.approx(steps + 10.0)
+
+
+def test_standing_still_earns_nothing_with_phase_goals():
+    env = make("reach", reward="cfrs")
+    env.reset(seed=0)
+    rewards = [env.step(np.zeros(6, np.float32))[1] for _ in range(60)]
+    assert abs(sum(rewards)) < 0.05
+    assert max(abs(r) for r in rewards[-20:]) < 1e-6
+
+
+def test_switching_is_deterministic_for_a_seed():
+    def trace():
+        env = make("reach")
+        env.reset(seed=7)
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(40):
+            _, r, term, trunc, info = env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+            out.append((info["route_index"], r))
+            if term or trunc:
+                break
+        return out
+
+    assert trace() == trace()
+
+
+def test_route_features_in_the_observation():
+    env = make("reach")
+    obs, info = env.reset(seed=2)
+    idx = state_layout()
+    assert obs.shape == (STATE_DIM,) == (60,)
+    u = env.unwrapped
+    np.testing.assert_allclose(obs[idx["route_phase"]], [1, 0, 0])
+    np.testing.assert_allclose(
+        obs[idx["leg_delta"]], u.tracker.goal.position - u.sim.tcp_pose()[0], atol=1e-6
+    )
+    d = obs[idx["leg_delta"]]
+    np.testing.assert_allclose(obs[idx["leg_dir"]], d / (np.linalg.norm(d) + 0.05), atol=1e-6)
+    assert obs[idx["route_done"]][0] == 0.0
+    # Without phase goals the route is the goal alone: align, delta = goal_delta.
+    plain = make("reach", phase_goals=False)
+    obs, _ = plain.reset(seed=2)
+    np.testing.assert_allclose(obs[idx["route_phase"]], [0, 0, 1])
+    np.testing.assert_allclose(obs[idx["leg_delta"]], obs[idx["goal_delta"]], atol=1e-6)
+
+
+@pytest.mark.parametrize("reward", ["urs", "ufrs", "cfrs"])
+def test_every_reward_pays_the_route_follower_more_than_standing_still(reward):
+    env = make("reach", reward=reward, n_obstacles=3)
+    rows, info = follow(env, seed=5)
+    assert info["is_success"]
+    assert sum(r[1] for r in rows) > 10.0 + 10.0 * (len(env.unwrapped.tracker.route) - 1) * 0.5
+
+
+def test_full_task_with_a_route_per_stage_and_grasp_after_an_offset():
+    env = make("full", n_obstacles=7)
+    rows, info = follow(env, seed=2, max_steps=700)
+    assert info["is_success"], info.get("failure")
+    stages = [r[3]["stage"] for r in rows]
+    assert stages[0] == "reach" and stages[-1] == "return" and "transfer" in stages
