@@ -7,7 +7,11 @@ with Monitor + EpisodeStats, `make_agent`), fills `learning_starts` steps (rando
 timed), then times `--steps` further steps, each one env step plus one gradient step of
 batch 64 (Table 5). Cases: DDPG with the MLP on the state obs and DDPG with the RGB-D CNN at
 64 x 64 (EGL renderer: three cameras, RGB + depth). Reach, 3 obstacles, CFRS reward.
-Prints a markdown table.
+`--libraries` adds the SB3 vs SBX comparison on the shipped phase-goal recipe (TD3 and SAC,
+MLP (256, 256), batch 256, tcp_task actions, phase goals), the two libraries back to back in
+one process with the same env and hyper-parameters. Prints a markdown table.
+
+Run with XLA_FLAGS=--xla_cpu_multi_thread_eigen=false to give JAX one thread as torch has.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--libraries", action="store_true", help="SB3 vs SBX (TD3, SAC)")
+    parser.add_argument("--skip-paper", action="store_true", help="skip the DDPG cases")
     args = parser.parse_args()
 
     import torch as th
@@ -52,12 +58,26 @@ def main() -> None:
     from cfrs.experiments.train import TrainConfig
 
     th.set_num_threads(args.threads)
-    cases = {
-        "DDPG, MLP (400, 300), state (47)": TrainConfig(buffer_size=100_000),
-        "DDPG, CNN 64 x 64 RGB-D x 3 cameras": TrainConfig(
+    cases = {}
+    if not args.skip_paper:
+        cases["DDPG, MLP (400, 300), state (60)"] = TrainConfig(buffer_size=100_000)
+        cases["DDPG, CNN 64 x 64 RGB-D x 3 cameras"] = TrainConfig(
             obs_mode="rgbd", image_size=64, renderer="egl", buffer_size=5_000
-        ),
-    }
+        )
+    if args.libraries:
+        recipe = dict(
+            action_mode="tcp_task",
+            phase_goals=True,
+            net_arch=(256, 256),
+            batch_size=256,
+            buffer_size=100_000,
+            noise="gaussian",
+            max_episode_steps=200,
+        )
+        for algorithm in ("td3", "sac"):
+            for library in ("sb3", "sbx"):
+                name = f"{algorithm.upper()} {library}, MLP (256, 256), batch 256, phase goals"
+                cases[name] = TrainConfig(algorithm=algorithm, library=library, **recipe)
     print(
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
         f"torch {th.__version__}, {args.threads} thread(s), device {args.device}"

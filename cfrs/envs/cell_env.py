@@ -141,6 +141,7 @@ class TextileCellEnv(gym.Env):
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
+    max_task_tilt, align_step_scale (TCP step in the align phase, as a fraction; tcp modes),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     render_mode.
 
@@ -165,6 +166,7 @@ class TextileCellEnv(gym.Env):
         max_tcp_step: float = 0.02,
         max_tcp_rotation: float = 0.05,
         max_task_tilt: float = TASK_TILT,
+        align_step_scale: float = 1.0,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
         reward_config: RewardConfig | None = None,
@@ -196,6 +198,8 @@ class TextileCellEnv(gym.Env):
             raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
         if not 0.0 < max_tcp_rotation <= 0.5:
             raise ValueError(f"max_tcp_rotation must be in (0, 0.5] rad, got {max_tcp_rotation}")
+        if not 0.0 < align_step_scale <= 1.0:
+            raise ValueError(f"align_step_scale must be in (0, 1], got {align_step_scale}")
         if not 0.0 < max_task_tilt <= 0.5:
             raise ValueError(f"max_task_tilt must be in (0, 0.5] rad, got {max_task_tilt}")
         if not 0.0 < max_joint_step <= 0.5:
@@ -227,6 +231,7 @@ class TextileCellEnv(gym.Env):
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
         self.max_task_tilt = float(max_task_tilt)
+        self.align_step_scale = float(align_step_scale)
         self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
         """Metres (x, y, z) and radians (rotation vector) of a full TCP action (tcp mode)."""
         self.frame_skip = int(frame_skip)
@@ -377,6 +382,8 @@ class TextileCellEnv(gym.Env):
         if not np.isfinite(action).all():
             raise ValueError(f"action contains NaN or inf: {action.tolist()}")
         action = np.clip(action, -1.0, 1.0)
+        if self.action_mode != "joint" and self.tracker.phase == "align":
+            action = action * np.array([self.align_step_scale] * 3 + [1.0] * 3)
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
         elif self.action_mode == "tcp_task":

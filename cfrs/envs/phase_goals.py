@@ -187,7 +187,8 @@ def route_from_path(
     first corner is the lift-off (start), the rest the via points (avoid), the goal the align
     goal. Corners within `tolerance` of the goal or of the previous goal are dropped. A path
     without a corner (a straight one) gets a lift-off `LIFTOFF_DISTANCE` along it and an avoid
-    point `ALIGN_DISTANCE` before its end, so every route has all three phases.
+    point `ALIGN_DISTANCE` before its end, so every route has all three phases; a last leg
+    longer than twice `ALIGN_DISTANCE` gets an avoid point `ALIGN_DISTANCE` before the goal.
     """
     points = np.vstack([np.asarray(tcp_path, dtype=float), np.asarray(goal_pos, float)[None]])
     if len(points) < 2 or not np.isfinite(points).all():
@@ -210,6 +211,11 @@ def route_from_path(
         ]
     elif len(kept) == 1 and total > 2 * LIFTOFF_DISTANCE:
         kept.insert(0, _point_at_length(points, LIFTOFF_DISTANCE))
+    last = kept[-1] if kept else points[0]
+    if np.linalg.norm(goal_pos - last) > 2 * ALIGN_DISTANCE:
+        # A long last leg (the transfer's 0.5 m descent onto the platform) ends in an align
+        # leg of ALIGN_DISTANCE, where the alignment rules and the fine step apply.
+        kept.append(_point_at_length(points, total - ALIGN_DISTANCE))
     route = [
         PhaseGoal("start" if i == 0 else "avoid", tuple(map(float, p)), tolerance)
         for i, p in enumerate(kept)

@@ -80,7 +80,8 @@ class EvalConfig:
     policy: str = "scripted"
     """Policy: scripted (privileged reference controller), straight (straight TCP line to the
     goal), route (proportional follower of the phase-goal route; sets phase_goals), random
-    (uniform actions), zero (hold still), or the folder of a `cfrs train` run (or
+    (uniform actions), zero (hold still), chain:REACH,TRANSFER,RETURN (three segment runs on
+    the full task, each driving its own stage), or the folder of a `cfrs train` run (or
     a model file of one): it then runs deterministically in the env it was trained in (id,
     observations, image size, reward, finisher), and --env, --reward, --obs-mode are ignored."""
     episodes: int = 20
@@ -335,7 +336,15 @@ def _validate(config: EvalConfig) -> None:
     from cfrs.envs.layout import MAX_OBSTACLES
 
     resolve_env_id(config.env)
-    if config.policy not in POLICIES and not is_trained(config.policy):
+    if is_chain(config.policy):
+        runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
+        missing = [r for r in runs if not Path(r).exists()]
+        if len(runs) != 3 or missing:
+            raise ValueError(
+                f"policy {config.policy!r}: chain: takes three run folders (reach, transfer, "
+                f"return) separated by commas; missing: {missing or 'none'}"
+            )
+    elif config.policy not in POLICIES and not is_trained(config.policy):
         raise ValueError(
             f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)} or the folder "
             "of a cfrs train run"
@@ -495,6 +504,55 @@ def is_trained(policy: str) -> bool:
     return policy not in POLICIES and Path(policy).exists()
 
 
+CHAIN_PREFIX = "chain:"
+"""``chain:REACH_RUN,TRANSFER_RUN,RETURN_RUN``: three segment runs driving the full task."""
+
+
+def is_chain(policy: str) -> bool:
+    """Whether ``policy`` chains three segment runs through the full task."""
+    return policy.startswith(CHAIN_PREFIX)
+
+
+class ChainedPolicy:
+    """The full task by three segment policies: each stage is driven by the run trained on
+    it; the scripted grasp and placement run between them, as in any full episode."""
+
+    def __init__(self, models: dict[str, Any], env: Any) -> None:
+        self.models, self.env = models, env.unwrapped
+
+    def reset(self, seed: int | None = None) -> None:
+        pass
+
+    def __call__(self, obs: Any) -> np.ndarray:
+        action, _ = self.models[self.env.stage].predict(obs, deterministic=True)
+        return action
+
+
+def _chain_factory(config: EvalConfig):
+    """(env factory, policy factory, env id) for a ``chain:`` policy on the full task."""
+    from cfrs.experiments import train
+
+    runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
+    loaded = [train.load_model(r) for r in runs]
+    segments = [env_segments()[c.env_id] for _, c in loaded]
+    if segments != ["reach", "transfer", "return"]:
+        raise ValueError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
+    kwargs = [train.env_kwargs(c) for _, c in loaded]
+    shared = {k: v for k, v in kwargs[0].items() if k != "max_episode_steps"}
+    if any({k: v for k, v in kw.items() if k != "max_episode_steps"} != shared for kw in kwargs):
+        raise ValueError("chain: the three runs must share their env settings (obs, actions)")
+    shared["max_episode_steps"] = config.max_steps or sum(
+        kw.get("max_episode_steps", 2000) for kw in kwargs
+    )
+    models = dict(zip(segments, (m for m, _ in loaded), strict=True))
+    env_id = resolve_env_id("full")
+
+    def env_factory(n: int) -> Any:
+        return train.make_env(env_id, {**shared, "n_obstacles": n})
+
+    return env_factory, (lambda env, seed: ChainedPolicy(models, env)), env_id
+
+
 def _trained_factory(config: EvalConfig):
     """(env factory, policy factory, env id) for a trained run, built from its own config."""
     from cfrs.experiments import train
@@ -513,8 +571,10 @@ def _trained_factory(config: EvalConfig):
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run the episodes of ``config``; the result dict (module docstring) without writing."""
     _validate(config)
-    trained = is_trained(config.policy)
-    if trained:
+    trained = is_trained(config.policy) or is_chain(config.policy)
+    if is_chain(config.policy):
+        env_factory, policy_factory, env_id = _chain_factory(config)
+    elif trained:
         env_factory, policy_factory, env_id = _trained_factory(config)
     else:
         env_id = resolve_env_id(config.env)
@@ -600,6 +660,8 @@ def _default_json(config: EvalConfig) -> Path:
     if is_trained(config.policy):  # beside the run it evaluates
         run = Path(config.policy)
         return (run if run.is_dir() else run.parent) / f"eval_cli__{config.seed}__{stamp}.json"
+    if is_chain(config.policy):
+        return Path("runs/eval") / f"full__chain__{config.seed}__{stamp}.json"
     segment = env_segments()[resolve_env_id(config.env)]
     return Path("runs/eval") / f"{segment}__{config.policy}__{config.seed}__{stamp}.json"
 

@@ -177,6 +177,13 @@ class TrainConfig:
     goal; `cfrs.envs.phase_goals`) with a latched phase and a staged potential. Part of the
     reward, not a learning aid: the policy sees only its latched phase and the vector to the
     active goal, which a controller knows of its own route."""
+    align_step_scale: float = 1.0
+    """TCP step in the align phase (the last leg, within ~10 cm of the goal) as a fraction of
+    the full step (tcp and tcp_task actions): a finer step there lets a deterministic policy
+    settle inside the 10 mm success radius (benchmarks/RESULTS.md)."""
+    phase_route: Path | None = None
+    """A TOML file of your own phase goals per stage (`cfrs.envs.phase_goals.load_routes`);
+    unset: the scripted planner's route. Only with phase_goals."""
     scripted_starts: float = 0.0
     """Fraction of training episodes that begin part-way along the scripted path
     (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
@@ -267,6 +274,7 @@ class TrainConfig:
         need("eval_every", self.eval_every >= 0, ">= 0")
         need("eval_episodes", self.eval_episodes >= 0, ">= 0")
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
+        need("align_step_scale", 0 < self.align_step_scale <= 1, "in (0, 1]")
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
         need("n_steps", self.n_steps >= 1, ">= 1")
         if self.n_steps > 1 and self.obs_mode == "rgbd":
@@ -280,6 +288,15 @@ class TrainConfig:
         need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.phase_route is not None:
+            from cfrs.envs.phase_goals import PhaseGoalError, load_routes
+
+            if not self.phase_goals:
+                raise ConfigError("phase_route: set phase_goals = true to use it")
+            try:
+                load_routes(self.phase_route)
+            except PhaseGoalError as exc:
+                raise ConfigError(f"phase_route: {exc}") from None
         if self.library == "sbx" and (self.obs_mode != "state" or self.demo_episodes > 0):
             raise ConfigError(
                 "library: sbx takes state observations and no demonstrations "
@@ -419,8 +436,12 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
     }
     if config.action_mode != "joint":
         kwargs["action_mode"] = config.action_mode
+    if config.align_step_scale != 1.0:
+        kwargs["align_step_scale"] = config.align_step_scale
     if config.phase_goals:
         kwargs["phase_goals"] = True
+        if config.phase_route is not None:
+            kwargs["phase_route"] = str(config.phase_route)
     if config.obs_mode == "rgbd":
         kwargs.update(
             camera_width=config.image_size,

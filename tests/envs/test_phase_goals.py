@@ -256,3 +256,49 @@ def test_full_task_with_a_route_per_stage_and_grasp_after_an_offset():
     assert info["is_success"], info.get("failure")
     stages = [r[3]["stage"] for r in rows]
     assert stages[0] == "reach" and stages[-1] == "return" and "transfer" in stages
+
+
+# ---- tcp_task actions and the align step ----------------------------------------------------
+
+
+def test_tcp_task_holds_the_goal_orientation_and_bounds_the_tilt():
+    env = make("reach", action_mode="tcp_task")
+    env.reset(seed=4)
+    for _ in range(25):  # full tilt about every axis, while climbing
+        _, _, terminated, _, info = env.step(np.array([0, 0, 1, 1, 1, 1], np.float32))
+        assert not terminated
+    bound = np.degrees(env.unwrapped.max_task_tilt * np.sqrt(3))
+    assert 0.5 * bound < info["e_rot"] < bound + 0.5  # reached, and no further
+    for _ in range(25):  # zero tilt: back to the goal's orientation
+        _, _, _, _, info = env.step(np.zeros(6, np.float32))
+    assert info["e_rot"] < 0.3
+    with pytest.raises(ValueError, match="max_task_tilt"):
+        make("reach", max_task_tilt=0.0)
+
+
+def test_the_align_step_scale_shrinks_the_tcp_step_on_the_align_leg_only():
+    def one_step(scale, route):
+        env = make("reach", action_mode="tcp_task", align_step_scale=scale, phase_route=route)
+        env.reset(seed=1)
+        p0 = env.unwrapped.sim.tcp_pose()[0]
+        for _ in range(3):
+            env.step(np.array([0, 0, 1, 0, 0, 0], np.float32))
+        return env.unwrapped.sim.tcp_pose()[0][2] - p0[2]
+
+    def goal_only(env):
+        return [pg.PhaseGoal("align", tuple(map(float, env.goal.pos)))]
+
+    full, half = one_step(1.0, goal_only), one_step(0.5, goal_only)
+    assert half == pytest.approx(0.5 * full, rel=0.1) and full > 0.03
+    # On the start leg of the default route the scale does not apply.
+    assert one_step(0.5, "scripted") == pytest.approx(full, rel=0.05)
+    with pytest.raises(ValueError, match="align_step_scale"):
+        make("reach", align_step_scale=1.5)
+
+
+def test_a_long_last_leg_gets_an_align_leg_of_align_distance():
+    down = np.linspace([0.5, 0, 1.2], [0.5, 0, 0.7], 51)
+    over = np.linspace([0, 0, 1.2], [0.5, 0, 1.2], 26)
+    route = pg.route_from_path(np.vstack([over, down[1:]]), [0.5, 0, 0.7])
+    assert [g.phase for g in route][-2:] == ["avoid", "align"]
+    np.testing.assert_allclose(route[-2].pos, [0.5, 0, 0.7 + pg.ALIGN_DISTANCE], atol=1e-12)

@@ -233,3 +233,34 @@ def test_video_must_be_a_folder(tmp_path):
     with pytest.raises(ValueError, match="video must be a folder"):
         evaluate.evaluate(EvalConfig(video=a_file))
     assert cli_main(["eval", "--video-episodes", "-1", "--json", str(tmp_path / "e.json")]) == 2
+
+
+def test_chained_segment_runs_drive_the_full_task(tmp_path):
+    from cfrs.experiments import train as T
+
+    runs = []
+    for segment in ("Reach", "Transfer", "Return"):
+        config = T.TrainConfig(
+            env_id=f"cfrs/Textile{segment}-v0",
+            algorithm="td3",
+            action_mode="tcp_task",
+            phase_goals=True,
+            total_steps=60,
+            learning_starts=30,
+            batch_size=16,
+            net_arch=(16, 16),
+            max_episode_steps=20,
+            checkpoint_every=0,
+            eval_every=0,
+            final_eval_episodes=0,
+            out=tmp_path / segment,
+            progress_bar=False,
+        )
+        runs.append(str(T.train(config)))
+    result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
+    assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
+    assert all(r["steps"] <= 60 for r in result["records"])  # the three limits summed
+    with pytest.raises(ValueError, match="reach, transfer, return in order"):
+        evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs[::-1]), episodes=1))
+    with pytest.raises(ValueError, match="three run folders"):
+        evaluate.evaluate(EvalConfig(policy="chain:" + runs[0], episodes=1))

@@ -454,3 +454,47 @@ def test_agent_config_carries_every_learner_field():
             assert getattr(agent, f.name) == getattr(config, f.name), f.name
     assert T.agent_config(config, seed=9, learning_starts=3).seed == 9
     assert T.agent_config(config, seed=9, learning_starts=3).learning_starts == 3
+
+
+def test_sbx_phase_goal_run_keeps_the_best_evaluation_and_resumes(tmp_path):
+    config = _tiny(
+        tmp_path,
+        algorithm="td3",
+        library="sbx",
+        action_mode="tcp_task",
+        phase_goals=True,
+        noise="gaussian",
+        keep_best=True,
+        total_steps=300,
+        eval_every=100,
+        eval_episodes=2,
+        final_eval_episodes=2,
+        final_video=False,
+    )
+    assert T.default_exp_name(config) == "td3_cfrs_state_pg_tcptask"
+    assert T.learning_aids(config) == []  # action space and reward choices, not aids
+    with pytest.raises(Killed):
+        T.train(config, callbacks=[_killer(250)])
+    run = _only_run(tmp_path)
+    T.train(T.TrainConfig(resume=run))
+    history = T.read_jsonl(run / "eval_history.jsonl")
+    assert [h["step"] for h in history] == [100, 200, 300]
+    scores = [h["success_rate"] - h["collision_rate"] for h in history]
+    best_step = max(h["step"] for h, s in zip(history, scores, strict=True) if s == max(scores))
+    from cfrs.agents import read_checkpoint
+
+    final = read_checkpoint(run / "model.zip")
+    assert final.meta["selected_step"] == best_step
+    assert final.num_timesteps == 300  # the run counts as done; a resume does nothing more
+    assert (run / "model_last.zip").is_file()
+    result = json.loads((run / "eval.json").read_text())
+    assert result["selected_step"] == best_step and result["learning_aids"] == []
+    model, loaded = T.load_model(run)
+    assert loaded.library == "sbx" and type(model).__module__.startswith("sbx")
+
+
+def test_sbx_refuses_what_it_cannot_do():
+    with pytest.raises(ConfigError, match="library: sbx takes state observations"):
+        T.TrainConfig(library="sbx", obs_mode="rgbd")
+    with pytest.raises(ConfigError, match="library"):
+        T.TrainConfig(library="jax")
