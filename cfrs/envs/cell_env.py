@@ -45,6 +45,7 @@ STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
     ("route_done", 1, "fraction of the route's goals already passed, in [0, 1)"),
     ("leg_delta", 3, "active phase goal - tcp_pos (m)"),
     ("leg_dir", 3, "leg_delta / (|leg_delta| + 5 cm): direction, linear in the last cm"),
+    ("leg_fine", 3, "leg_delta / (|leg_delta| + 1 cm): resolves the last centimetre"),
     ("rot_error", 3, "rotation vector of goal_rot tcp_rot^T (rad, world frame)"),
 )
 STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
@@ -104,8 +105,8 @@ class TextileCellEnv(gym.Env):
     e_pos (1, m), e_rot (1, deg/180), d_min (1, m), nearest_dir (3), stage one-hot (3),
     phase weights (3), carrying (1), progress (1), then the route: the latched phase one-hot
     (3), the fraction of its goals passed (1), the vector to the active phase goal (3, m),
-    that vector over (its length + 5 cm) (3), and the orientation error as a world-frame
-    rotation vector (3, rad); 60 in all. Without phase goals the route is the segment goal
+    that vector over (its length + 5 cm) (3) and over (its length + 1 cm) (3), and the
+    orientation error as a world-frame rotation vector (3, rad); 63 in all. Without phase goals the route is the segment goal
     alone (phase align), so both arms of the ablation see the same fields.
     `obs_mode="rgbd"`: `Dict` with `rgb` uint8 (3, H, W, 3), `depth` uint16 (3, H, W) in mm
     (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
@@ -532,7 +533,8 @@ class TextileCellEnv(gym.Env):
         hot = np.zeros(3)
         hot[pg.PHASES.index(tracker.phase)] = 1.0
         done = tracker.index / len(tracker.route)
-        return np.concatenate([hot, [done], delta, delta / (np.linalg.norm(delta) + 0.05)])
+        length = np.linalg.norm(delta)
+        return np.concatenate([hot, [done], delta, delta / (length + 0.05), delta / (length + 0.01)])
 
     def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
         rng = self.np_random if self.depth_noise else None

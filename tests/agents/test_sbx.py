@@ -149,7 +149,7 @@ def test_mismatched_or_damaged_checkpoints_are_refused(tmp_path):
     path = tmp_path / "small.npz"
     save_checkpoint(make_agent(_config("td3"), _env()), path)
     wider = make_agent(_config("td3", net_arch=(64, 64)), _env())
-    with pytest.raises(CheckpointError, match=r"small\.npz.*net_arch.*float32\[60, 32\]"):
+    with pytest.raises(CheckpointError, match=r"small\.npz.*net_arch.*float32\[63, 32\]"):
         restore_checkpoint(wider, read_checkpoint(path))
     deeper = make_agent(_config("td3", net_arch=(32, 32, 32)), _env())
     with pytest.raises(CheckpointError, match="leaves, the model has"):

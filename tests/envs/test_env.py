@@ -84,8 +84,8 @@ def test_same_seed_same_trajectory(env_id):
 def test_state_vector_layout_and_info():
     env = make(n_obstacles=4)
     obs, info = env.reset(seed=5)
-    assert obs.shape == (STATE_DIM,) == (60,)
-    assert sum(n for _, n, _ in STATE_FIELDS) == 60
+    assert obs.shape == (STATE_DIM,) == (63,)
+    assert sum(n for _, n, _ in STATE_FIELDS) == 63
     idx = state_layout()
     u = env.unwrapped
     np.testing.assert_allclose(obs[idx["q"]], u.sim.qpos_arm(), atol=1e-6)

@@ -226,7 +226,7 @@ def test_route_features_in_the_observation():
     env = make("reach")
     obs, info = env.reset(seed=2)
     idx = state_layout()
-    assert obs.shape == (STATE_DIM,) == (60,)
+    assert obs.shape == (STATE_DIM,) == (63,)
     u = env.unwrapped
     np.testing.assert_allclose(obs[idx["route_phase"]], [1, 0, 0])
     np.testing.assert_allclose(
@@ -234,6 +234,7 @@ def test_route_features_in_the_observation():
     )
     d = obs[idx["leg_delta"]]
     np.testing.assert_allclose(obs[idx["leg_dir"]], d / (np.linalg.norm(d) + 0.05), atol=1e-6)
+    np.testing.assert_allclose(obs[idx["leg_fine"]], d / (np.linalg.norm(d) + 0.01), atol=1e-6)
     assert obs[idx["route_done"]][0] == 0.0
     # Without phase goals the route is the goal alone: align, delta = goal_delta.
     plain = make("reach", phase_goals=False)
