@@ -266,9 +266,16 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
             "library: sbx takes state observations only; its MultiInputPolicy flattens the "
             "rgbd Dict into an MLP and cannot use the torch RGBDExtractor (use library sb3)"
         )
+    policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
+    kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
+    kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
+    return sbx_class(config.algorithm)("MlpPolicy", env, **kwargs)
+
+
+def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, verbose: int):
+    """The hyper-parameters both libraries take alike (one gradient step per env step)."""
     kwargs = dict(
         learning_rate=config.learning_rate,
-        qf_learning_rate=config.learning_rate,
         buffer_size=size,
         learning_starts=config.learning_starts,
         batch_size=config.batch_size,
@@ -277,13 +284,13 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
         train_freq=1,
         gradient_steps=-1,
         n_steps=config.n_steps,
-        policy_kwargs={"net_arch": list(config.net_arch), **config.policy_kwargs},
+        policy_kwargs=policy_kwargs,
         seed=config.seed,
         verbose=verbose,
     )
     if config.algorithm in ("ddpg", "td3"):
         kwargs["action_noise"] = _action_noise(config, env)
-    return sbx_class(config.algorithm)("MlpPolicy", env, **kwargs)
+    return kwargs
 
 
 def make_agent(
@@ -310,23 +317,8 @@ def make_agent(
         policy_kwargs.setdefault("features_extractor_class", RGBDExtractor)
         policy_kwargs.setdefault("features_extractor_kwargs", {"features_dim": config.features_dim})
         policy_kwargs.setdefault("normalize_images", False)
-    kwargs = dict(
-        learning_rate=config.learning_rate,
-        buffer_size=size,
-        learning_starts=config.learning_starts,
-        batch_size=config.batch_size,
-        tau=config.tau,
-        gamma=config.gamma,
-        train_freq=1,
-        gradient_steps=-1,
-        n_steps=config.n_steps,
-        policy_kwargs=policy_kwargs,
-        seed=config.seed,
-        device=config.device,
-        verbose=verbose,
-    )
-    if config.algorithm in ("ddpg", "td3"):
-        kwargs["action_noise"] = _action_noise(config, env)
+    kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
+    kwargs["device"] = config.device
     model = cls(policy_name(env.observation_space), env, **kwargs)
     if config.demo_episodes > 0:
         model.demo_bc_weight = config.demo_bc_weight

@@ -99,15 +99,16 @@ class TextileCellEnv(gym.Env):
     `max_joint_step` per joint. `step_joints` takes a joint-space action in either mode.
 
     ## Observation space
-    `obs_mode="state"`: `Box(-inf, inf, (47,), float32)`, the baseline's hand-crafted state,
+    `obs_mode="state"`: `Box(-inf, inf, (63,), float32)`, the baseline's hand-crafted state,
     fields in order (`STATE_FIELDS`, index ranges from `state_layout()`): q (6, rad), dq (6,
     rad/s), tcp_pos (3, m), tcp_rot6 (6), goal_pos (3, m), goal_rot6 (6), goal_delta (3, m),
     e_pos (1, m), e_rot (1, deg/180), d_min (1, m), nearest_dir (3), stage one-hot (3),
     phase weights (3), carrying (1), progress (1), then the route: the latched phase one-hot
     (3), the fraction of its goals passed (1), the vector to the active phase goal (3, m),
     that vector over (its length + 5 cm) (3) and over (its length + 1 cm) (3), and the
-    orientation error as a world-frame rotation vector (3, rad); 63 in all. Without phase goals the route is the segment goal
-    alone (phase align), so both arms of the ablation see the same fields.
+    orientation error as a world-frame rotation vector (3, rad); 63 in all. Without phase
+    goals the route is the segment goal alone (phase align), so both arms of the ablation
+    see the same fields.
     `obs_mode="rgbd"`: `Dict` with `rgb` uint8 (3, H, W, 3), `depth` uint16 (3, H, W) in mm
     (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
     one-hot, `route` float32 (7,): the latched phase one-hot, the fraction of goals passed
@@ -528,13 +529,14 @@ class TextileCellEnv(gym.Env):
 
     def _route_features(self) -> np.ndarray:
         """Latched phase one-hot, fraction of goals passed, vector to the active goal (m)
-        and that vector over (its length + 5 cm)."""
+        and that vector over (its length + 5 cm) and over (its length + 1 cm)."""
         tracker, delta = self.tracker, self._last["leg_delta"]
         hot = np.zeros(3)
         hot[pg.PHASES.index(tracker.phase)] = 1.0
         done = tracker.index / len(tracker.route)
         length = np.linalg.norm(delta)
-        return np.concatenate([hot, [done], delta, delta / (length + 0.05), delta / (length + 0.01)])
+        scaled = [delta / (length + 0.05), delta / (length + 0.01)]
+        return np.concatenate([hot, [done], delta, *scaled])
 
     def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
         rng = self.np_random if self.depth_noise else None

@@ -90,7 +90,7 @@ class TrainConfig:
     reward: Literal["urs", "ufrs", "cfrs"] = "cfrs"
     """Reward system: urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade)."""
     obs_mode: Literal["state", "rgbd"] = "state"
-    """state: the 47-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
+    """state: the 63-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
     algorithm: Literal["ddpg", "td3", "sac"] = "ddpg"
     """Learner: ddpg (the paper's), td3 or sac."""
     library: Literal["sb3", "sbx"] = "sb3"
