@@ -1187,9 +1187,9 @@ def _explanation(run_dir: Path, config: TrainConfig, r: dict[str, Any]) -> str:
     if videos:
         lines.append(f"Video: {videos[0]}")
     lines += [
-        "Next: cfrs train --config configs/cfrs_full.toml   (the whole task: reach, grasp, "
-        "transfer, placement, return)",
-        f"      cfrs eval --policy {run_dir} --episodes 200 --n-obstacles 3,4,5,6,7",
-        "      benchmarks/RESULTS.md has the results over seeds and the reward ablation.",
+        f"Next: cfrs eval --policy {run_dir} --episodes 200 --n-obstacles 3,4,5,6,7",
+        "      cfrs train --config configs/cfrs_return.toml   (the return segment, C to A)",
+        "      benchmarks/RESULTS.md: results over seeds, the reward ablation, and what does "
+        "not learn yet (the transfer, the full task).",
     ]
     return "\n".join(lines)

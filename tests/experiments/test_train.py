@@ -498,3 +498,16 @@ def test_sbx_refuses_what_it_cannot_do():
         T.TrainConfig(library="sbx", obs_mode="rgbd")
     with pytest.raises(ConfigError, match="library"):
         T.TrainConfig(library="jax")
+
+
+def test_the_newcomer_explanation_names_the_method_and_the_counts(tmp_path):
+    pure = T.TrainConfig(algorithm="td3", library="sbx", phase_goals=True, total_steps=15000)
+    result = {"successes": 19, "episodes": 20, "collisions": 1}
+    (tmp_path / "videos").mkdir()
+    (tmp_path / "videos" / "ep0000_seed10000000_success.mp4").write_bytes(b"")
+    text = T._explanation(tmp_path, pure, result)
+    assert "TD3 (sbx) with the CFRS reward and phase goals, 15000 env steps" in text
+    assert "pure RL" in text and "19/20 reached the goal" in text and "1 collided" in text
+    assert "ep0000_seed10000000_success.mp4" in text
+    aided = T.TrainConfig(demo_episodes=5, algorithm="td3")
+    assert "learning aids demo5 (not the paper's method)" in T._explanation(tmp_path, aided, result)
