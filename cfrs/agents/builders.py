@@ -36,7 +36,8 @@ touched only as it fills.
 SBX (``library="sbx"``)
 -----------------------
 Stable-Baselines-Jax runs the same algorithms with flax networks and a jitted update loop,
-1.7-2x more env steps per second than SB3 for the same MLP on this project's CPUs. It reuses
+1.4x (TD3) and 1.9x (SAC) the env steps per second of SB3 for the same MLP on this project's
+CPUs (benchmarks/RESULTS.md). It reuses
 SB3's rollout loop, replay buffers (also the n-step one) and NumPy action noise, so
 `make_agent` passes it the same hyper-parameters and noise objects, and the noise-schedule
 callback and `cfrs.agents.checkpoints.save_replay` work unchanged. The critic learning rate

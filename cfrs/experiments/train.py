@@ -95,7 +95,8 @@ class TrainConfig:
     """Learner: ddpg (the paper's), td3 or sac."""
     library: Literal["sb3", "sbx"] = "sb3"
     """sb3 (Stable-Baselines3, PyTorch; every feature) or sbx (Stable-Baselines-Jax: the same
-    algorithms 1.7-2x faster per second on a CPU; state observations, no demonstrations)."""
+    algorithms 1.4x (TD3) to 1.9x (SAC) faster per second on a CPU; state observations, no
+    demonstrations)."""
     total_steps: int = 400_000
     """Env steps (agent decisions) to train for; the paper trains 400 k iterations."""
     seed: int = 1
