@@ -596,6 +596,8 @@ class ScriptedRoute:
         self.params = params or ScriptedParams()
         self.tolerance = tolerance
         self._checker: SceneChecker | None = None
+        self.fallbacks = 0
+        """Stages whose plan failed and got the straight-line route instead."""
 
     def __call__(self, env: Any) -> list:
         from cfrs.envs import phase_goals
@@ -603,9 +605,16 @@ class ScriptedRoute:
         e = env.unwrapped
         if self._checker is None:
             self._checker = SceneChecker(e.sim)
-        plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
-        tcp = np.array([kin.forward(q)[0] for q in plan.path])
         kwargs = {} if self.tolerance is None else {"tolerance": self.tolerance}
+        try:
+            plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
+        except PlanningError:
+            # No collision-free plan from here (never seen on sampled layouts): the straight
+            # line, so that training goes on; the episode is as hard as without phase goals.
+            self.fallbacks += 1
+            start = e.sim.tcp_pose()[0]
+            return phase_goals.route_from_path(np.vstack([start, e.goal.pos]), e.goal.pos, **kwargs)
+        tcp = np.array([kin.forward(q)[0] for q in plan.path])
         return phase_goals.route_from_path(tcp, plan.goal.pos, **kwargs)
 
 

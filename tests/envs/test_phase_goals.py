@@ -303,3 +303,18 @@ def test_a_long_last_leg_gets_an_align_leg_of_align_distance():
     route = pg.route_from_path(np.vstack([over, down[1:]]), [0.5, 0, 0.7])
     assert [g.phase for g in route][-2:] == ["avoid", "align"]
     np.testing.assert_allclose(route[-2].pos, [0.5, 0, 0.7 + pg.ALIGN_DISTANCE], atol=1e-12)
+
+
+def test_a_failed_plan_falls_back_to_the_straight_route(monkeypatch):
+    from cfrs.envs import scripted
+
+    def no_plan(*args, **kwargs):
+        raise scripted.PlanningError("no collision-free route: test")
+
+    monkeypatch.setattr(scripted, "plan_stage", no_plan)
+    env = make("reach")
+    env.reset(seed=0)
+    u = env.unwrapped
+    assert u._route_source.fallbacks == 1
+    assert [g.phase for g in u.tracker.route] == ["start", "avoid", "align"]
+    np.testing.assert_allclose(u.tracker.route[-1].pos, u.goal.pos)
