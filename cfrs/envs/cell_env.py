@@ -248,8 +248,9 @@ class TextileCellEnv(gym.Env):
             phase_route = ScriptedRoute()
         self._route_source = phase_route
         self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
-        self._leg_scales: list[tuple[float, float]] = []
         """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
+        self._leg_scales: list[tuple[float, float]] = []
+        self._align_scale = np.array([self.align_step_scale] * 3 + [1.0] * 3)
 
         self.sim = Simulation(CELL)
         self.sim.model.opt.timestep = physics_dt
@@ -385,7 +386,7 @@ class TextileCellEnv(gym.Env):
             raise ValueError(f"action contains NaN or inf: {action.tolist()}")
         action = np.clip(action, -1.0, 1.0)
         if self.action_mode != "joint" and self.tracker.phase == "align":
-            action = action * np.array([self.align_step_scale] * 3 + [1.0] * 3)
+            action = action * self._align_scale
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
         elif self.action_mode == "tcp_task":
@@ -476,7 +477,7 @@ class TextileCellEnv(gym.Env):
     def _phase_weights(self) -> tuple[float, float, float]:
         t = self._last["terms"]
         if self.phase_goals:
-            return self.schedule.latched_weights(self.tracker.phase, min(max(t.r_aff, 0.0), 1.0))
+            return self.schedule.latched_weights(self.tracker.phase, t.r_aff)
         return self.schedule.weights_scalar(self.rewards.progress(t), t.e_pos, t.r_aff)
 
     def _observe(self, reward_terms: dict, collision: bool, success: bool):

@@ -641,12 +641,11 @@ class RouteFollower:
         e = self.env
         pos, rot = e.sim.tcp_pose()
         delta = e.tracker.goal.position - pos
-        rotvec = kin.rotation_log(e.goal.rot @ rot.T)
         if e.action_mode == "tcp_task":  # hold the goal orientation: zero tilt
             step = delta / e.twist_scale[:3]
             step /= max(1.0, float(np.max(np.abs(step))))
             return np.concatenate([step, np.zeros(3)]).astype(np.float32)
-        twist = np.concatenate([delta, rotvec]) / e.twist_scale
+        twist = np.concatenate([delta, kin.rotation_log(e.goal.rot @ rot.T)]) / e.twist_scale
         twist /= max(1.0, float(np.max(np.abs(twist))))
         if e.action_mode == "tcp":
             return twist.astype(np.float32)

@@ -144,7 +144,8 @@ class PhaseSchedule:
         """Phase weights when a route tracker has latched `phase` (phase goals): that phase's
         rule base, except that mid-course a too-short safety distance still hands over to the
         start rules (the paper's other switch), blended as in `weights_scalar`. The goal does
-        not move with the blend; only the rule base does."""
+        not move with the blend; only the rule base does. `safety` needs no clipping: the
+        smoothstep clips, and the hard switch only compares."""
         if phase not in PHASES:
             raise ValueError(f"unknown phase {phase!r}; one of {list(PHASES)}")
         if not math.isfinite(safety):

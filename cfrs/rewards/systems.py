@@ -179,7 +179,7 @@ class RewardSystem:
                 *x, progress=self.progress(terms), goal_distance=terms.e_pos
             )
         else:
-            w = self._cascade.schedule.latched_weights(phase, min(max(terms.r_aff, 0.0), 1.0))
+            w = self._cascade.schedule.latched_weights(phase, terms.r_aff)
             f, w, per_phase = self._cascade.blend(x, w)
         out = {f"w_{p}": wp for p, wp in zip(PHASES, w, strict=True)}
         out["r_t"] = sum(wp * o[0] for wp, o in zip(w, per_phase, strict=True) if o is not None)
