@@ -314,8 +314,7 @@ class TextileCellEnv(gym.Env):
             for g, p in zip(route, previous, strict=True)
         ]
         self._measure()
-        self.tracker.update(self._last["pos"])
-        self._measure()
+        self._advance_route()
         self.rewards.reset(self._last["terms"], self._leg())
 
     def _route(self) -> tuple[pg.PhaseGoal, ...]:
@@ -357,24 +356,40 @@ class TextileCellEnv(gym.Env):
         q = sim.qpos_arm()
         e_pos = float(np.linalg.norm(self.goal.pos - pos))
         e_rot = float(kin.max_euler_error_deg(rot, self.goal.rot))
-        prox = sim.min_distance(ignore=self._support_of_goal())
+        ignored = self._support_of_goal()
+        prox = sim.min_distance(ignore=ignored)
         terms = self.costs(e_pos, e_rot, q, prox.distance)
-        leg_delta = self.tracker.goal.position - pos
-        if self.phase_goals:
-            scale = self._leg_scales[self.tracker.index]
-            e_leg = float(np.linalg.norm(leg_delta))
-            leg_terms = self.costs(e_leg, e_rot, q, prox.distance, scale)
-        else:
-            leg_terms = terms
         self._last = {
             "pos": pos,
             "rot": rot,
             "q": q,
             "prox": prox,
+            "ignored": ignored,
             "terms": terms,
-            "leg_delta": leg_delta,
-            "leg_terms": leg_terms,
         }
+        self._measure_leg()
+
+    def _measure_leg(self) -> None:
+        """The active leg's part of `_measure`: the vector to its goal and its cost terms."""
+        last = self._last
+        last["leg_delta"] = self.tracker.goal.position - last["pos"]
+        if self.phase_goals:
+            t = last["terms"]
+            e_leg = float(np.linalg.norm(last["leg_delta"]))
+            scale = self._leg_scales[self.tracker.index]
+            last["leg_terms"] = self.costs(e_leg, t.e_rot, last["q"], t.d_min, scale)
+        else:
+            last["leg_terms"] = last["terms"]
+
+    def _advance_route(self) -> None:
+        """Latch past every goal reached and re-measure what that changes: the leg, and the
+        distances too when the last leg changes what d_min leaves out."""
+        if not self.tracker.update(self._last["pos"]):
+            return
+        if self._support_of_goal() != self._last["ignored"]:
+            self._measure()
+        else:
+            self._measure_leg()
 
     def step(self, action):
         if self.layout is None:
@@ -434,8 +449,7 @@ class TextileCellEnv(gym.Env):
             extra.update(physics_unstable=True, failure=f"physics: {status.reason}")
             tasks.start_state(self.sim, self.layout, self.stage)  # keep the state finite
         self._measure()
-        if self.tracker.update(self._last["pos"]):
-            self._measure()
+        self._advance_route()
         terms = self._last["terms"]
         report = self.sim.collisions()
         collision = report.in_collision and not status.unstable
