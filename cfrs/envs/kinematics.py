@@ -269,6 +269,10 @@ def _max_euler_error_single(R: np.ndarray) -> float:
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (axis times angle, angle in [0, pi]) of ``(..., 3, 3)`` rotations."""
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        single = _rotation_log_single(R)
+        if single is not None:
+            return single
     v = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
         axis=-1,
@@ -296,6 +300,21 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
         axis = np.where(flip[..., None], -axis, axis)
         rotvec = np.where(near_pi[..., None], axis * angle[..., None], rotvec)
     return rotvec
+
+
+def _rotation_log_single(R: np.ndarray) -> np.ndarray | None:
+    """`rotation_log` of one rotation in float arithmetic (the per-step path: the env's
+    observation and tcp_task actions, the scripted servo); None near pi, where the batched
+    path's axis recovery applies."""
+    r = R.tolist()
+    cos = min(max((r[0][0] + r[1][1] + r[2][2] - 1.0) / 2.0, -1.0), 1.0)
+    if cos < -0.5:
+        return None
+    v = (r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1])
+    sin = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / 2.0
+    angle = math.atan2(sin, cos)
+    scale = (angle / sin if sin > 1e-8 else 1.0 + angle * angle / 6.0) / 2.0
+    return np.array([v[0] * scale, v[1] * scale, v[2] * scale])
 
 
 def rotation_exp(rotvec: np.ndarray) -> np.ndarray:

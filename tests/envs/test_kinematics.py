@@ -470,3 +470,17 @@ def test_forward_matches_mujoco():
         pytest.skip(f"{CELL_XML} does not exist yet")
     mujoco = pytest.importorskip("mujoco")
     check_tcp_site_against_forward(mujoco.MjModel.from_xml_path(str(CELL_XML)), seed=13)
+
+
+def test_rotation_log_of_one_rotation_equals_the_batched_path():
+    rng = np.random.default_rng(21)
+    axes = rng.normal(size=(400, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate(
+        [rng.uniform(0, np.pi, 380), [0.0, 1e-10, 1e-7, 2.0, 2.1], np.full(15, np.pi - 1e-6)]
+    )
+    R = kin.rotation_exp(axes * angles[:, None])
+    batched = kin.rotation_log(R)
+    single = np.array([kin.rotation_log(r) for r in R])
+    np.testing.assert_allclose(single, batched, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(single, axis=1), angles, atol=1e-6)
