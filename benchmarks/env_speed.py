@@ -251,6 +251,14 @@ def single_state(seconds: float, repeats: int) -> Row:
     return Row("(b) TextileCellEnv state, cfrs reward", 1, rate, ">= 2000: " + _met(rate, 2000))
 
 
+def single_phase_goals(seconds: float, repeats: int) -> Row:
+    """(b) with the shipped phase-goal settings: routes planned at every reset, tcp_task."""
+    env = gym.make(ENV_ID, n_obstacles=N_OBSTACLES, phase_goals=True, action_mode="tcp_task")
+    rate = best_rate(random_stepper(env, 1), seconds, repeats)
+    env.close()
+    return Row("(b) ditto, phase goals + tcp_task actions", 1, rate, "")
+
+
 def _met(rate: float, target: float) -> str:
     return "met" if rate >= target else "MISSED"
 
@@ -541,6 +549,7 @@ def main() -> None:
 
     rows, frame_skip = raw_mujoco(s, r)
     rows.append(single_state(s, r))
+    rows.append(single_phase_goals(s, r))
     us_state, parts_state = breakdown(
         lambda: gym.make(ENV_ID, n_obstacles=N_OBSTACLES), args.profile_steps, 4
     )
