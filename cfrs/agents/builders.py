@@ -119,6 +119,10 @@ class AgentConfig:
     """Hidden layers of actor and critic (SB3's DDPG default)."""
     features_dim: int = 256
     """Output size of the rgbd feature extractor."""
+    layer_norm: bool = False
+    """LayerNorm after each hidden layer of the critics (sbx only; SB3's critics have none).
+    It keeps the critic's targets bounded where the replay data is thin (Ball et al.'s RLPD,
+    Nauman et al.'s BRO)."""
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
@@ -167,6 +171,8 @@ class AgentConfig:
                 raise ValueError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ValueError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.layer_norm and self.library != "sbx":
+            raise ValueError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
         if self.demo_episodes > 0 and self.library == "sbx":
             raise ValueError(
                 "demo_episodes: demonstrations need library sb3 (the cloning learner "
@@ -268,6 +274,8 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
             "rgbd Dict into an MLP and cannot use the torch RGBDExtractor (use library sb3)"
         )
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
+    if config.layer_norm:
+        policy_kwargs["layer_norm"] = True
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
     return sbx_class(config.algorithm)("MlpPolicy", env, **kwargs)

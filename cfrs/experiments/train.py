@@ -189,6 +189,9 @@ class TrainConfig:
     """Fraction of training episodes that begin part-way along the scripted path
     (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
     with it are named _ss and reported apart from the paper-faithful ones."""
+    layer_norm: bool = False
+    """LayerNorm in the critics' hidden layers (library sbx only): steadier Q targets on the
+    long routes of the transfer and the full task."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path

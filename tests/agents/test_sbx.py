@@ -179,9 +179,35 @@ def test_checkpoints_of_the_other_library_are_refused(tmp_path):
         restore_checkpoint(make_agent(sb3_config, _env()), read_checkpoint(sbx_path))
 
 
+def test_layer_norm_builds_normalised_critics_and_round_trips(tmp_path):
+    """layer_norm adds a scale and a bias per hidden layer to each critic (not the actor);
+    its checkpoints restore only into a model built the same way."""
+    plain = make_agent(_config("td3"), _env())
+    normed = make_agent(_config("td3", layer_norm=True), _env())
+    assert normed.policy.layer_norm and not plain.policy.layer_norm
+    count = {name: len(leaves) for name, leaves in model_leaves(normed).items()}
+    base = {name: len(leaves) for name, leaves in model_leaves(plain).items()}
+    assert count.keys() == base.keys()
+    grown = {name: count[name] - base[name] for name in count if count[name] != base[name]}
+    # (scale, bias) x 2 hidden layers, in the params, the target params and Adam's two
+    # moments; each leaf stacks the 2 critics
+    assert grown == {"qf_state": 2 * 2 * 4}, grown
+    ln = [x for p, x in model_leaves(normed)["qf_state"] if "LayerNorm" in str(p)]
+    assert {x.shape for x in ln} == {(2, 32)}
+    path = tmp_path / "ln.npz"
+    save_checkpoint(normed, path)
+    again = make_agent(_config("td3", layer_norm=True), _env())
+    restore_checkpoint(again, read_checkpoint(path))
+    np.testing.assert_array_equal(_actions(again), _actions(normed))
+    with pytest.raises(CheckpointError, match="leaves, the model has"):
+        restore_checkpoint(plain, read_checkpoint(path))
+
+
 def test_config_validation():
     with pytest.raises(ValueError, match="library: must be one of"):
         AgentConfig(library="jax")
+    with pytest.raises(ValueError, match="layer_norm: critic LayerNorm needs library sbx"):
+        AgentConfig(library="sb3", algorithm="td3", layer_norm=True)
     with pytest.raises(ValueError, match="demo_episodes: demonstrations need library sb3"):
         AgentConfig(library="sbx", algorithm="td3", demo_episodes=2)
     with pytest.raises(ValueError, match="library: sbx takes state observations only"):
