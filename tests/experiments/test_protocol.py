@@ -19,6 +19,7 @@ from cfrs.cli import main as cli_main
 from cfrs.configuration import ConfigError, field_docs, to_toml
 from cfrs.experiments import protocol as P
 from cfrs.experiments.train import TrainConfig
+from tests.paper import PAPER
 
 REACH, TRANSFER, RETURN, FULL = (
     "cfrs/TextileReach-v0",
@@ -323,6 +324,14 @@ def test_missing_and_unreadable_inputs_name_the_path(tmp_path):
         P.tabulate(P.ProtocolConfig(bs1=empty))
 
 
+def test_reference_numbers_equal_the_paper():
+    """protocol.py's copy of the paper's results against the transcription in tests/data."""
+    assert P.PAPER_ETE0 == PAPER["ete0"]
+    table6 = PAPER["table6"]
+    for name in ("baseline", "end-to-end"):
+        assert P.PAPER_TABLE6[name] == dict(zip(table6["obstacles"], table6[name], strict=True))
+
+
 def test_cli_round_trip(tmp_path, capsys):
     paths = {
         "--bs1": write_eval_json(tmp_path / "1.json", REACH, outcomes(8, 1, 10)),
@@ -341,9 +350,17 @@ def test_cli_round_trip(tmp_path, capsys):
     assert result["entries"]["ETE0"]["training_time_s"] == 1234
     assert "| BS0 (derived) | full | state | – | 80.0 % | 10.0 % |" in markdown
     assert "| ETE0 | full | rgbd | 10 | 90.0 % [59.6, 98.2] |" in markdown
+    ete0 = PAPER["ete0"]  # the paper's numbers from tests/data, not protocol.py's own copy
+    assert (
+        f"| ETE0 (paper) | full | rgbd | {ete0['episodes']} | {100 * ete0['success_rate']:.1f} % "
+        f"| {100 * ete0['collision_rate']:.1f} % |"
+    ) in markdown
     assert "| ETE0 (paper) | full | rgbd | 2000 | 90.1 % | 5.7 % |" in markdown
-    assert "| baseline (paper) | 0.892 | 0.765 | 0.643 | 0.562 | 0.513 |" in markdown
-    assert "| end-to-end (paper) | 0.940 | 0.931 | 0.924 | 0.901 | 0.876 |" in markdown
+    table6 = PAPER["table6"]
+    assert table6["obstacles"] == [3, 4, 5, 6, 7]
+    for name in ("baseline", "end-to-end"):
+        cells = " | ".join(f"{v:.3f}" for v in table6[name])
+        assert f"| {name} (paper) | {cells} |" in markdown
     assert "| end-to-end (ETE0) | 0.900 (9/10) | – | – | – | – |" in markdown
     assert "derived from BS1-BS3" in markdown
     assert not list(out.glob(".*.tmp"))

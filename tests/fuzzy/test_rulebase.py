@@ -1,36 +1,19 @@
 """Rule-base files: the shipped phases equal the paper's tables; errors point at the fault."""
 
 import re
-from pathlib import Path
 
 import pytest
 
 from cfrs.fuzzy import PHASES, RuleBaseError, dumps, load, load_phase, loads
+from tests.paper import PAPER
 
-TABLES_MD = Path(__file__).resolve().parents[3] / "shared" / "paper" / "rule-tables.md"
 TABLE_OF_PHASE = {"start": "Table 2", "avoid": "Table 3", "align": "Table 4"}
-
-
-def _tables_from_markdown(text: str, table: str) -> list[list[list[str]]]:
-    """The two 5x5 label grids under a '## Table N' heading, parsed from the transcription."""
-    section = text.split(f"## {table}")[1].split("\n## ")[0]
-    grids, grid = [], []
-    for line in section.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) == 6 and cells[0] in ("VG", "G", "M", "B", "VB"):
-            grid.append(cells[1:])
-            if len(grid) == 5:
-                grids.append(grid)
-                grid = []
-    return grids
 
 
 @pytest.mark.parametrize("phase", PHASES)
 def test_shipped_tables_equal_the_paper(phase):
-    if not TABLES_MD.exists():
-        pytest.skip("shared/paper/rule-tables.md not beside the checkout")
-    expected = _tables_from_markdown(TABLES_MD.read_text(), TABLE_OF_PHASE[phase])
-    assert len(expected) == 2
+    """Every one of the 50 cells of each phase against the transcription in tests/data."""
+    expected = [PAPER["rules"][phase]["layer1"], PAPER["rules"][phase]["layer2"]]
     system = load_phase(phase)
     assert [(ly.rows, ly.columns, ly.output) for ly in system.layers] == [
         ("r_lim", "r_aff", "r_t"),
@@ -38,13 +21,17 @@ def test_shipped_tables_equal_the_paper(phase):
     ]
     for layer, grid in zip(system.layers, expected, strict=True):
         labels = system.variables[layer.output].labels
-        assert [[labels[v] for v in row] for row in layer.table] == grid
+        got = [[labels[v] for v in row] for row in layer.table]
+        assert got == grid, (TABLE_OF_PHASE[phase], layer.name)
+        # rows and columns run VG..VB in the file as in the paper
+        for name in (layer.rows, layer.columns):
+            assert list(system.variables[name].labels) == PAPER["labels"], name
     assert system.n_rules == 50
     assert system.inputs == ("r_aff", "r_lim", "r_pos")
 
 
 def test_start_table_spot_checks():
-    # Independent of the markdown: a few cells read off Table 2 of the paper.
+    # Independent of the data file: a few cells read off Table 2 of the paper.
     s = load_phase("start")
     l1, l2 = s.layers
     lab = s.variables["r_t"].labels
