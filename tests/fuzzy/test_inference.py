@@ -4,6 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
+import skfuzzy  # noqa: F401  (a test dependency: required, never skipped)
 
 from cfrs.fuzzy import (
     PHASES,
@@ -16,8 +17,6 @@ from cfrs.fuzzy import (
     load_phase,
 )
 from cfrs.fuzzy.interop import SkfuzzyHierarchy
-
-pytest.importorskip("skfuzzy")
 
 
 def _single_layer(system: FuzzySystem, index: int) -> FuzzySystem:
@@ -32,7 +31,8 @@ def _single_layer(system: FuzzySystem, index: int) -> FuzzySystem:
 @pytest.mark.parametrize("layer", [0, 1])
 def test_exact_centroid_matches_scikit_fuzzy(phase, layer):
     system = _single_layer(load_phase(phase), layer)
-    rng = np.random.default_rng(hash((phase, layer)) % 2**32)
+    # a fixed seed per case (hash() of a str is salted per process: not reproducible)
+    rng = np.random.default_rng(10 * PHASES.index(phase) + layer)
     x = {n: rng.random(1000) for n in system.inputs}
     # include the partition's peaks and cell edges, where kinks sit
     grid = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
