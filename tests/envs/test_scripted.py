@@ -19,18 +19,6 @@ SEGMENT_IDS = {
     "return": "cfrs/TextileReturn-v0",
     "full": "cfrs/TextileFull-v0",
 }
-KNOWN_SKILL_DEFECTS = ("grasp failed", "place failed")
-"""Known defects of the env's scripted skills, not of the controller (see the scripted
-controller's report): the grasp counts the spool's resting contact with the table as a
-collision once the spool is welded, and the claw fingers overshoot into the core wall; the
-placement releases the weld with the claws still open 0.5 mm from a wall that the weld lets sag
-by about 2 mm. Until tasks.grasp / tasks.place / the claw are fixed, full-task episodes that end
-in a skill failure are expected failures."""
-
-
-def is_known_skill_defect(info) -> bool:
-    failure = str(info.get("failure", ""))
-    return any(failure.startswith(d) for d in KNOWN_SKILL_DEFECTS)
 
 
 def run(env, policy, seed):
@@ -45,11 +33,6 @@ def run(env, policy, seed):
             return info, steps
 
 
-def xfail_known_skill_defect(info):
-    if not info["is_success"] and is_known_skill_defect(info):
-        pytest.xfail(f"env skill defect: {info['failure']}")
-
-
 @pytest.mark.parametrize("segment", ["reach", "transfer", "return", "full"])
 def test_scripted_policy_solves_seeded_scenes(segment):
     seeds = (0, 1) if segment == "full" else (0, 1, 2)
@@ -57,8 +40,6 @@ def test_scripted_policy_solves_seeded_scenes(segment):
         env = gym.make(SEGMENT_IDS[segment], n_obstacles=n_obstacles)
         policy = ScriptedPolicy(env)
         info, steps = run(env, policy, seed)
-        if segment == "full":
-            xfail_known_skill_defect(info)
         assert info["is_success"], (segment, seed, info.get("failure"), info["e_pos"])
         assert info["e_pos"] < 0.010 and info["e_rot"] < 3.0
         assert steps < 600
@@ -167,12 +148,9 @@ def test_scripted_success_rate_over_100_scenes(segment):
     for k in range(100):
         n = 3 + k % 5
         info, _ = run(envs[n], policies[n], 10_000 + k)
-        outcomes.append((info["is_success"], is_known_skill_defect(info), info.get("failure")))
-    rate = np.mean([ok for ok, _, _ in outcomes])
-    failures = [why for ok, _, why in outcomes if not ok]
-    if rate < 0.95 and segment == "full" and all(ok or known for ok, known, _ in outcomes):
-        # Every failure is one of the env's known skill defects, none the controller's.
-        pytest.xfail(f"success {rate:.2f}; the failures are env skill defects: {failures[:3]}")
+        outcomes.append((info["is_success"], info.get("failure")))
+    rate = np.mean([ok for ok, _ in outcomes])
+    failures = [why for ok, why in outcomes if not ok]
     assert rate >= 0.95, (segment, rate, failures[:5])
 
 
