@@ -6,9 +6,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
-
-pytest.importorskip("stable_baselines3")
-
 from stable_baselines3 import DDPG, SAC, TD3
 
 import cfrs.envs  # noqa: F401  (registers the env ids)

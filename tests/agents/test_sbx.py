@@ -25,12 +25,9 @@ from cfrs.agents import (
     save_checkpoint,
     save_replay,
 )
-from tests.agents.fakes import FakeEnv
-
-pytest.importorskip("sbx")
-
 from cfrs.agents.jax_checkpoints import model_leaves
 from cfrs.envs.cell_env import STATE_DIM
+from tests.agents.fakes import FakeEnv
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS = np.random.default_rng(0).normal(size=(8, STATE_DIM)).astype(np.float32)

@@ -7,6 +7,7 @@ import ast
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -445,7 +446,6 @@ def dh_chain_mjcf() -> str:
 
 
 def check_tcp_site_against_forward(model, seed: int) -> None:
-    mujoco = pytest.importorskip("mujoco")
     data = mujoco.MjData(model)
     qpos_adr = [model.jnt_qposadr[model.joint(name).id] for name in kin.JOINT_NAMES]
     site = model.site("tcp").id
@@ -459,16 +459,12 @@ def check_tcp_site_against_forward(model, seed: int) -> None:
 
 
 def test_forward_matches_mujoco_on_the_bare_dh_chain():
-    mujoco = pytest.importorskip("mujoco")
     check_tcp_site_against_forward(mujoco.MjModel.from_xml_string(dh_chain_mjcf()), seed=14)
 
 
 def test_forward_matches_mujoco():
     """The work cell's arm (assets/cell.xml, joints `JOINT_NAMES`, site `tcp`) against the DH
     table: position and rotation of the TCP to 1e-9 at random joint angles."""
-    if not CELL_XML.exists():
-        pytest.skip(f"{CELL_XML} does not exist yet")
-    mujoco = pytest.importorskip("mujoco")
     check_tcp_site_against_forward(mujoco.MjModel.from_xml_path(str(CELL_XML)), seed=13)
 
 

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from cfrs.envs import kinematics as kin
 from cfrs.envs import layout as L
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, TOOL_DOWN, rectangles_overlap, sample_layout
 
@@ -252,6 +253,5 @@ def test_cell_boxes_and_regions_are_consistent():
 
 
 def test_constants_agree_with_kinematics_module():
-    kin = pytest.importorskip("cfrs.envs.kinematics")
     np.testing.assert_array_equal(kin.ARM_BASE, L.ARM_BASE)
     assert kin.TOOL_LENGTH == L.TOOL_LENGTH

@@ -90,7 +90,6 @@ def test_depth_png_colours_follow_the_colour_bar(rendered):
 
 
 def test_short_gif_of_the_scripted_policy(tmp_path):
-    pytest.importorskip("cfrs.envs.scripted")
     steps = 3
     code = main(
         [

@@ -17,8 +17,6 @@ import pytest
 from cfrs.configuration import ConfigError, build, field_docs, from_dict
 from cfrs.experiments import train as T
 
-pytest.importorskip("stable_baselines3")
-
 
 class Killed(Exception):
     """Stands in for SIGKILL: raised from inside `learn`, nothing after it runs."""
