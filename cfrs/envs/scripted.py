@@ -82,6 +82,7 @@ __all__ = [
     "ScriptedPolicy",
     "ScriptedRoute",
     "StraightLinePolicy",
+    "TrackingPolicy",
     "crosses_beam",
     "plan_stage",
 ]
@@ -435,8 +436,11 @@ def _join(lift: np.ndarray, mid: np.ndarray, down: np.ndarray) -> tuple[np.ndarr
 # ---- policies -------------------------------------------------------------------------------
 
 
-class _TrackingPolicy:
-    """Shared machinery: follow a joint path of servo targets, then servo onto the goal."""
+class TrackingPolicy:
+    """Shared machinery: follow a joint path of servo targets, then servo onto the goal.
+
+    A subclass gives `_make_plan` (the current stage's `Plan`); `ScriptedPolicy`,
+    `StraightLinePolicy` and `cfrs.planning.OmplPolicy` differ only in it."""
 
     def __init__(self, env: Any, params: ScriptedParams | None = None) -> None:
         self.env = env.unwrapped
@@ -528,7 +532,7 @@ class _TrackingPolicy:
         return self._target_action(e._target + dq)
 
 
-class ScriptedPolicy(_TrackingPolicy):
+class ScriptedPolicy(TrackingPolicy):
     """Privileged scripted reference controller of every segment and the full task.
 
     Plans each stage around the beam and the obstacles on the reference IK branch, checks
@@ -554,7 +558,7 @@ class ScriptedPolicy(_TrackingPolicy):
         return plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
 
 
-class StraightLinePolicy(_TrackingPolicy):
+class StraightLinePolicy(TrackingPolicy):
     """Moves the TCP along the straight Cartesian line from its pose to the goal.
 
     The line (position linear, orientation slerped, `planner.cartesian_path` with

@@ -23,6 +23,9 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
     records             one `EpisodeRecord` per episode
     videos              the video files of the first ``video_episodes`` episodes when
                         ``video`` names a folder (a frame at the reset, then one per env step)
+    planning, queries   only for a planner policy (ompl): `planning_summary` and one
+                        `cfrs.planning.Query` per planning query (planning time, joint and
+                        TCP path length, clearance), with its episode and seed
 
 and optionally a CSV with one row per `EpisodeRecord`. Policies come from `make_policy`
 (`POLICIES`; `register_policy` adds more, e.g. trained agents).
@@ -55,6 +58,7 @@ __all__ = [
     "Policy",
     "env_segments",
     "evaluate",
+    "factories",
     "main",
     "make_env",
     "make_policy",
@@ -79,8 +83,9 @@ class EvalConfig:
     """Env id (one of cfrs.envs.ENV_IDS) or segment name: full, reach, transfer, return."""
     policy: str = "scripted"
     """Policy: scripted (privileged reference controller), straight (straight TCP line to the
-    goal), route (proportional follower of the phase-goal route; sets phase_goals), random
-    (uniform actions), zero (hold still), chain:REACH,TRANSFER,RETURN (three segment runs on
+    goal), route (proportional follower of the phase-goal route; sets phase_goals), ompl
+    (OMPL joint-space planner, see --planner and --planning-time), random (uniform actions),
+    zero (hold still), chain:REACH,TRANSFER,RETURN (three segment runs on
     the full task, each driving its own stage), or the folder of a `cfrs train` run (or
     a model file of one): it then runs deterministically in the env it was trained in (id,
     observations, image size, reward, finisher), and --env, --reward, --obs-mode are ignored."""
@@ -118,6 +123,10 @@ class EvalConfig:
     frames are kept in memory: keep episodes short with max_steps)."""
     video_camera: CameraChoice = "kinect_0"
     """Camera of the videos (640 x 480 pixels), or all three side by side."""
+    planner: str = "rrtconnect"
+    """OMPL planner of the ompl policy: rrtconnect, rrtstar, bitstar or prm."""
+    planning_time: float = 1.0
+    """Planning-time budget per query of the ompl policy (s)."""
 
 
 @dataclass(frozen=True)
@@ -265,10 +274,18 @@ def _straight(env: Any, seed: int = 0) -> Policy:
     return StraightLinePolicy(env)
 
 
+def ompl_policy(env: Any, planner: str = "rrtconnect", planning_time: float = 1.0) -> Policy:
+    """`cfrs.planning.OmplPolicy` with that planner and per-query time budget."""
+    from cfrs.planning.ompl_planner import OmplParams, OmplPolicy
+
+    return OmplPolicy(env, OmplParams(planner=planner, time_limit=planning_time))
+
+
 POLICIES: dict[str, Callable[[Any, int], Policy]] = {
     "scripted": _scripted,
     "straight": _straight,
     "route": _route,
+    "ompl": lambda env, seed=0: ompl_policy(env),
     "random": RandomPolicy,
     "zero": ZeroPolicy,
 }
@@ -368,6 +385,14 @@ def _validate(config: EvalConfig) -> None:
         raise ValueError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
     if config.video is not None and Path(config.video).exists() and not Path(config.video).is_dir():
         raise ValueError(f"video must be a folder, but {config.video} is a file")
+    if config.policy == "ompl":
+        from cfrs.configuration import ConfigError
+        from cfrs.planning.ompl_planner import OmplParams
+
+        try:
+            OmplParams(planner=config.planner, time_limit=config.planning_time)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
 
 
 # ---- episodes -------------------------------------------------------------------------------
@@ -568,29 +593,37 @@ def _trained_factory(config: EvalConfig):
     return env_factory, (lambda env, seed: train.TrainedPolicy(model)), run_config.env_id
 
 
+def factories(config: EvalConfig):
+    """(env factory ``n_obstacles -> env``, policy factory ``(env, seed) -> Policy``, env id)
+    of ``config``'s policy: a built-in, a trained run (in its own env) or a chain."""
+    if is_chain(config.policy):
+        return _chain_factory(config)
+    if is_trained(config.policy):
+        return _trained_factory(config)
+
+    def env_factory(n: int) -> Any:
+        return make_env(config, n)
+
+    def policy_factory(env: Any, seed: int) -> Policy:
+        if config.policy == "ompl":
+            return ompl_policy(env, config.planner, config.planning_time)
+        return make_policy(config.policy, env, seed)
+
+    return env_factory, policy_factory, resolve_env_id(config.env)
+
+
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run the episodes of ``config``; the result dict (module docstring) without writing."""
     _validate(config)
     trained = is_trained(config.policy) or is_chain(config.policy)
-    if is_chain(config.policy):
-        env_factory, policy_factory, env_id = _chain_factory(config)
-    elif trained:
-        env_factory, policy_factory, env_id = _trained_factory(config)
-    else:
-        env_id = resolve_env_id(config.env)
-
-        def env_factory(n: int) -> Any:
-            return make_env(config, n)
-
-        def policy_factory(env: Any, seed: int) -> Policy:
-            return make_policy(config.policy, env, seed)
-
+    env_factory, policy_factory, env_id = factories(config)
     first_seed = config.seed if config.seed is not None else (TRAINED_SEED_BASE if trained else 0)
     if config.video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless; a no-op once mujoco is imported
     envs: dict[int, Any] = {}
     policies: dict[int, Policy] = {}
     records: list[EpisodeRecord] = []
+    queries: list[dict[str, Any]] = []  # planning queries of planner policies (ompl)
     try:
         for k in range(config.episodes):
             n = config.n_obstacles[k % len(config.n_obstacles)]
@@ -602,6 +635,8 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
                 records.append(run_filmed_episode(*args, config))
             else:
                 records.append(run_episode(*args))
+            for q in getattr(policies[n], "queries", ()):
+                queries.append({"episode": k, "seed": first_seed + k, **q.as_dict()})
     finally:
         for env in envs.values():
             env.close()
@@ -627,6 +662,30 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         "failures": dict(Counter(_failure_kind(r.failure) for r in records if r.failure)),
         "records": [dataclasses.asdict(r) for r in records],
         "videos": [r.video for r in records if r.video],
+        **({"planning": planning_summary(queries), "queries": queries} if queries else {}),
+    }
+
+
+def planning_summary(queries: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per-query statistics of a planner policy: how many queries were solved, median and
+    90th percentile of the planning and whole-query times (ms), mean path lengths, the least
+    transit clearance."""
+    solved = [q for q in queries if q["solved"]]
+    plan_ms = np.array([q["planning_time_s"] for q in queries]) * 1000.0
+    query_ms = np.array([q["query_time_s"] for q in queries]) * 1000.0
+
+    def mean(key: str) -> float:
+        return float(np.mean([q[key] for q in solved])) if solved else math.nan
+
+    return {
+        "queries": len(queries),
+        "solved": len(solved),
+        "median_planning_ms": float(np.median(plan_ms)),
+        "p90_planning_ms": float(np.percentile(plan_ms, 90)),
+        "median_query_ms": float(np.median(query_ms)),
+        "mean_joint_length_rad": mean("joint_length_rad"),
+        "mean_tcp_length_m": mean("tcp_length_m"),
+        "min_clearance_m": min((q["clearance_m"] for q in solved), default=math.nan),
     }
 
 
@@ -702,6 +761,14 @@ def main(config: EvalConfig) -> int:
     if failures:
         print("failures: " + ", ".join(f"{k} {v}" for k, v in sorted(failures.items())))
     print(f"wrote {path}" + (f" and {config.csv}" if config.csv is not None else ""))
+    if "planning" in result:
+        p = result["planning"]
+        print(
+            f"planning: {p['solved']}/{p['queries']} queries solved, median "
+            f"{p['median_planning_ms']:.1f} ms (90 % {p['p90_planning_ms']:.1f} ms; whole query "
+            f"{p['median_query_ms']:.1f} ms), TCP path {p['mean_tcp_length_m']:.2f} m, "
+            f"least clearance {p['min_clearance_m'] * 1000:.1f} mm"
+        )
     if result["videos"]:
         print(f"wrote {len(result['videos'])} videos to {config.video}")
     return 0
