@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 from cfrs.configuration import ConfigError, add_arguments, build
@@ -56,6 +57,24 @@ def _protocol(args: argparse.Namespace) -> int:
     return protocol.main(config)
 
 
+def _export(args: argparse.Namespace) -> int:
+    from cfrs.experiments import trajectory
+
+    return trajectory.export_main(build(trajectory.ExportConfig, args))
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from cfrs.experiments import trajectory
+
+    positional = vars(args).pop("trajectory", None)
+    if positional is not None:
+        if getattr(args, "file", positional) != positional:
+            message = f"two trajectory files: {positional} and --file {args.file}"
+            raise trajectory.TrajectoryError(message)
+        args.file = positional
+    return trajectory.replay_main(build(trajectory.ReplayConfig, args))
+
+
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
     from cfrs.experiments.evaluate import EvalConfig
@@ -64,6 +83,7 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
     from cfrs.experiments.render import RenderConfig
     from cfrs.experiments.surfaces import SurfacesConfig
     from cfrs.experiments.train import TrainConfig
+    from cfrs.experiments.trajectory import ExportConfig, ReplayConfig
 
     return {
         "train": (
@@ -92,6 +112,16 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
             _surfaces,
         ),
         "fuzzy eval": ("evaluate a rule base on a CSV of cost terms", FuzzyEvalConfig, _fuzzy_eval),
+        "export": (
+            "record one episode as a trajectory file: CSV, JSON or a URScript program",
+            ExportConfig,
+            _export,
+        ),
+        "replay": (
+            "replay a trajectory file in the simulator; success and TCP deviation",
+            ReplayConfig,
+            _replay,
+        ),
     }
 
 
@@ -114,6 +144,8 @@ def make_parser() -> argparse.ArgumentParser:
             target = groups[words[0]]
         p = target.add_parser(words[-1], help=help_text, description=cls.__doc__)
         add_arguments(p, cls)
+        if name == "replay":  # cfrs replay FILE (or --file FILE)
+            p.add_argument("trajectory", nargs="?", type=Path, metavar="FILE", help="= --file")
         p.set_defaults(func=func)
     return parser
 
