@@ -22,7 +22,13 @@ from typing import Any, Literal, TypeVar
 T = TypeVar("T")
 
 
-class ConfigError(ValueError):
+class UsageError(ValueError):
+    """Something a user gave that cannot be used: a flag, a config value, a file named on the
+    command line (a config, a CSV, a checkpoint). `cfrs` reports these in one line; any other
+    exception is a bug of the program and keeps its traceback."""
+
+
+class ConfigError(UsageError):
     """A config file or value that does not fit its dataclass."""
 
 

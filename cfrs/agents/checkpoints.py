@@ -29,7 +29,9 @@ from __future__ import annotations
 
 import json
 import sys
+import tokenize
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -39,6 +41,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer, ReplayBuffer
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from cfrs.atomic import atomic_open
+from cfrs.configuration import UsageError
 
 FORMAT = "cfrs-checkpoint-v1"
 """Format tag written into every checkpoint."""
@@ -48,8 +51,26 @@ REPLAY_FORMAT = "cfrs-replay-v1"
 _STATE_KEY = "__state__"
 
 
-class CheckpointError(ValueError):
-    """A file that is not a (compatible) checkpoint."""
+class CheckpointError(UsageError):
+    """A file that is not a (compatible) checkpoint: missing, truncated, damaged, of another
+    format, or of another model. The message names the file, in one line."""
+
+
+_UNREADABLE = (
+    OSError,
+    ValueError,
+    EOFError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,  # a damaged zip header naming an unknown compression method
+    SyntaxError,  # a damaged .npy header (numpy parses it as a Python literal)
+    tokenize.TokenError,
+    KeyError,
+)
+"""What reading a damaged .npz can raise (zipfile, zlib and numpy's .npy header parser)."""
+_COUNTERS = ("num_timesteps", "n_updates", "episode_num")
+_RECORD_FIELDS = {SB3: ("policy", "optimizers", "extra"), SBX: ("trees",)}
+"""Fields of a checkpoint's JSON record besides format, algorithm and the counters."""
 
 
 class Checkpoint(NamedTuple):
@@ -125,17 +146,24 @@ def _write_npz(path: Path, arrays: dict[str, np.ndarray], state: dict[str, Any])
 
 
 def _read_npz(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The JSON record and the arrays of `path`; any damage is a one-line CheckpointError."""
     path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: no such checkpoint file")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except FileNotFoundError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise CheckpointError(f"{path}: not a readable checkpoint: {exc}") from None
+    except _UNREADABLE as exc:
+        what = " ".join(str(exc).split()) or type(exc).__name__
+        raise CheckpointError(f"{path}: not a readable checkpoint (damaged?): {what}") from None
     if _STATE_KEY not in arrays:
         raise CheckpointError(f"{path}: no {_STATE_KEY} record; not a cfrs checkpoint")
-    state = json.loads(arrays.pop(_STATE_KEY).tobytes().decode("utf-8"))
+    try:
+        state = json.loads(arrays.pop(_STATE_KEY).tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{path}: its {_STATE_KEY} record is not JSON: {exc}") from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path}: its {_STATE_KEY} record is not a JSON object")
     return state, arrays
 
 
@@ -195,11 +223,31 @@ def save_checkpoint(model: OffPolicyAlgorithm, path: str | Path, meta: dict | No
 
 
 def read_checkpoint(path: str | Path) -> Checkpoint:
-    """The checkpoint at `path`, read without unpickling anything."""
+    """The checkpoint at `path`, read without unpickling anything. Its format, step counter
+    and metadata are checked here (readers of the step or the run's config need no more);
+    `restore_checkpoint` checks the rest of the record."""
     state, arrays = _read_npz(Path(path))
     if state.get("format") != FORMAT:
         raise CheckpointError(f"{path}: format {state.get('format')!r}, expected {FORMAT!r}")
+    _check_record(Path(path), state, ("num_timesteps",))
+    if not isinstance(state.get("meta", {}), dict):
+        raise CheckpointError(f"{path}: malformed record: meta is not an object")
     return Checkpoint(state, arrays, Path(path))
+
+
+def _check_record(source: Path | str, state: dict[str, Any], fields: tuple[str, ...]) -> None:
+    """`fields` are in the record, and its counters among them are integers."""
+    missing = [k for k in fields if k not in state]
+    if missing:
+        raise CheckpointError(f"{source}: malformed record: no {', '.join(missing)}")
+    bad = [
+        f"{k} = {state[k]!r}"
+        for k in fields
+        if (k in _COUNTERS and (isinstance(state[k], bool) or not isinstance(state[k], int)))
+        or (k == "algorithm" and not isinstance(state[k], str))
+    ]
+    if bad:
+        raise CheckpointError(f"{source}: malformed record: {', '.join(bad)}")
 
 
 def _source(checkpoint: Checkpoint) -> str:
@@ -210,6 +258,10 @@ def restore_checkpoint(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> Non
     """Copy weights, optimizer states and counters of `checkpoint` into `model` (same config)."""
     state, arrays = checkpoint.state, checkpoint.arrays
     library = library_of(model)
+    if checkpoint.library not in _RECORD_FIELDS:
+        raise CheckpointError(f"{_source(checkpoint)}: unknown library {checkpoint.library!r}")
+    fields = ("algorithm", *_COUNTERS, *_RECORD_FIELDS[checkpoint.library])
+    _check_record(_source(checkpoint), state, fields)
     if checkpoint.library != library:
         raise CheckpointError(
             f"{_source(checkpoint)}: holds a {checkpoint.library} {state['algorithm']} model; "
@@ -224,18 +276,40 @@ def restore_checkpoint(model: OffPolicyAlgorithm, checkpoint: Checkpoint) -> Non
     if library == SBX:
         _restore_sbx(model, checkpoint)
         return
-    model.policy.load_state_dict(_decode(state["policy"], arrays))
+    source = _source(checkpoint)
     optimizers = _optimizers(model)
-    saved = state["optimizers"]
+    try:
+        policy = _decode(state["policy"], arrays)
+        saved = {k: _decode(v, arrays) for k, v in dict(state["optimizers"]).items()}
+        extra = _decode(state["extra"], arrays)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise CheckpointError(f"{source}: damaged record: {exc!r}") from None
     if set(saved) != set(optimizers):
-        raise CheckpointError(f"checkpoint optimizers {sorted(saved)} != {sorted(optimizers)}")
-    for name, optimizer in optimizers.items():
-        optimizer.load_state_dict(_decode(saved[name], arrays))
-    extra = _decode(state["extra"], arrays)
-    if "log_ent_coef" in extra:
-        with th.no_grad():
-            model.log_ent_coef.copy_(extra["log_ent_coef"].to(model.log_ent_coef.device))
+        raise CheckpointError(
+            f"{source}: optimizers {sorted(saved)}, this model has {sorted(optimizers)}"
+        )
+    try:
+        model.policy.load_state_dict(policy)
+        for name, optimizer in optimizers.items():
+            optimizer.load_state_dict(saved[name])
+        if "log_ent_coef" in extra:
+            with th.no_grad():
+                model.log_ent_coef.copy_(extra["log_ent_coef"].to(model.log_ent_coef.device))
+    except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+        raise CheckpointError(
+            f"{source}: does not fit this {type(model).__name__} model (built from another "
+            f"config, e.g. net_arch?): {_first_problem(exc)}"
+        ) from None
     _restore_counters(model, state)
+
+
+def _first_problem(exc: BaseException) -> str:
+    """One line of a (multi-line) torch load error: its first 'size mismatch' or key line."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    detail = [ln for ln in lines[1:] if not ln.startswith("Error(s)")]
+    shown = (detail or lines or [type(exc).__name__])[0]
+    more = f" (and {len(detail) - 1} more)" if len(detail) > 1 else ""
+    return shown.rstrip(".") + more
 
 
 # ---- SBX model --------------------------------------------------------------------------------
@@ -330,6 +404,10 @@ def load_replay(buffer: ReplayBuffer, path: str | Path) -> dict[str, Any]:
     state, arrays = _read_npz(Path(path))
     if state.get("format") != REPLAY_FORMAT:
         raise CheckpointError(f"{path}: format {state.get('format')!r}, not {REPLAY_FORMAT!r}")
+    missing = [k for k in ("fields", "pos", "full", "buffer_size", "n_envs") if k not in state]
+    missing += [f"array b{i}" for i in range(len(state.get("fields", ()))) if f"b{i}" not in arrays]
+    if missing:
+        raise CheckpointError(f"{path}: malformed replay record: no {', '.join(missing)}")
     if (state["buffer_size"], state["n_envs"]) != (buffer.buffer_size, buffer.n_envs):
         raise CheckpointError(
             f"{path}: buffer of {state['buffer_size']} x {state['n_envs']} envs does not fit "

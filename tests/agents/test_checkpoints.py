@@ -1,3 +1,4 @@
+import json
 import os
 import pickle
 import zipfile
@@ -118,6 +119,110 @@ def test_a_file_with_a_pickle_is_refused_not_run(tmp_path):
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(CheckpointError):
         read_checkpoint(tmp_path / "junk.npz")
+
+
+def _one_line_naming(exc: pytest.ExceptionInfo, path) -> str:
+    message = str(exc.value)
+    assert str(path) in message and "\n" not in message, message
+    return message
+
+
+def test_a_truncated_file_is_refused_naming_it(tmp_path):
+    _, model = _trained("ddpg", seed=2)
+    good = tmp_path / "good.npz"
+    save_checkpoint(model, good)
+    raw = good.read_bytes()
+    bad = tmp_path / "truncated.npz"
+    # nothing, a zip's local header, half, all but the end-of-central-directory record
+    for n in (0, 30, len(raw) // 2, len(raw) - 22, len(raw) - 1):
+        bad.write_bytes(raw[:n])
+        with pytest.raises(CheckpointError) as exc:
+            read_checkpoint(bad)
+        assert "not a readable checkpoint" in _one_line_naming(exc, bad)
+    replay = tmp_path / "replay.npz"
+    save_replay(model.replay_buffer, replay)
+    replay.write_bytes(replay.read_bytes()[:-100])
+    with pytest.raises(CheckpointError) as exc:
+        load_replay(model.replay_buffer, replay)
+    _one_line_naming(exc, replay)
+    with pytest.raises(CheckpointError, match="no such checkpoint file"):
+        read_checkpoint(tmp_path / "missing.npz")
+
+
+def test_a_bit_flipped_file_is_refused_or_restores_the_same_model(tmp_path):
+    """One flipped bit anywhere in the file: the zip's CRC-32 catches it in the arrays and
+    the JSON record, the .npy and zip headers are parsed defensively; the flips that pass
+    (zip timestamps, header padding) must restore exactly the saved model."""
+    config, model = _trained("ddpg", seed=3)
+    good = tmp_path / "good.npz"
+    save_checkpoint(model, good)
+    raw = good.read_bytes()
+    fresh = make_agent(config, FakeEnv(length=10), buffer_size=1)
+    bad = tmp_path / "flipped.npz"
+    rng = np.random.default_rng(0)
+    refused = passed = 0
+    for pos in range(0, len(raw), 101):
+        data = bytearray(raw)
+        data[pos] ^= 1 << int(rng.integers(8))
+        bad.write_bytes(bytes(data))
+        try:
+            restore_checkpoint(fresh, read_checkpoint(bad))
+        except CheckpointError as err:
+            assert str(bad) in str(err) and "\n" not in str(err), (pos, str(err))
+            refused += 1
+            continue
+        _assert_same_state(model, fresh)
+        passed += 1
+    assert refused > 0.8 * (refused + passed)  # nearly every byte is guarded
+
+
+def test_a_malformed_record_is_refused_naming_the_file_and_the_field(tmp_path):
+    _, model = _trained("ddpg", seed=4)
+    good = tmp_path / "good.npz"
+    save_checkpoint(model, good)
+    state = read_checkpoint(good).state
+    arrays = read_checkpoint(good).arrays
+
+    def write(name, record):
+        path = tmp_path / name
+        blob = np.frombuffer(json.dumps(record).encode(), dtype=np.uint8)
+        np.savez(path, **arrays, __state__=blob)
+        return path
+
+    path = write("no_steps.npz", {k: v for k, v in state.items() if k != "num_timesteps"})
+    with pytest.raises(CheckpointError) as exc:
+        read_checkpoint(path)
+    assert "malformed record: no num_timesteps" in _one_line_naming(exc, path)
+    path = write("steps_text.npz", {**state, "num_timesteps": "many"})
+    with pytest.raises(CheckpointError, match="num_timesteps = 'many'"):
+        read_checkpoint(path)
+    path = write("list.npz", [1, 2])
+    with pytest.raises(CheckpointError, match="not a JSON object"):
+        read_checkpoint(path)
+    path = write("no_optimizers.npz", {k: v for k, v in state.items() if k != "optimizers"})
+    with pytest.raises(CheckpointError) as exc:
+        restore_checkpoint(model, read_checkpoint(path))
+    assert "malformed record: no optimizers" in _one_line_naming(exc, path)
+    # a record that points at an array the file lacks
+    dangling = json.loads(json.dumps(state).replace('"t0"', '"t999"', 1))
+    path = write("dangling.npz", dangling)
+    with pytest.raises(CheckpointError) as exc:
+        restore_checkpoint(model, read_checkpoint(path))
+    assert "damaged record" in _one_line_naming(exc, path) and "t999" in str(exc.value)
+
+
+def test_a_checkpoint_of_another_net_is_refused_in_one_line(tmp_path):
+    config, model = _trained("ddpg", seed=5)
+    path = tmp_path / "small.npz"
+    save_checkpoint(model, path)
+    bigger = make_agent(
+        AgentConfig(**{**config.__dict__, "net_arch": (32, 32)}), FakeEnv(length=10)
+    )
+    with pytest.raises(CheckpointError) as exc:
+        restore_checkpoint(bigger, read_checkpoint(path))
+    message = _one_line_naming(exc, path)
+    assert "does not fit this DDPG model" in message
+    assert "size mismatch for actor.mu.0.weight" in message and "more)" in message
 
 
 def _fill(buffer, n, rng, obs_space):
