@@ -47,6 +47,11 @@ LIFTOFF_DISTANCE = 0.10
 ALIGN_DISTANCE = 0.10
 """Path length (m) before the goal at which the align leg begins when the plan has no
 corner there (the cascade's `PhaseSchedule.align_distance`)."""
+APPROACH_TOLERANCE = 0.08
+"""Tolerance (m) of the approach point `ALIGN_DISTANCE` before the goal, which opens the
+align leg. It is a gate, not a target: the align leg that follows is what must end within
+10 mm. At 3 cm, TD3 on the transfer drifted 4-8 cm sideways over the 0.42 m descent above C,
+never entered the gate, and hovered there in every evaluation (benchmarks/RESULTS.md)."""
 WORKSPACE_LO = np.array([-1.2, -1.3, 0.6])
 WORKSPACE_HI = np.array([1.2, 1.3, 1.6])
 """Box (m) every phase goal must lie in: the arm's reach above the table and platform."""
@@ -180,6 +185,7 @@ def route_from_path(
     tolerance: float = DEFAULT_TOLERANCE,
     goal_tolerance: float = 0.01,
     corner_tolerance: float = CORNER_TOLERANCE,
+    approach_tolerance: float = APPROACH_TOLERANCE,
 ) -> list[PhaseGoal]:
     """Reduce a planned TCP path (T, 3) to start / avoid / align phase goals.
 
@@ -189,6 +195,8 @@ def route_from_path(
     without a corner (a straight one) gets a lift-off `LIFTOFF_DISTANCE` along it and an avoid
     point `ALIGN_DISTANCE` before its end, so every route has all three phases; a last leg
     longer than twice `ALIGN_DISTANCE` gets an avoid point `ALIGN_DISTANCE` before the goal.
+    Such an added approach point has `approach_tolerance`, at most 80 % of its distance to
+    the goal (the gate never holds the goal); corners have `tolerance`.
     """
     points = np.vstack([np.asarray(tcp_path, dtype=float), np.asarray(goal_pos, float)[None]])
     if len(points) < 2 or not np.isfinite(points).all():
@@ -204,21 +212,30 @@ def route_from_path(
         ):
             kept.append(c)
     total = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
+
+    def gate(p: np.ndarray) -> float:
+        """The approach point's tolerance: wide, but never holding the goal."""
+        return min(approach_tolerance, 0.8 * float(np.linalg.norm(goal_pos - p)))
+
+    tolerances = [tolerance] * len(kept)
     if not kept and total > LIFTOFF_DISTANCE + ALIGN_DISTANCE + 2 * tolerance:
         kept = [
             _point_at_length(points, LIFTOFF_DISTANCE),
             _point_at_length(points, total - ALIGN_DISTANCE),
         ]
+        tolerances = [tolerance, gate(kept[1])]
     elif len(kept) == 1 and total > 2 * LIFTOFF_DISTANCE:
         kept.insert(0, _point_at_length(points, LIFTOFF_DISTANCE))
+        tolerances.insert(0, tolerance)
     last = kept[-1] if kept else points[0]
     if np.linalg.norm(goal_pos - last) > 2 * ALIGN_DISTANCE:
         # A long last leg (the transfer's 0.5 m descent onto the platform) ends in an align
         # leg of ALIGN_DISTANCE, where the alignment rules and the fine step apply.
         kept.append(_point_at_length(points, total - ALIGN_DISTANCE))
+        tolerances.append(gate(kept[-1]))
     route = [
-        PhaseGoal("start" if i == 0 else "avoid", tuple(map(float, p)), tolerance)
-        for i, p in enumerate(kept)
+        PhaseGoal("start" if i == 0 else "avoid", tuple(map(float, p)), tol)
+        for i, (p, tol) in enumerate(zip(kept, tolerances, strict=True))
     ]
     route.append(PhaseGoal("align", tuple(map(float, goal_pos)), goal_tolerance))
     return route

@@ -47,13 +47,20 @@ def test_a_straight_path_still_gets_all_three_phases():
     assert [g.phase for g in route] == ["start", "avoid", "align"]
     np.testing.assert_allclose(route[0].pos, [pg.LIFTOFF_DISTANCE, 0, 1.0], atol=1e-12)
     np.testing.assert_allclose(route[1].pos, [0.6 - pg.ALIGN_DISTANCE, 0, 1.0], atol=1e-12)
+    np.testing.assert_allclose([g.tolerance for g in route], [pg.DEFAULT_TOLERANCE, 0.08, 0.01])
 
 
 def test_corners_near_the_goal_or_each_other_are_dropped():
     # A 1 cm kink 2 cm before the goal is within 2 tolerances of it: no extra goal.
     path = np.array([[0, 0, 1.0], [0.3, 0, 1.0], [0.3, 0.01, 1.02], [0.3, 0, 1.04]])
     route = pg.route_from_path(path, [0.3, 0, 1.04], corner_tolerance=0.005)
-    assert all(np.linalg.norm(g.position - [0.3, 0, 1.04]) > 2 * g.tolerance for g in route[:-1])
+    corners = [g for g in route[:-1] if g.tolerance == pg.DEFAULT_TOLERANCE]
+    assert corners and all(np.linalg.norm(g.position - [0.3, 0, 1.04]) > 2 * g.tolerance for g in corners)
+    # the approach gate ALIGN_DISTANCE (path length) before the goal is 6.8 cm from it in a
+    # straight line: its tolerance shrinks to 80 % of that, so it does not hold the goal
+    gate = route[-2]
+    assert gate.tolerance == pytest.approx(0.8 * np.linalg.norm(gate.position - [0.3, 0, 1.04]))
+    assert all(np.linalg.norm(g.position - [0.3, 0, 1.04]) > g.tolerance for g in route[:-1])
 
 
 def test_rdp_keeps_the_polyline_within_its_tolerance():
@@ -303,6 +310,11 @@ def test_a_long_last_leg_gets_an_align_leg_of_align_distance():
     route = pg.route_from_path(np.vstack([over, down[1:]]), [0.5, 0, 0.7])
     assert [g.phase for g in route][-2:] == ["avoid", "align"]
     np.testing.assert_allclose(route[-2].pos, [0.5, 0, 0.7 + pg.ALIGN_DISTANCE], atol=1e-12)
+    # the approach point is a wide gate into the align leg; the corners keep their tolerance
+    assert route[-2].tolerance == pytest.approx(pg.APPROACH_TOLERANCE) == 0.08
+    assert {g.tolerance for g in route[:-2]} == {pg.DEFAULT_TOLERANCE}
+    narrow = pg.route_from_path(np.vstack([over, down[1:]]), [0.5, 0, 0.7], approach_tolerance=0.03)
+    assert narrow[-2].tolerance == 0.03
 
 
 def test_a_failed_plan_falls_back_to_the_straight_route(monkeypatch):
