@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from cfrs.configuration import ConfigError, add_arguments, build
+from cfrs.configuration import UsageError, add_arguments, build
 
 
 def _surfaces(args: argparse.Namespace) -> int:
@@ -24,8 +24,11 @@ def _fuzzy_eval(args: argparse.Namespace) -> int:
     from cfrs.experiments import fuzzy_csv
 
     config = build(fuzzy_csv.FuzzyEvalConfig, args)
-    n = fuzzy_csv.run(config)
-    print(f"wrote {n} rows to {config.output}")
+    result = fuzzy_csv.run(config)
+    print(f"wrote {result.rows} rows to {config.output}")
+    if result.replaced:
+        names = ", ".join(result.replaced)
+        print(f"note: the input column(s) {names} were overwritten with the computed values")
     return 0
 
 
@@ -129,6 +132,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cfrs",
         description="Cascaded fuzzy reward systems for deep-RL path planning (Zhao et al. 2024).",
+        allow_abbrev=False,  # --total is not --total-steps: a typo must not pick a flag
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     groups: dict[str, Any] = {}
@@ -137,12 +141,14 @@ def make_parser() -> argparse.ArgumentParser:
         target = sub
         if len(words) == 2:
             if words[0] not in groups:
-                group = sub.add_parser(words[0], help=f"{words[0]} tools")
+                group = sub.add_parser(words[0], help=f"{words[0]} tools", allow_abbrev=False)
                 groups[words[0]] = group.add_subparsers(
                     dest="subcommand", required=True, metavar="SUBCOMMAND"
                 )
             target = groups[words[0]]
-        p = target.add_parser(words[-1], help=help_text, description=cls.__doc__)
+        p = target.add_parser(
+            words[-1], help=help_text, description=cls.__doc__, allow_abbrev=False
+        )
         add_arguments(p, cls)
         if name == "replay":  # cfrs replay FILE (or --file FILE)
             p.add_argument("trajectory", nargs="?", type=Path, metavar="FILE", help="= --file")
@@ -159,9 +165,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         del args.subcommand
     try:
         return func(args)
-    except (ConfigError, ValueError, FileNotFoundError) as exc:
+    except Exception as exc:
+        if not isinstance(exc, user_errors()):
+            raise  # a bug: keep its traceback
         print(f"cfrs: error: {exc}", file=sys.stderr)
         return 2
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The project's error types for input a user can fix, reported in one line:
+    `UsageError` (config values and files, `ConfigError`, `CheckpointError`), a rule-base
+    file's `RuleBaseError` and a phase-route file's `PhaseGoalError`. Every other exception
+    is a bug and keeps its traceback."""
+    from cfrs.fuzzy import RuleBaseError
+
+    types: list[type[Exception]] = [UsageError, RuleBaseError]
+    phase_goals = sys.modules.get("cfrs.envs.phase_goals")  # not imported: not raised
+    if phase_goals is not None:
+        types.append(phase_goals.PhaseGoalError)
+    return tuple(types)
 
 
 if __name__ == "__main__":

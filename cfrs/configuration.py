@@ -11,6 +11,7 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import math
 import textwrap
 import tomllib
 import types
@@ -101,12 +102,32 @@ def _convert(name: str, tp: Any, value: Any) -> Any:
             raise ConfigError(f"{name}: expected an integer, got {value!r}")
         return number
     if inner is Path:
+        if not isinstance(value, str | Path):
+            raise ConfigError(f"{name}: expected a path (a string), got {value!r}")
         return Path(value)
     if inner is str:
         if not isinstance(value, str):
             raise ConfigError(f"{name}: expected a string, got {value!r}")
         return value
     raise ConfigError(f"{name}: unsupported config type {inner!r}")
+
+
+def non_finite_fields(config: Any) -> list[str]:
+    """The float fields of a config dataclass (``float``, ``float | None``, tuples of floats)
+    whose value is NaN or infinite; a validator refuses them by name."""
+    bad = []
+    for name, tp in typing.get_type_hints(type(config)).items():
+        inner, _ = _unwrap(tp)
+        value = getattr(config, name, None)
+        if inner is float:
+            values = [value]
+        elif typing.get_origin(inner) in (tuple, list) and float in typing.get_args(inner):
+            values = list(value or ())
+        else:
+            continue
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            bad.append(name)
+    return bad
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
@@ -136,18 +157,40 @@ def build(cls: type[T], args: argparse.Namespace | dict[str, Any]) -> T:
     config_path = given.pop("config", None)
     if config_path is not None:
         values.update(load_toml(cls, config_path))
+    from_file = {k: str(config_path) for k in values}  # errors name the file of a value
     names = {f.name for f in dataclasses.fields(cls)}
-    values.update({k: v for k, v in given.items() if k in names})
-    return from_dict(cls, values)
+    flags = {k: v for k, v in given.items() if k in names}
+    values.update(flags)
+    return from_dict(cls, values, sources={k: s for k, s in from_file.items() if k not in flags})
 
 
-def from_dict(cls: type[T], values: dict[str, Any], source: str = "config") -> T:
+def given_fields(cls: type, args: argparse.Namespace | dict[str, Any]) -> list[str]:
+    """The fields of `cls` the user set: explicit flags and the keys of the ``--config`` file."""
+    given = dict(vars(args) if isinstance(args, argparse.Namespace) else args)
+    config_path = given.pop("config", None)
+    names = set(given)
+    if config_path is not None:
+        names |= set(load_toml(cls, config_path))
+    return sorted(names & {f.name for f in dataclasses.fields(cls)})
+
+
+def from_dict(
+    cls: type[T],
+    values: dict[str, Any],
+    source: str = "config",
+    sources: dict[str, str] | None = None,
+) -> T:
+    """The dataclass from field values (strings from flags, or TOML values), converted to the
+    field types; errors name `source` (or ``sources[field]``) and the field."""
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
         raise ConfigError(f"{source}: unknown fields {unknown}; known: {sorted(names)}")
-    converted = {k: _convert(f"{source}: {k}", hints[k], v) for k, v in values.items()}
+    where = sources or {}
+    converted = {
+        k: _convert(f"{where.get(k, source)}: {k}", hints[k], v) for k, v in values.items()
+    }
     try:
         return cls(**converted)
     except TypeError as exc:

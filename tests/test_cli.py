@@ -104,6 +104,41 @@ def test_fuzzy_eval_errors_are_clear(tmp_path, capsys, rows, args, message):
     assert not out.exists()
 
 
+def test_fuzzy_eval_errors_give_the_file_line_after_blank_rows(tmp_path, capsys):
+    rows = [["r_aff", "r_lim", "r_pos"], [0, 0, 0], [], ["", "", ""], [0.5, 0.5, 0.5], [0, "x", 0]]
+    src = write_csv(tmp_path / "in.csv", rows)
+    assert src.read_text().splitlines()[5] == "0,x,0"  # the file's line 6
+    out = tmp_path / "out.csv"
+    code = main(["fuzzy", "eval", "--phase", "start", "--input", str(src), "--output", str(out)])
+    assert code == 2
+    assert "line 6, column 'r_lim': 'x' is not a number" in capsys.readouterr().err
+    rows[5] = [0, 3, 0]
+    write_csv(src, rows)
+    args = ["--input", str(src), "--output", str(out), "--out-of-range", "raise"]
+    assert main(["fuzzy", "eval", "--phase", "start", *args]) == 2
+    assert "line 6, column 'r_lim': 'r_lim' has value 3.0 outside" in capsys.readouterr().err
+
+
+def test_fuzzy_eval_overwrites_an_input_column_named_like_an_output_and_says_so(tmp_path, capsys):
+    x = np.array([[0.1, 0.2, 0.3], [0.9, 0.5, 0.05]])
+    src = write_csv(
+        tmp_path / "in.csv", [["r_t", "r_aff", "r_lim", "r_pos"], *[[7, *row] for row in x]]
+    )
+    out = tmp_path / "out.csv"
+    code = main(["fuzzy", "eval", "--phase", "avoid", "--input", str(src), "--output", str(out)])
+    assert code == 0
+    with open(out, newline="") as fh:
+        header = next(csv.reader(fh))
+    assert header == ["r_t", "r_aff", "r_lim", "r_pos", "reward"]  # one r_t, in its place
+    rows = read_csv(out)
+    ref = evaluate(load_phase("avoid"), {"r_aff": x[:, 0], "r_lim": x[:, 1], "r_pos": x[:, 2]})
+    np.testing.assert_allclose([float(r["r_t"]) for r in rows], ref.values["r_t"], atol=1e-15)
+    np.testing.assert_allclose([float(r["reward"]) for r in rows], ref.output, atol=1e-15)
+    printed = capsys.readouterr().out
+    assert "wrote 2 rows" in printed
+    assert "the input column(s) r_t were overwritten with the computed values" in printed
+
+
 def test_surfaces_writes_pngs(tmp_path):
     out = tmp_path / "surf"
     assert main(["surfaces", "--out", str(out), "--resolution", "9", "--forms", "weighted"]) == 0
@@ -154,3 +189,60 @@ def test_configuration_round_trip_and_errors(tmp_path):
     (tmp_path / "bad.toml").write_text("steps = = 1")
     with pytest.raises(ConfigError, match=r"bad\.toml: not valid TOML"):
         build(Demo, {"config": tmp_path / "bad.toml"})
+
+
+def test_wrong_toml_types_name_the_file_and_the_field(tmp_path):
+    cases = {
+        "path = 5": "path: expected a path (a string), got 5",
+        "path = [1]": "path: expected a path",
+        "steps = [1]": "steps: expected int, got [1]",
+        "steps = true": "steps: expected a number, got True",
+        'flag = "maybe"': "flag: expected true or false",
+        "mode = 3": "3 is not one of a, b",
+    }
+    for line, message in cases.items():
+        (tmp_path / "c.toml").write_text(line + "\n")
+        with pytest.raises(ConfigError) as exc:
+            build(Demo, {"config": tmp_path / "c.toml"})
+        assert str(exc.value).startswith(f"{tmp_path / 'c.toml'}: "), line
+        assert message in str(exc.value), line
+    # a flag given over the file's value is named as the flag's, not the file's
+    (tmp_path / "c.toml").write_text("steps = 3\n")
+    with pytest.raises(ConfigError, match=r"^config: steps: expected int, got 'x'"):
+        build(Demo, {"config": tmp_path / "c.toml", "steps": "x"})
+
+
+def test_abbreviated_flags_are_refused(capsys):
+    for argv in (
+        ["train", "--total", "5"],
+        ["fuzzy", "eval", "--inp", "x.csv", "--output", "y.csv", "--phase", "start"],
+        ["eval", "--episode", "3"],
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 2
+        assert f"unrecognized arguments: {argv[-2] if argv[0] != 'fuzzy' else argv[2]}" in (
+            capsys.readouterr().err
+        )
+
+
+def test_user_errors_are_one_line_and_bugs_keep_their_traceback(tmp_path, monkeypatch, capsys):
+    from cfrs.configuration import UsageError
+    from cfrs.experiments import fuzzy_csv
+
+    src = write_csv(tmp_path / "in.csv", [["r_aff", "r_lim", "r_pos"], [0, 0, 0]])
+    argv = ["fuzzy", "eval", "--phase", "start", "--input", str(src), "--output", "o.csv"]
+
+    def fail(error):
+        def run(config):
+            raise error
+
+        monkeypatch.setattr(fuzzy_csv, "run", run)
+
+    fail(UsageError("in.csv: something the user can fix"))
+    assert main(argv) == 2
+    assert capsys.readouterr().err == "cfrs: error: in.csv: something the user can fix\n"
+    for bug in (ValueError("internal"), KeyError("k"), FileNotFoundError("asset.xml")):
+        fail(bug)
+        with pytest.raises(type(bug)):
+            main(argv)

@@ -67,6 +67,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from cfrs.agents.demonstrations import with_demonstrations
 from cfrs.agents.extractors import RGBDExtractor
 from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
+from cfrs.configuration import ConfigError
 
 Algorithm = Literal["ddpg", "td3", "sac"]
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
@@ -168,13 +169,13 @@ class AgentConfig:
         ]
         for name, ok, expected in checks:
             if not ok:
-                raise ValueError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
+                raise ConfigError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
         if self.demo_episodes > 0 and self.algorithm == "sac":
-            raise ValueError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+            raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
         if self.layer_norm and self.library != "sbx":
-            raise ValueError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
+            raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
         if self.demo_episodes > 0 and self.library == "sbx":
-            raise ValueError(
+            raise ConfigError(
                 "demo_episodes: demonstrations need library sb3 (the cloning learner "
                 "subclasses SB3's torch TD3/DDPG), not sbx"
             )

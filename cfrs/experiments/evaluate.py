@@ -49,6 +49,7 @@ from typing import Any, Literal, Protocol, get_args
 import numpy as np
 
 from cfrs.atomic import atomic_write_text
+from cfrs.configuration import ConfigError
 from cfrs.experiments.render import CameraChoice
 
 __all__ = [
@@ -303,7 +304,7 @@ def make_policy(name: str, env: Any, seed: int = 0) -> Policy:
     """The policy called ``name`` for ``env`` (see `POLICIES`)."""
     factory = POLICIES.get(name)
     if factory is None:
-        raise ValueError(f"unknown policy {name!r}; one of {', '.join(POLICIES)}")
+        raise ConfigError(f"unknown policy {name!r}; one of {', '.join(POLICIES)}")
     return factory(env, seed)
 
 
@@ -328,7 +329,8 @@ def resolve_env_id(env: str) -> str:
     by_segment = {segment: env_id for env_id, segment in env_segments().items()}
     if env in by_segment:
         return by_segment[env]
-    raise ValueError(f"unknown env {env!r}; one of {', '.join(ENV_IDS)} or {', '.join(by_segment)}")
+    known = f"{', '.join(ENV_IDS)} or {', '.join(by_segment)}"
+    raise ConfigError(f"unknown env {env!r}; one of {known}")
 
 
 def make_env(config: EvalConfig, n_obstacles: int) -> Any:
@@ -357,36 +359,35 @@ def _validate(config: EvalConfig) -> None:
         runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
         missing = [r for r in runs if not Path(r).exists()]
         if len(runs) != 3 or missing:
-            raise ValueError(
+            raise ConfigError(
                 f"policy {config.policy!r}: chain: takes three run folders (reach, transfer, "
                 f"return) separated by commas; missing: {missing or 'none'}"
             )
     elif config.policy not in POLICIES and not is_trained(config.policy):
-        raise ValueError(
+        raise ConfigError(
             f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)} or the folder "
             "of a cfrs train run"
         )
     if not isinstance(config.episodes, int) or config.episodes <= 0:
-        raise ValueError(f"episodes must be a positive integer, got {config.episodes!r}")
+        raise ConfigError(f"episodes must be a positive integer, got {config.episodes!r}")
     if config.max_steps is not None and config.max_steps <= 0:
-        raise ValueError(f"max_steps must be a positive integer, got {config.max_steps!r}")
+        raise ConfigError(f"max_steps must be a positive integer, got {config.max_steps!r}")
     if not config.n_obstacles:
-        raise ValueError("n_obstacles must list at least one obstacle count")
+        raise ConfigError("n_obstacles must list at least one obstacle count")
     for n in config.n_obstacles:
         if isinstance(n, bool) or not isinstance(n, int) or not 0 <= n <= MAX_OBSTACLES:
-            raise ValueError(f"n_obstacles must be integers in 0..{MAX_OBSTACLES}, got {n!r}")
+            raise ConfigError(f"n_obstacles must be integers in 0..{MAX_OBSTACLES}, got {n!r}")
     count = config.video_episodes
     if isinstance(count, bool) or not isinstance(count, int) or count < 0:
-        raise ValueError(f"video_episodes must be a non-negative integer, got {count!r}")
+        raise ConfigError(f"video_episodes must be a non-negative integer, got {count!r}")
     if config.video_format not in ("mp4", "gif"):
-        raise ValueError(f"video_format must be mp4 or gif, got {config.video_format!r}")
+        raise ConfigError(f"video_format must be mp4 or gif, got {config.video_format!r}")
     if config.video_camera not in get_args(CameraChoice):
         cameras = ", ".join(get_args(CameraChoice))
-        raise ValueError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
+        raise ConfigError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
     if config.video is not None and Path(config.video).exists() and not Path(config.video).is_dir():
-        raise ValueError(f"video must be a folder, but {config.video} is a file")
+        raise ConfigError(f"video must be a folder, but {config.video} is a file")
     if config.policy == "ompl":
-        from cfrs.configuration import ConfigError
         from cfrs.planning.ompl_planner import OmplParams
 
         try:
@@ -561,11 +562,11 @@ def _chain_factory(config: EvalConfig):
     loaded = [train.load_model(r) for r in runs]
     segments = [env_segments()[c.env_id] for _, c in loaded]
     if segments != ["reach", "transfer", "return"]:
-        raise ValueError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
+        raise ConfigError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
     kwargs = [train.env_kwargs(c) for _, c in loaded]
     shared = {k: v for k, v in kwargs[0].items() if k != "max_episode_steps"}
     if any({k: v for k, v in kw.items() if k != "max_episode_steps"} != shared for kw in kwargs):
-        raise ValueError("chain: the three runs must share their env settings (obs, actions)")
+        raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
     shared["max_episode_steps"] = config.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from cfrs.atomic import atomic_write_text
-from cfrs.configuration import ConfigError
+from cfrs.configuration import ConfigError, UsageError
 from cfrs.experiments.evaluate import POLICIES, env_segments, outcome_rates
 
 LABELS: dict[str, tuple[str, str]] = {
@@ -168,12 +168,14 @@ def read_training(run_dir: Path, model_file: Path | None = None) -> Training:
 def _read_json(label: str, path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text("utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"{label}: cannot read {path}: {exc}") from None
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{label}: {path} is not JSON: {exc}") from None
+        raise UsageError(f"{label}: {path} is not JSON: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("records"), list):
-        raise ValueError(f"{label}: {path} is not an evaluation (no records list)")
+        raise UsageError(f"{label}: {path} is not an evaluation (no records list)")
     if not data["records"]:
-        raise ValueError(f"{label}: {path} holds no episodes")
+        raise UsageError(f"{label}: {path} holds no episodes")
     return data
 
 
@@ -183,15 +185,15 @@ def load_entry(label: str, path: str | Path) -> Entry:
 
     flag, path = label.lower(), Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"{flag}: {path} does not exist")
+        raise ConfigError(f"{flag}: {path} does not exist")
     run_dir = None
     source = path
     if path.is_dir():
         if not _is_run_folder(path):
-            raise FileNotFoundError(f"{flag}: {path} is not a run folder (no config.toml)")
+            raise ConfigError(f"{flag}: {path} is not a run folder (no config.toml)")
         run_dir, source = path, path / "eval.json"
         if not source.is_file():
-            raise FileNotFoundError(
+            raise ConfigError(
                 f"{flag}: {source} does not exist (final_eval_episodes 0, or training "
                 "unfinished); run `cfrs eval --policy` on the folder instead"
             )
@@ -216,7 +218,7 @@ def load_entry(label: str, path: str | Path) -> Entry:
             run_dir = source.parent
         settings, n_default = data, None  # data["learning_aids"] since session 3
     else:
-        raise ValueError(f"{flag}: {source} is neither a cfrs eval nor a cfrs train result")
+        raise UsageError(f"{flag}: {source} is neither a cfrs eval nor a cfrs train result")
     if run_dir is not None:
         run = read_run_config(run_dir)
         settings = {k: getattr(run, k) for k in ("obs_mode", "algorithm", "reward", "finisher")}
@@ -247,7 +249,7 @@ def load_entry(label: str, path: str | Path) -> Entry:
             for r in data["records"]
         ]
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{flag}: {source}: a record lacks {exc}") from None
+        raise UsageError(f"{flag}: {source}: a record lacks {exc}") from None
     if run_dir is None:
         training = Training(None, None, no_run)
     else:

@@ -30,7 +30,7 @@ from typing import Any, Literal
 import numpy as np
 
 from cfrs.atomic import atomic_open, atomic_savefig, atomic_write_text
-from cfrs.configuration import to_toml
+from cfrs.configuration import ConfigError, to_toml
 from cfrs.envs.cameras import KINECT_RANGE
 
 CameraChoice = Literal["kinect_0", "kinect_1", "kinect_2", "all"]
@@ -76,12 +76,12 @@ class RenderConfig:
         for name in ("width", "height"):
             value = getattr(self, name)
             if not 8 <= value <= 4096:
-                raise ValueError(f"{name} must be in 8..4096 pixels, got {value}")
+                raise ConfigError(f"{name} must be in 8..4096 pixels, got {value}")
         for name in ("fps", "video_every", "max_steps"):
             if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+                raise ConfigError(f"{name} must be at least 1, got {getattr(self, name)}")
         if not 0 <= self.n_obstacles <= 10:
-            raise ValueError(f"n_obstacles must be in 0..10, got {self.n_obstacles}")
+            raise ConfigError(f"n_obstacles must be in 0..10, got {self.n_obstacles}")
 
 
 # ---- images -------------------------------------------------------------------------------
@@ -339,7 +339,7 @@ def main(config: RenderConfig) -> int:
     import matplotlib
 
     if config.colormap not in matplotlib.colormaps:
-        raise ValueError(f"colormap: {config.colormap!r} is not a matplotlib colour map")
+        raise ConfigError(f"colormap: {config.colormap!r} is not a matplotlib colour map")
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.toml", to_toml(config))

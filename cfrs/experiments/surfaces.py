@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from cfrs.atomic import atomic_savefig
+from cfrs.configuration import ConfigError
 from cfrs.fuzzy import PHASES, CascadedSystem, FuzzySystem, evaluate, load, load_phase
 
 PHASE_TITLES = {
@@ -121,9 +122,9 @@ def draw_schedule(cascade: CascadedSystem, path: Path, config: SurfacesConfig):
 def run(config: SurfacesConfig) -> list[Path]:
     for form in config.forms:
         if form not in ("centroid", "weighted", "centroid_discrete"):
-            raise ValueError(f"forms: unknown inference form {form!r}")
+            raise ConfigError(f"forms: unknown inference form {form!r}")
     if config.resolution < 2:
-        raise ValueError(f"resolution must be at least 2, got {config.resolution}")
+        raise ConfigError(f"resolution must be at least 2, got {config.resolution}")
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []

@@ -64,7 +64,7 @@ import gymnasium as gym
 import numpy as np
 
 from cfrs.atomic import atomic_savefig, atomic_write_text
-from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
+from cfrs.configuration import ConfigError, from_dict, load_toml, non_finite_fields, to_toml
 from cfrs.experiments.evaluate import outcome_rates
 
 EVAL_SEED_BASE = 10_000_000
@@ -249,6 +249,8 @@ class TrainConfig:
                 )
         if self.env_id not in ENV_IDS:
             raise ConfigError(f"env_id: unknown env {self.env_id!r}; one of {', '.join(ENV_IDS)}")
+        for name in non_finite_fields(self):
+            need(name, False, "a finite number")
         need("total_steps", self.total_steps >= 1, ">= 1")
         need("seed", 0 <= self.seed < EVAL_SEED_BASE - 1000, "in [0, 9 999 000)")
         need("n_envs", 1 <= self.n_envs <= 256, "in 1..256")
@@ -877,21 +879,11 @@ def load_model(path: str | Path, env=None, device: str | None = None):
     the run's config) and the arrays are copied in.
     """
     from cfrs.agents import make_agent
-    from cfrs.agents.checkpoints import CheckpointError, read_checkpoint, restore_checkpoint
+    from cfrs.agents.checkpoints import read_checkpoint, restore_checkpoint
 
-    path = Path(path)
-    if path.is_dir():
-        newest_first = [p for _, p in reversed(list_checkpoints(path / "checkpoints"))]
-        candidates = [path / "model.zip", *newest_first]
-        found = [p for p in candidates if p.is_file()]
-        if not found:
-            raise FileNotFoundError(f"{path}: no model.zip or checkpoint")
-        path = found[0]
+    path = _model_file(Path(path))
     checkpoint = read_checkpoint(path)
-    stored = checkpoint.meta.get("config")
-    if stored is None:
-        raise CheckpointError(f"{path}: no config in the checkpoint")
-    config = from_dict(TrainConfig, {**stored, "resume": None}, source=str(path))
+    config = _stored_config(checkpoint)
     if device is not None:
         config = dataclasses.replace(config, device=device)
     if env is None:
@@ -899,6 +891,36 @@ def load_model(path: str | Path, env=None, device: str | None = None):
     model = make_agent(agent_config(config), env, buffer_size=1)
     restore_checkpoint(model, checkpoint)
     return model, config
+
+
+def trained_config(path: str | Path) -> TrainConfig:
+    """The config that the model `load_model` would load from `path` was trained with (its
+    record, not the folder's config.toml), without building the model."""
+    from cfrs.agents.checkpoints import read_checkpoint
+
+    return _stored_config(read_checkpoint(_model_file(Path(path))))
+
+
+def _model_file(path: Path) -> Path:
+    """A run folder's model.zip, else its newest checkpoint; a file as it is."""
+    from cfrs.agents.checkpoints import CheckpointError
+
+    if not path.is_dir():
+        return path
+    newest_first = [p for _, p in reversed(list_checkpoints(path / "checkpoints"))]
+    found = [p for p in (path / "model.zip", *newest_first) if p.is_file()]
+    if not found:
+        raise CheckpointError(f"{path}: no model.zip or checkpoint")
+    return found[0]
+
+
+def _stored_config(checkpoint) -> TrainConfig:
+    from cfrs.agents.checkpoints import CheckpointError
+
+    stored = checkpoint.meta.get("config")
+    if not isinstance(stored, dict):
+        raise CheckpointError(f"{checkpoint.path}: no config in the checkpoint")
+    return from_dict(TrainConfig, {**stored, "resume": None}, source=str(checkpoint.path))
 
 
 class TrainedPolicy:

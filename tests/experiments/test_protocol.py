@@ -16,7 +16,7 @@ import pytest
 from scipy.stats import binomtest
 
 from cfrs.cli import main as cli_main
-from cfrs.configuration import ConfigError, field_docs, to_toml
+from cfrs.configuration import ConfigError, UsageError, field_docs, to_toml
 from cfrs.experiments import protocol as P
 from cfrs.experiments.train import TrainConfig
 from tests.paper import PAPER
@@ -307,20 +307,20 @@ def test_label_segment_and_obs_mode_mismatches(tmp_path):
 
 def test_missing_and_unreadable_inputs_name_the_path(tmp_path):
     missing = tmp_path / "nowhere.json"
-    with pytest.raises(FileNotFoundError, match=re.escape(f"bs2: {missing} does not exist")):
+    with pytest.raises(ConfigError, match=re.escape(f"bs2: {missing} does not exist")):
         P.tabulate(P.ProtocolConfig(bs2=missing))
     run = make_run(tmp_path / "run", REACH, "state", outcomes(1, 0, 1))
     (run / "eval.json").unlink()
-    with pytest.raises(FileNotFoundError, match=re.escape(f"{run / 'eval.json'} does not exist")):
+    with pytest.raises(ConfigError, match=re.escape(f"{run / 'eval.json'} does not exist")):
         P.tabulate(P.ProtocolConfig(bs1=run))
-    with pytest.raises(FileNotFoundError, match="not a run folder"):
+    with pytest.raises(ConfigError, match="not a run folder"):
         P.tabulate(P.ProtocolConfig(bs1=tmp_path))
     bad = tmp_path / "bad.json"
     bad.write_text("{")
-    with pytest.raises(ValueError, match=r"bad\.json is not JSON"):
+    with pytest.raises(UsageError, match=r"bad\.json is not JSON"):
         P.tabulate(P.ProtocolConfig(bs1=bad))
     empty = write_eval_json(tmp_path / "empty.json", REACH, [])
-    with pytest.raises(ValueError, match="holds no episodes"):
+    with pytest.raises(UsageError, match="holds no episodes"):
         P.tabulate(P.ProtocolConfig(bs1=empty))
 
 

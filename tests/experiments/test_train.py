@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -97,11 +98,42 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"demo_bc_decay_steps": -1}, "demo_bc_decay_steps"),
         ({"n_steps": 0}, "n_steps"),
         ({"n_steps": 3, "obs_mode": "rgbd"}, "n_steps"),
+        ({"ou_sigma": math.inf}, "ou_sigma: must be a finite number, got inf"),
+        ({"ou_theta": "inf"}, "ou_theta: must be a finite number, got inf"),
+        ({"demo_bc_weight": math.inf}, "demo_bc_weight: must be a finite number"),
+        ({"learning_rate": math.inf}, "learning_rate: must be a finite number"),
+        ({"gaussian_sigma": "nan"}, "gaussian_sigma: must be a finite number"),
+        ({"out": 5}, r"out: expected a path \(a string\), got 5"),
+        ({"phase_route": ["a.toml"]}, "phase_route: expected a path"),
+        ({"net_arch": [[64]]}, "net_arch: expected int"),
+        ({"exp_name": 5}, "exp_name: expected a string"),
     ],
 )
 def test_bad_configs_name_the_field(values, field):
     with pytest.raises(ConfigError, match=field):
         from_dict(T.TrainConfig, values)
+
+
+def test_every_float_field_must_be_finite():
+    floats = [f.name for f in dataclasses.fields(T.TrainConfig) if f.type == "float"]
+    assert {"ou_sigma", "ou_theta", "demo_bc_weight", "learning_rate", "gamma"} <= set(floats)
+    for name in floats:
+        for bad in (math.inf, -math.inf, math.nan):
+            with pytest.raises(ConfigError, match=f"^{name}: must be"):
+                T.TrainConfig(**{name: bad})
+
+
+def test_a_wrong_toml_type_is_a_one_line_error_naming_the_field(tmp_path, capsys):
+    from cfrs.cli import main as cli_main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("out = 5\n")
+    with pytest.raises(ConfigError, match=r"bad\.toml: out: expected a path"):
+        build(T.TrainConfig, {"config": bad})
+    assert cli_main(["train", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cfrs: error: ") and "out: expected a path" in err
+    assert err.count("\n") == 1
 
 
 def test_direct_construction_is_validated_too():
