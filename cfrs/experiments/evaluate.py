@@ -286,9 +286,9 @@ POLICIES: dict[str, Callable[[Any, int], Policy]] = {
     "scripted": _scripted,
     "straight": _straight,
     "route": _route,
-    "ompl": lambda env, seed=0: ompl_policy(env),
     "random": RandomPolicy,
     "zero": ZeroPolicy,
+    "ompl": lambda env, seed=0: ompl_policy(env),
 }
 """Policy factories by name: ``factory(env, seed) -> Policy``."""
 
