@@ -8,7 +8,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from cfrs.configuration import UsageError, add_arguments, build
+from cfrs.configuration import UsageError, add_arguments, build, given_fields
 
 
 def _surfaces(args: argparse.Namespace) -> int:
@@ -50,7 +50,7 @@ def _train(args: argparse.Namespace) -> int:
     from cfrs.experiments import train
 
     config = build(train.TrainConfig, args)
-    return train.main(config)
+    return train.main(config, given=given_fields(train.TrainConfig, args))
 
 
 def _protocol(args: argparse.Namespace) -> int:

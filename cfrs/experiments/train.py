@@ -28,8 +28,10 @@ only, read with ``allow_pickle=False``, so loading one never executes code from 
 stored config and copies the arrays in. ``model.zip`` is therefore not an SB3 ``.zip``:
 load it with `load_model`, not ``DDPG.load``.
 
-Resume (``--resume RUN_DIR``): the run's own config.toml is used (every other flag is
-ignored; edit ``total_steps`` there to extend a run). The newest checkpoint is restored
+Resume (``--resume RUN_DIR``): the run's own config.toml is used. Of the other flags (and a
+``--config`` file's values), those in `RESUME_CHANGES` are applied and written to config.toml
+(e.g. ``--total-steps`` to extend a run); any other that differs from the run's own value is
+refused by name (`resume_config`). The newest checkpoint is restored
 (weights, optimizers, step and update counters; the replay buffer when
 `save_replay_buffer`), the step counter continues (``reset_num_timesteps=False``), and
 metrics.jsonl / eval_history.jsonl / TensorBoard (``purge_step``) are cut back to the
@@ -37,6 +39,11 @@ checkpoint, so a run killed at any moment (SIGKILL included) loses at most one c
 interval. Without a saved replay buffer the resumed run collects `learning_starts` fresh
 random steps before learning again. Every resume reseeds the training envs and SB3's
 generators with ``seed + step`` so the resumed part does not replay the first episodes.
+A resume always finishes: killed after its last checkpoint but before ``model.zip``, the run
+writes ``model.zip`` from that checkpoint; a checkpoint (or ``model.zip``) that cannot be read
+is moved aside as ``*.damaged`` with a warning, and the older checkpoint is used; an
+unreadable replay file is skipped with a warning (the run then starts learning again after
+`learning_starts` fresh steps).
 
 Episodes: ``step`` in metrics.jsonl is SB3's ``num_timesteps`` (agent decisions);
 ``length`` counts env steps, which differ only with the servo finisher (one agent decision
@@ -222,7 +229,8 @@ class TrainConfig:
     exp_name: str | None = None
     """Experiment name in the run folder; None: {algorithm}_{reward}_{obs_mode}[_servo]."""
     resume: Path | None = None
-    """Run folder to continue from its last checkpoint (its config.toml is used)."""
+    """Run folder to continue from its last checkpoint (its config.toml is used; of the
+    other flags only those in RESUME_CHANGES, e.g. total_steps, may change)."""
     progress_bar: bool = True
     """Show a tqdm progress bar on stderr."""
 
@@ -384,6 +392,46 @@ def read_run_config(run_dir: str | Path) -> TrainConfig:
     if not path.is_file():
         raise ConfigError(f"resume: {run_dir} is not a run folder (no config.toml)")
     return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+
+
+RESUME_CHANGES = (
+    "total_steps",
+    "checkpoint_every",
+    "final_eval_episodes",
+    "final_video",
+    "explain",
+    "progress_bar",
+    "device",
+    "torch_threads",
+)
+"""Fields a ``--resume`` may change: the length of the run, its checkpoint interval, the final
+report, and where it computes. Every other field shapes what is learned (the env, the
+learner, the seeds, the periodic evaluations that keep_best compares) and stays the run's."""
+
+
+def resume_config(run_dir: str | Path, changes: dict[str, Any] | None = None) -> TrainConfig:
+    """The run's stored config with `changes` (field -> value, e.g. the flags given with
+    ``--resume``) applied where `RESUME_CHANGES` allows; any other change is refused by name.
+    (`train` writes the changed config to the run's config.toml, so a later resume keeps it.)"""
+    run_dir = Path(run_dir)
+    stored = read_run_config(run_dir)
+    if stored.buffer_size is None:
+        raise ConfigError(f"{run_dir}/config.toml: buffer_size must be resolved")
+    changed = {
+        k: v for k, v in (changes or {}).items() if k != "resume" and v != getattr(stored, k)
+    }
+    refused = [k for k in changed if k not in RESUME_CHANGES]
+    if refused:
+        what = "; ".join(
+            f"--{k.replace('_', '-')} {changed[k]!r} (the run has {getattr(stored, k)!r})"
+            for k in refused
+        )
+        allowed = ", ".join(f"--{k.replace('_', '-')}" for k in RESUME_CHANGES)
+        raise ConfigError(
+            f"resume: {run_dir} cannot change {what}; a resume may change only {allowed} "
+            "(start a new run for the others)"
+        )
+    return dataclasses.replace(stored, **changed) if changed else stored
 
 
 # ---- envs -------------------------------------------------------------------------------------
@@ -977,21 +1025,22 @@ def resolve(config: TrainConfig) -> TrainConfig:
     )
 
 
-def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
-    """Train (or resume) one run; returns its folder. Extra SB3 `callbacks` run last."""
+def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence[str] = ()) -> Path:
+    """Train (or resume) one run; returns its folder. Extra SB3 `callbacks` run last.
+
+    With ``config.resume``, `given` names the fields of `config` the user set (flags, a
+    ``--config`` file); they are checked against the run's own (`resume_config`)."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     import torch as th
     from stable_baselines3.common.callbacks import CallbackList
 
     from cfrs.agents import exploration_callback, make_agent
-    from cfrs.agents.checkpoints import load_replay, read_checkpoint, restore_checkpoint
+    from cfrs.agents.checkpoints import CheckpointError, load_replay, restore_checkpoint
 
     config_resumed = config.resume is not None
     if config_resumed:
         run_dir = Path(config.resume)
-        config = read_run_config(run_dir)
-        if config.buffer_size is None:
-            raise ConfigError(f"{run_dir}/config.toml: buffer_size must be resolved")
+        config = resume_config(run_dir, {k: getattr(config, k) for k in given})
     else:
         config = resolve(config)
         run_dir = _new_run_dir(config)
@@ -1004,22 +1053,21 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
         stale.unlink(missing_ok=True)  # a write killed half-way
     meta = {"config": config_dict(config), "run": run_dir.name}
 
-    start_step, checkpoint, replay_path = 0, None, None
     final = run_dir / "model.zip"
-    if final.is_file():
-        checkpoint = read_checkpoint(final)
-        if checkpoint.num_timesteps < config.total_steps:
-            checkpoint = None  # total_steps was raised: continue from the newest checkpoint
-    if checkpoint is None and list_checkpoints(ckpt_dir):
-        step, path = list_checkpoints(ckpt_dir)[-1]
-        checkpoint = read_checkpoint(path)
-        replay_path = ckpt_dir / f"replay_{step:010d}.npz"
-    if checkpoint is not None:
-        start_step = checkpoint.num_timesteps
+    checkpoint, replay_path = _resume_point(run_dir, config.total_steps)
+    start_step = 0 if checkpoint is None else checkpoint.num_timesteps
+    if start_step > config.total_steps:
+        raise ConfigError(
+            f"total_steps: {config.total_steps} is below the {start_step} steps {run_dir} "
+            "has already trained"
+        )
+    if config_resumed and config != read_run_config(run_dir):
+        atomic_write_text(run_dir / "config.toml", to_toml(config))  # the flags it changed
     _truncate_jsonl(run_dir / "metrics.jsonl", start_step)
     _truncate_jsonl(run_dir / "eval_history.jsonl", start_step)
     best_path = run_dir / "best.npz"
-    if best_path.is_file() and read_checkpoint(best_path).num_timesteps > start_step:
+    best = _readable(best_path) if best_path.is_file() else None
+    if best is not None and best.num_timesteps > start_step:
         # Saved past the checkpoint resumed from, whose history was just cut: the next
         # evaluation that matches the best kept score writes it anew.
         best_path.unlink()
@@ -1043,7 +1091,14 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
             if checkpoint is not None:
                 restore_checkpoint(model, checkpoint)
                 if not resumed_without_replay:
-                    load_replay(model.replay_buffer, replay_path)
+                    try:
+                        load_replay(model.replay_buffer, replay_path)
+                    except CheckpointError as exc:
+                        _warn(
+                            f"{exc}; resuming without the replay buffer "
+                            f"({config.learning_starts} random steps before learning again)"
+                        )
+                        model.learning_starts = start_step + config.learning_starts
             purge = start_step if config_resumed else None  # hide TB steps past the checkpoint
             model.set_logger(_make_logger(run_dir, purge_step=purge))
             EpisodeLogger, Checkpointer, PeriodicEval, ProgressBar = _callbacks()
@@ -1087,14 +1142,18 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
                 reset_num_timesteps=False,
             )
             elapsed = time.perf_counter() - started
-            from cfrs.agents.checkpoints import save_checkpoint
-
-            done_meta = {**meta, "train_seconds": elapsed}
-            if config.keep_best and best_path.is_file():
-                save_checkpoint(model, run_dir / "model_last.zip", done_meta)
-                done_meta["selected_step"] = _restore_best(model, best_path)
-            save_checkpoint(model, final, done_meta)
+            _save_final(model, run_dir, config, {**meta, "train_seconds": elapsed})
             model.logger.close()
+            env.close()
+            env = None
+        elif not final.is_file():
+            # Killed after the last checkpoint (at total_steps) but before model.zip: the
+            # checkpoint is the trained model. Its training time is not known.
+            env = _env_factory(config, monitor=False)()
+            model, _ = load_model(checkpoint.path, env)
+            source = checkpoint.path.relative_to(run_dir).as_posix()
+            _save_final(model, run_dir, config, {**meta, "recovered_from": source})
+            print(f"cfrs: {run_dir.name}: wrote model.zip from {source}", file=sys.stderr)
             env.close()
             env = None
         _finish(run_dir, config)
@@ -1102,6 +1161,57 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = ()) -> Path:
         if env is not None:
             env.close()
     return run_dir
+
+
+def _warn(message: str) -> None:
+    print(f"cfrs: warning: {message}", file=sys.stderr)
+
+
+def _readable(path: Path):
+    """The checkpoint at `path`, or None when it cannot be read: it is then moved aside as
+    ``<name>.damaged`` (kept for a look, out of the checkpoint list) with a warning."""
+    from cfrs.agents.checkpoints import CheckpointError, read_checkpoint
+
+    try:
+        return read_checkpoint(path)
+    except CheckpointError as exc:
+        damaged = path.with_name(path.name + ".damaged")
+        os.replace(path, damaged)
+        _warn(f"{exc}; moved it aside as {damaged.name}")
+        return None
+
+
+def _resume_point(run_dir: Path, total_steps: int):
+    """(checkpoint, replay file) a run continues from: model.zip when it holds `total_steps`,
+    else the newest readable checkpoint (an unreadable one is moved aside, see `_readable`,
+    and the older one is used); (None, None) to start afresh."""
+    final = run_dir / "model.zip"
+    if final.is_file():
+        checkpoint = _readable(final)
+        if checkpoint is not None and checkpoint.num_timesteps >= total_steps:
+            return checkpoint, None
+        # total_steps was raised (or model.zip is damaged): continue from the checkpoints
+    ckpt_dir = run_dir / "checkpoints"
+    newest_first = list(reversed(list_checkpoints(ckpt_dir)))
+    for k, (step, path) in enumerate(newest_first):
+        checkpoint = _readable(path)
+        if checkpoint is not None:
+            if k > 0:
+                _warn(f"{run_dir.name}: resuming from the older checkpoint {path.name}")
+            return checkpoint, ckpt_dir / f"replay_{step:010d}.npz"
+    return None, None
+
+
+def _save_final(model, run_dir: Path, config: TrainConfig, meta: dict[str, Any]) -> None:
+    """model.zip of a trained model (with keep_best: the best evaluated weights, and the last
+    ones as model_last.zip)."""
+    from cfrs.agents.checkpoints import save_checkpoint
+
+    best_path = run_dir / "best.npz"
+    if config.keep_best and best_path.is_file():
+        save_checkpoint(model, run_dir / "model_last.zip", meta)
+        meta = {**meta, "selected_step": _restore_best(model, best_path)}
+    save_checkpoint(model, run_dir / "model.zip", meta)
 
 
 def _restore_best(model, best: Path) -> int:
@@ -1172,9 +1282,9 @@ def _film_one(run_dir: Path, config: TrainConfig, records: Sequence[dict[str, An
     )
 
 
-def main(config: TrainConfig) -> int:
-    """Train, then print the run folder and the evaluation summary."""
-    run_dir = train(config)
+def main(config: TrainConfig, given: Sequence[str] = ()) -> int:
+    """Train, then print the run folder and the evaluation summary (`given`: see `train`)."""
+    run_dir = train(config, given=given)
     print(run_dir)
     result_path = run_dir / "eval.json"
     if result_path.is_file():

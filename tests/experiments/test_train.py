@@ -337,35 +337,139 @@ def test_rgbd_train_kill_resume_eval_without_replay(tmp_path, renderer):
     _check_round_trip(tmp_path, config, kill_at=125, ckpt_step=80)
 
 
-@pytest.mark.slow
-def test_sigkill_mid_run_then_resume(tmp_path):
-    """A real SIGKILL of a training process, then --resume."""
-    config = _tiny(tmp_path, total_steps=3000, checkpoint_every=500, eval_every=0)
+def test_sigkill_after_the_first_checkpoint_then_resume(tmp_path):
+    """A real SIGKILL of a training process right after its first checkpoint, then --resume."""
+    config = _tiny(tmp_path, total_steps=400, checkpoint_every=100, eval_every=0)
     from cfrs.configuration import to_toml
 
     (tmp_path / "c.toml").write_text(to_toml(config))
     code = (
-        "import sys; from cfrs.configuration import build; from cfrs.experiments import train;"
+        "from cfrs.configuration import build; from cfrs.experiments import train;"
         f"train.train(build(train.TrainConfig, {{'config': {str(tmp_path / 'c.toml')!r}}}))"
     )
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env)
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        runs = [p for p in tmp_path.iterdir() if p.is_dir()]
-        if runs and len(T.list_checkpoints(runs[0] / "checkpoints")) >= 2:
-            break
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    try:
+        deadline = time.time() + 120
+        while time.time() < deadline and proc.poll() is None:
+            runs = [p for p in tmp_path.iterdir() if p.is_dir()]
+            if runs and T.list_checkpoints(runs[0] / "checkpoints"):
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL
     run = _only_run(tmp_path)
     last = T.list_checkpoints(run / "checkpoints")[-1][0]
-    assert last >= 1000 and not (run / "model.zip").exists()
-    T.train(T.TrainConfig(resume=run))
+    assert 100 <= last < 400 and not (run / "model.zip").exists()
+    probe = _probe()
+    T.train(T.TrainConfig(resume=run), callbacks=[probe])
+    assert probe.start_step == last and probe.buffer_pos == last
     model, _ = T.load_model(run)
-    assert model.num_timesteps == 3000
+    assert model.num_timesteps == 400
     steps = [r["step"] for r in T.read_jsonl(run / "metrics.jsonl")]
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert json.loads((run / "eval.json").read_text())["env_steps"] == 400
+
+
+def _kill_at_training_end():
+    """Raises Killed once `learn` has returned its last step: after the checkpoint at
+    total_steps, before model.zip is written."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class KillAtEnd(BaseCallback):
+        def _on_step(self) -> bool:
+            return True
+
+        def _on_training_end(self) -> None:
+            raise Killed
+
+    return KillAtEnd()
+
+
+def _flip_a_byte(path: Path) -> None:
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x10
+    path.write_bytes(bytes(data))
+
+
+def test_a_run_killed_before_model_zip_finishes_and_a_damaged_checkpoint_falls_back(
+    tmp_path, capsys
+):
+    import shutil
+
+    from cfrs.agents import read_checkpoint
+    from cfrs.agents.checkpoints import _decode
+
+    config = _tiny(tmp_path / "out", total_steps=200, eval_every=0, final_eval_episodes=1)
+    with pytest.raises(Killed):
+        T.train(config, callbacks=[_kill_at_training_end()])
+    run = _only_run(tmp_path / "out")
+    assert [s for s, _ in T.list_checkpoints(run / "checkpoints")] == [100, 200]
+    assert not (run / "model.zip").exists()
+    copies = {}
+    for name in ("damaged", "no_replay"):
+        copies[name] = tmp_path / name / run.name
+        shutil.copytree(run, copies[name])
+
+    # The last checkpoint is the trained model: resume writes model.zip from it and finishes.
+    probe = _probe()
+    T.train(T.TrainConfig(resume=run), callbacks=[probe])
+    assert not hasattr(probe, "start_step")  # nothing was trained again
+    last = read_checkpoint(run / "checkpoints" / "step_0000000200.npz")
+    final = read_checkpoint(run / "model.zip")
+    assert final.num_timesteps == 200 and "train_seconds" not in final.meta
+    assert final.meta["recovered_from"] == "checkpoints/step_0000000200.npz"
+    saved, written = (_decode(c.state["policy"], c.arrays) for c in (last, final))
+    assert all(np.array_equal(saved[k].numpy(), written[k].numpy()) for k in saved)
+    assert json.loads((run / "eval.json").read_text())["env_steps"] == 200
+    assert "wrote model.zip from checkpoints/step_0000000200.npz" in capsys.readouterr().err
+
+    # A damaged newest checkpoint: moved aside, said so, and the older one (with its replay
+    # buffer) is resumed from.
+    damaged = copies["damaged"]
+    _flip_a_byte(damaged / "checkpoints" / "step_0000000200.npz")
+    probe = _probe()
+    T.train(T.TrainConfig(resume=damaged), callbacks=[probe])
+    err = capsys.readouterr().err
+    assert "step_0000000200.npz: not a readable checkpoint (damaged?)" in err
+    assert "moved it aside as step_0000000200.npz.damaged" in err
+    assert "resuming from the older checkpoint step_0000000100.npz" in err
+    assert (damaged / "checkpoints" / "step_0000000200.npz.damaged").is_file()
+    assert probe.start_step == 100 and probe.buffer_pos == 100
+    assert read_checkpoint(damaged / "model.zip").num_timesteps == 200
+    steps = [r["step"] for r in T.read_jsonl(damaged / "metrics.jsonl")]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+
+    # ... and a damaged replay file of that checkpoint: resumed without it, said so.
+    no_replay = copies["no_replay"]
+    _flip_a_byte(no_replay / "checkpoints" / "step_0000000200.npz")
+    _flip_a_byte(no_replay / "checkpoints" / "replay_0000000100.npz")
+    probe = _probe()
+    T.train(T.TrainConfig(resume=no_replay), callbacks=[probe])
+    assert "replay_0000000100.npz: not a readable checkpoint" in capsys.readouterr().err
+    assert probe.start_step == 100 and probe.buffer_pos == 0
+    assert probe.learning_starts == 100 + config.learning_starts
+    assert read_checkpoint(no_replay / "model.zip").num_timesteps == 200
+
+    # --resume applies the flags that are safe to change and refuses the others by name.
+    from cfrs.cli import main as cli_main
+
+    stored = (run / "config.toml").read_text()
+    assert cli_main(["train", "--resume", str(run), "--learning-rate", "0.1"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot change --learning-rate 0.1 (the run has 0.003)" in err
+    assert "may change only --total-steps" in err
+    assert cli_main(["train", "--resume", str(run), "--total-steps", "150"]) == 2
+    assert "total_steps: 150 is below the 200 steps" in capsys.readouterr().err
+    assert (run / "config.toml").read_text() == stored  # a refused change is not written
+    assert cli_main(["train", "--resume", str(run), "--total-steps", "300"]) == 0
+    assert T.read_run_config(run).total_steps == 300
+    assert read_checkpoint(run / "model.zip").num_timesteps == 300
+    assert json.loads((run / "eval.json").read_text())["env_steps"] == 300
 
 
 @pytest.mark.slow
