@@ -21,6 +21,10 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
     failures            count of failed episodes per failure kind ('collision', 'step limit',
                         'skill', 'physics', 'planning')
     records             one `EpisodeRecord` per episode
+    learning_aids,      only for a trained policy (a run or a chain of runs): the privileged
+    finisher, trained   aids of its training (`train.learning_aids`; [] is pure RL, the
+                        paper's method), its finisher, and per run its algorithm, reward,
+                        observations, aids and finisher, as its model file records them
     videos              the video files of the first ``video_episodes`` episodes when
                         ``video`` names a folder (a frame at the reset, then one per env step)
     planning, queries   only for a planner policy (ompl): `planning_summary` and one
@@ -648,6 +652,7 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         "config": _config_dict(config),
         "env_id": env_id,
         "policy": config.policy,
+        **training_settings(config),
         "episodes": n_ep,
         "successes": successes,
         "success_rate": successes / n_ep,
@@ -687,6 +692,39 @@ def planning_summary(queries: list[dict[str, Any]]) -> dict[str, Any]:
         "mean_joint_length_rad": mean("joint_length_rad"),
         "mean_tcp_length_m": mean("tcp_length_m"),
         "min_clearance_m": min((q["clearance_m"] for q in solved), default=math.nan),
+    }
+
+
+def training_settings(config: EvalConfig) -> dict[str, Any]:
+    """How a trained policy was trained (result keys learning_aids, finisher, trained; none
+    for a built-in policy), so that its result never reads as pure RL when it is not."""
+    from cfrs.experiments import train
+
+    if is_chain(config.policy):
+        runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
+    elif is_trained(config.policy):
+        runs = [config.policy]
+    else:
+        return {}
+    trained = []
+    for run in runs:
+        c = train.trained_config(run)
+        trained.append(
+            {
+                "run": run,
+                "env_id": c.env_id,
+                "algorithm": c.algorithm,
+                "reward": c.reward,
+                "obs_mode": c.obs_mode,
+                "finisher": c.finisher,
+                "learning_aids": train.learning_aids(c),
+            }
+        )
+    finishers = {t["finisher"] for t in trained}
+    return {
+        "learning_aids": sorted({aid for t in trained for aid in t["learning_aids"]}),
+        "finisher": finishers.pop() if len(finishers) == 1 else sorted(finishers),
+        "trained": trained,
     }
 
 

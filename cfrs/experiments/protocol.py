@@ -179,6 +179,19 @@ def _read_json(label: str, path: Path) -> dict[str, Any]:
     return data
 
 
+def _trained_settings(data: dict[str, Any]) -> dict[str, Any]:
+    """obs_mode, algorithm, reward, finisher and learning_aids of a trained policy as its
+    `cfrs eval` result records them; a key it lacks stays unknown (None), never 'none'."""
+    runs = data.get("trained")
+    settings: dict[str, Any] = {}
+    if isinstance(runs, list) and len(runs) == 1 and isinstance(runs[0], dict):
+        settings.update({k: runs[0].get(k) for k in ("obs_mode", "algorithm", "reward")})
+    for key in ("finisher", "learning_aids"):
+        if key in data:
+            settings[key] = data[key]
+    return settings
+
+
 def load_entry(label: str, path: str | Path) -> Entry:
     """The evaluation at `path` (eval JSON or run folder), checked against `label`."""
     from cfrs.experiments.train import learning_aids, read_run_config
@@ -209,8 +222,9 @@ def load_entry(label: str, path: str | Path) -> Entry:
             no_run = f"run folder {policy} not found"
         else:
             no_run = f"{policy} is a builtin policy, not trained"
-        # a trained policy runs in its own env, whatever the eval config says
-        settings = {} if trained else data.get("config", {})
+        # a trained policy runs in its own env, whatever the eval config says; what its model
+        # file recorded about its training is in the result (`evaluate.training_settings`)
+        settings = data.get("config", {}) if not trained else _trained_settings(data)
         n_default = None  # every record names its obstacle count
     elif "run" in data:  # cfrs train's eval.json: the run's settings and obstacle count
         policy = "trained"
@@ -444,6 +458,8 @@ def to_markdown(result: dict[str, Any]) -> str:
         aids = row.get("learning_aids")
         if aids:
             what += f", learning aids {' '.join(aids)} (not the paper's method)"
+        elif aids is None and row["policy"] not in POLICIES:  # trained, but how is not known
+            what += ", learning aids unknown (not known to be the paper's method)"
         note = f"; training time unknown: {row['training_note']}" if row["training_note"] else ""
         lines.append(f"- {label}: `{row['source']}` ({row['env_id']}; {what}){note}")
 

@@ -1004,10 +1004,14 @@ def _new_run_dir(config: TrainConfig) -> Path:
 
 
 def resolve(config: TrainConfig) -> TrainConfig:
-    """Fill the automatic fields: exp_name, max_episode_steps, buffer_size."""
+    """Fill the automatic fields: exp_name (an explicit one gets the run's learning aids
+    appended where it does not name them), max_episode_steps, buffer_size."""
     from cfrs.agents.builders import replay_capacity
 
     exp_name = config.exp_name or default_exp_name(config)
+    unnamed = [aid for aid in learning_aids(config) if aid not in exp_name.split("_")]
+    if unnamed:  # an explicit exp_name: the folder still names every learning aid
+        exp_name = "_".join([exp_name, *unnamed])
     max_steps = config.max_episode_steps or gym.spec(config.env_id).max_episode_steps
     buffer_size = config.buffer_size
     if buffer_size is None:

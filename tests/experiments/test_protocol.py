@@ -45,6 +45,7 @@ def write_eval_json(
     n_obstacles: tuple[int, ...] = (3, 4, 5, 6, 7),
     steps: int = 100,
     wall_s: float = 0.5,
+    **extra,
 ) -> Path:
     """A `cfrs eval` result with the given (success, collision) per episode."""
     records = [
@@ -65,6 +66,7 @@ def write_eval_json(
         "policy": policy,
         "episodes": len(records),
         "records": records,
+        **extra,
     }
     path.write_text(json.dumps(data))
     return path
@@ -257,8 +259,45 @@ def test_eval_json_of_a_trained_run_finds_the_run(tmp_path):
     assert (row["obs_mode"], row["algorithm"]) == ("rgbd", "ddpg")  # from the run's config
     # eval config's obs_mode is ignored for a trained policy: once the run is gone, unknown
     gone = write_eval_json(tmp_path / "g.json", FULL, outcomes(1, 0, 2), policy="moved/run")
-    row = P.tabulate(P.ProtocolConfig(ete0=gone, out=tmp_path))["entries"]["ETE0"]
+    result = P.tabulate(P.ProtocolConfig(ete0=gone, out=tmp_path))
+    row = result["entries"]["ETE0"]
     assert row["obs_mode"] is None and row["training_time_s"] is None
+    # ... and so are its learning aids: unknown is not "none"
+    assert row["learning_aids"] is None
+    (line,) = [x for x in P.to_markdown(result).splitlines() if x.startswith("- ETE0:")]
+    assert "learning aids unknown (not known to be the paper's method)" in line
+    # a result of `cfrs eval` records them (evaluate.training_settings): they are used
+    trained = [
+        {
+            "run": "moved/run",
+            "env_id": FULL,
+            "algorithm": "td3",
+            "reward": "cfrs",
+            "obs_mode": "rgbd",
+            "finisher": "servo",
+            "learning_aids": ["servo"],
+        }
+    ]
+    recorded = write_eval_json(
+        tmp_path / "r.json",
+        FULL,
+        outcomes(1, 0, 2),
+        policy="moved/run",
+        learning_aids=["servo"],
+        finisher="servo",
+        trained=trained,
+    )
+    result = P.tabulate(P.ProtocolConfig(ete0=recorded, out=tmp_path))
+    row = result["entries"]["ETE0"]
+    assert (row["obs_mode"], row["algorithm"], row["finisher"]) == ("rgbd", "td3", "servo")
+    assert row["learning_aids"] == ["servo"]
+    (line,) = [x for x in P.to_markdown(result).splitlines() if x.startswith("- ETE0:")]
+    assert "learning aids servo (not the paper's method)" in line
+    # a built-in policy is named as such, with no word about aids
+    builtin = write_eval_json(tmp_path / "b.json", REACH, outcomes(1, 0, 2))
+    markdown = P.to_markdown(P.tabulate(P.ProtocolConfig(bs1=builtin, out=tmp_path)))
+    (line,) = [x for x in markdown.splitlines() if x.startswith("- BS1:")]
+    assert "policy scripted" in line and "learning aids" not in line
 
 
 def test_obstacle_table_counts(tmp_path):

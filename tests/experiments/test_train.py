@@ -162,6 +162,14 @@ def test_resolve_fills_the_automatic_fields():
     assert 1 <= servo.buffer_size <= 1_000_000
 
 
+def test_an_explicit_exp_name_still_names_the_learning_aids():
+    aided = T.resolve(T.TrainConfig(exp_name="ablation", finisher="servo", scripted_starts=0.5))
+    assert aided.exp_name == "ablation_ss0.5_servo"
+    named = T.resolve(T.TrainConfig(exp_name="mine_servo", finisher="servo"))
+    assert named.exp_name == "mine_servo"  # already named: not twice
+    assert T.resolve(T.TrainConfig(exp_name="pure")).exp_name == "pure"
+
+
 def test_summary_uses_wilson_intervals():
     records = [
         {"success": i < 3, "collision": i == 9, "truncated": False, "return": -1.0, "length": 10}
@@ -306,6 +314,9 @@ def test_state_train_kill_resume_eval(tmp_path):
     )
     result = json.loads(out.read_text())
     assert result["env_id"] == config.env_id and result["episodes"] == 2
+    assert result["learning_aids"] == [] and result["finisher"] == "none"  # how it trained
+    (trained,) = result["trained"]
+    assert [trained[k] for k in ("algorithm", "reward", "obs_mode")] == ["ddpg", "cfrs", "state"]
     assert [r["seed"] for r in result["records"]] == [10_000_000, 10_000_001]
     assert all(r["steps"] <= 20 for r in result["records"])
     # a second resume of a finished run re-does nothing but the report
@@ -509,6 +520,11 @@ def test_tcp_actions_and_scripted_starts_train_and_evaluate_from_a(tmp_path):
     _, info = eval_env.reset(seed=T.EVAL_SEED_BASE)
     assert "scripted_start_steps" not in info
     assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+    # `cfrs eval` of the run says it was trained with an aid
+    from cfrs.experiments import evaluate
+
+    result = evaluate.evaluate(evaluate.EvalConfig(policy=str(run), episodes=1, max_steps=3))
+    assert result["learning_aids"] == ["ss1"] and result["trained"][0]["learning_aids"] == ["ss1"]
 
 
 def test_demonstrations_train_resume_without_doubling_the_buffer(tmp_path):
