@@ -17,6 +17,7 @@ import pytest
 
 from cfrs.configuration import ConfigError, build, field_docs, from_dict
 from cfrs.experiments import train as T
+from tests.paper import PAPER
 
 
 class Killed(Exception):
@@ -67,8 +68,11 @@ def _only_run(out: Path) -> Path:
 
 def test_defaults_follow_table5_and_every_field_is_documented():
     c = T.TrainConfig()
-    assert (c.learning_rate, c.gamma, c.tau, c.batch_size) == (0.003, 0.99, 0.005, 64)
-    assert (c.ou_theta, c.epsilon, c.algorithm, c.reward) == (0.2, 0.9, "ddpg", "cfrs")
+    table5 = PAPER["table5"]  # the transcription in tests/data, not the defaults' own copy
+    for name in ("learning_rate", "gamma", "tau", "batch_size", "ou_theta", "epsilon"):
+        assert getattr(c, name) == table5[name], name
+    assert c.total_steps == 400_000 and table5["max_steps"] == 2000  # the env's time limit
+    assert (c.algorithm, c.reward) == ("ddpg", "cfrs")
     assert c.env_id == "cfrs/TextileReach-v0" and c.n_obstacles == 3 and c.finisher == "none"
     docs = field_docs(T.TrainConfig)
     assert {f.name for f in dataclasses.fields(T.TrainConfig)} <= set(docs)
