@@ -246,3 +246,17 @@ def test_user_errors_are_one_line_and_bugs_keep_their_traceback(tmp_path, monkey
         fail(bug)
         with pytest.raises(type(bug)):
             main(argv)
+
+
+def test_a_damaged_model_is_one_line_naming_the_file(tmp_path, capsys):
+    from cfrs.experiments.train import TrainConfig
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.toml").write_text(to_toml(TrainConfig(buffer_size=10)))
+    for name, data in (("truncated", b"PK\x03\x04" + b"\x00" * 40), ("text", b"not a zip")):
+        (run / "model.zip").write_bytes(data)
+        assert main(["eval", "--policy", str(run), "--episodes", "1"]) == 2, name
+        err = capsys.readouterr().err
+        assert err.startswith(f"cfrs: error: {run / 'model.zip'}: not a readable checkpoint")
+        assert err.count("\n") == 1, err

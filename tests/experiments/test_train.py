@@ -71,7 +71,7 @@ def test_defaults_follow_table5_and_every_field_is_documented():
     table5 = PAPER["table5"]  # the transcription in tests/data, not the defaults' own copy
     for name in ("learning_rate", "gamma", "tau", "batch_size", "ou_theta", "epsilon"):
         assert getattr(c, name) == table5[name], name
-    assert c.total_steps == 400_000 and table5["max_steps"] == 2000  # the env's time limit
+    assert c.total_steps == 400_000  # "400 k iterations per model" (Section 5.1)
     assert (c.algorithm, c.reward) == ("ddpg", "cfrs")
     assert c.env_id == "cfrs/TextileReach-v0" and c.n_obstacles == 3 and c.finisher == "none"
     docs = field_docs(T.TrainConfig)
@@ -159,7 +159,7 @@ def test_unreadable_toml(tmp_path):
 def test_resolve_fills_the_automatic_fields():
     c = T.resolve(T.TrainConfig())
     assert c.exp_name == "ddpg_cfrs_state"
-    assert c.max_episode_steps == 2000
+    assert c.max_episode_steps == PAPER["table5"]["max_steps"]  # the registry's limit
     assert c.buffer_size == 1_000_000
     servo = T.resolve(T.TrainConfig(finisher="servo", obs_mode="rgbd", image_size=16))
     assert servo.exp_name == "ddpg_cfrs_rgbd_servo"
