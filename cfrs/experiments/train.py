@@ -360,6 +360,14 @@ def learning_aids(config: TrainConfig) -> list[str]:
     return aids
 
 
+def run_exp_name(config: TrainConfig) -> str:
+    """The experiment name of the run folder: `exp_name` (or `default_exp_name`), with each
+    learning aid it does not name appended, so an aided run never reads as pure RL."""
+    exp_name = config.exp_name or default_exp_name(config)
+    unnamed = [aid for aid in learning_aids(config) if aid not in exp_name.split("_")]
+    return "_".join([exp_name, *unnamed])
+
+
 def default_exp_name(config: TrainConfig) -> str:
     choices = ["pg"] if config.phase_goals else []
     if config.action_mode != "joint":
@@ -417,9 +425,12 @@ def resume_config(run_dir: str | Path, changes: dict[str, Any] | None = None) ->
     stored = read_run_config(run_dir)
     if stored.buffer_size is None:
         raise ConfigError(f"{run_dir}/config.toml: buffer_size must be resolved")
-    changed = {
-        k: v for k, v in (changes or {}).items() if k != "resume" and v != getattr(stored, k)
-    }
+    changes = dict(changes or {})
+    if changes.get("exp_name") is not None:  # compared as the folder names it
+        changes["exp_name"] = run_exp_name(
+            dataclasses.replace(stored, exp_name=changes["exp_name"])
+        )
+    changed = {k: v for k, v in changes.items() if k != "resume" and v != getattr(stored, k)}
     refused = [k for k in changed if k not in RESUME_CHANGES]
     if refused:
         what = "; ".join(
@@ -1008,10 +1019,7 @@ def resolve(config: TrainConfig) -> TrainConfig:
     appended where it does not name them), max_episode_steps, buffer_size."""
     from cfrs.agents.builders import replay_capacity
 
-    exp_name = config.exp_name or default_exp_name(config)
-    unnamed = [aid for aid in learning_aids(config) if aid not in exp_name.split("_")]
-    if unnamed:  # an explicit exp_name: the folder still names every learning aid
-        exp_name = "_".join([exp_name, *unnamed])
+    exp_name = run_exp_name(config)
     max_steps = config.max_episode_steps or gym.spec(config.env_id).max_episode_steps
     buffer_size = config.buffer_size
     if buffer_size is None:

@@ -174,6 +174,23 @@ def test_an_explicit_exp_name_still_names_the_learning_aids():
     assert T.resolve(T.TrainConfig(exp_name="pure")).exp_name == "pure"
 
 
+def test_resume_config_applies_safe_changes_and_names_the_others(tmp_path):
+    from cfrs.configuration import to_toml
+
+    stored = T.TrainConfig(exp_name="ablation_servo", finisher="servo", buffer_size=100)
+    (tmp_path / "config.toml").write_text(to_toml(stored))
+    # the same values as the folder names them (exp_name without its aids) change nothing
+    same = {"exp_name": "ablation", "finisher": "servo", "seed": stored.seed}
+    assert T.resume_config(tmp_path, same) == stored
+    longer = T.resume_config(tmp_path, {"total_steps": 9, "device": "cpu"})
+    assert (longer.total_steps, longer.device) == (9, "cpu")
+    with pytest.raises(ConfigError) as exc:
+        T.resume_config(tmp_path, {"total_steps": 9, "seed": 5, "reward": "urs"})
+    message = str(exc.value)
+    assert "cannot change --seed 5 (the run has 1); --reward 'urs' (the run has 'cfrs')" in message
+    assert "--total-steps" in message.split("may change only")[1]
+
+
 def test_summary_uses_wilson_intervals():
     records = [
         {"success": i < 3, "collision": i == 9, "truncated": False, "return": -1.0, "length": 10}
