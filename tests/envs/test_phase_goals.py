@@ -55,7 +55,9 @@ def test_corners_near_the_goal_or_each_other_are_dropped():
     path = np.array([[0, 0, 1.0], [0.3, 0, 1.0], [0.3, 0.01, 1.02], [0.3, 0, 1.04]])
     route = pg.route_from_path(path, [0.3, 0, 1.04], corner_tolerance=0.005)
     corners = [g for g in route[:-1] if g.tolerance == pg.DEFAULT_TOLERANCE]
-    assert corners and all(np.linalg.norm(g.position - [0.3, 0, 1.04]) > 2 * g.tolerance for g in corners)
+    assert corners and all(
+        np.linalg.norm(g.position - [0.3, 0, 1.04]) > 2 * g.tolerance for g in corners
+    )
     # the approach gate ALIGN_DISTANCE (path length) before the goal is 6.8 cm from it in a
     # straight line: its tolerance shrinks to 80 % of that, so it does not hold the goal
     gate = route[-2]
