@@ -382,7 +382,7 @@ def test_sigkill_after_the_first_checkpoint_then_resume(tmp_path):
     env = {**os.environ, "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-c", code], env=env)
     try:
-        deadline = time.time() + 120
+        deadline = time.time() + 300  # a loaded machine: the import alone can take a minute
         while time.time() < deadline and proc.poll() is None:
             runs = [p for p in tmp_path.iterdir() if p.is_dir()]
             if runs and T.list_checkpoints(runs[0] / "checkpoints"):
