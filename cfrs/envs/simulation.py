@@ -43,7 +43,9 @@ Rendering
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Iterator
 from importlib import resources
 from typing import NamedTuple
 
@@ -263,6 +265,7 @@ class Simulation:
 
     def __init__(self, spec: CellSpec = CELL) -> None:
         self.spec = spec
+        self._after_step: list[Callable[[], None]] = []
         with resources.as_file(model_path()) as path:
             self.model = mujoco.MjModel.from_xml_path(str(path))
         self.data = mujoco.MjData(self.model)
@@ -494,6 +497,22 @@ class Simulation:
     ) -> StepInfo:
         """Set the arm's servo targets (rad, clipped to the joint limits) and, if given, the
         claw target, then advance ``n_substeps`` physics steps."""
+        status = self._advance(ctrl_targets, n_substeps, claw)
+        for callback in self._after_step:
+            callback()
+        return status
+
+    @contextlib.contextmanager
+    def after_each_step(self, callback: Callable[[], None]) -> Iterator[None]:
+        """Call `callback` after every `step` while the block runs, the scripted skills' steps
+        and unstable ones included: how the video and trajectory recorders sample."""
+        self._after_step.append(callback)
+        try:
+            yield
+        finally:
+            self._after_step.remove(callback)
+
+    def _advance(self, ctrl_targets: np.ndarray, n_substeps: int, claw: float | None) -> StepInfo:
         m, d = self.model, self.data
         d.ctrl[self.arm_actuators] = np.clip(ctrl_targets, self.joint_low, self.joint_high)
         if claw is not None:

@@ -270,23 +270,9 @@ class FrameRecorder:
             self.frames += 1
         self.calls += 1
 
-    @contextlib.contextmanager
-    def recording(self) -> Iterator[None]:
-        """Capture after every `Simulation.step` while the block runs (an instance attribute
-        shadows the method for the duration; the simulation has no step hook)."""
-        sim = self.env.sim
-        step = sim.step
-
-        def step_and_capture(*args, **kwargs):
-            status = step(*args, **kwargs)
-            self.capture()
-            return status
-
-        sim.step = step_and_capture
-        try:
-            yield
-        finally:
-            del sim.step
+    def recording(self) -> contextlib.AbstractContextManager[None]:
+        """Capture after every `Simulation.step` while the block runs."""
+        return self.env.sim.after_each_step(self.capture)
 
 
 def env_id(segment: str) -> str:

@@ -245,8 +245,7 @@ def _quat(R: np.ndarray) -> np.ndarray:
 
 
 class _Recorder:
-    """Samples the simulation after every `Simulation.step` (an instance attribute shadows
-    the method while recording, as `render.FrameRecorder` does)."""
+    """Samples the simulation after every `Simulation.step` while it is entered."""
 
     def __init__(self, env: Any) -> None:
         self.env = env.unwrapped
@@ -264,19 +263,12 @@ class _Recorder:
         self.stages.append(self.env.stage)
 
     def __enter__(self) -> _Recorder:
-        sim = self.env.sim
-        step = sim.step
-
-        def step_and_sample(*args, **kwargs):
-            status = step(*args, **kwargs)
-            self.sample()
-            return status
-
-        sim.step = step_and_sample
+        self._hook = self.env.sim.after_each_step(self.sample)
+        self._hook.__enter__()
         return self
 
     def __exit__(self, *exc: Any) -> None:
-        del self.env.sim.step
+        self._hook.__exit__(*exc)
 
 
 def _events(data: np.ndarray, reached: dict[int, str]) -> list[dict]:

@@ -592,3 +592,24 @@ def test_render_shapes_and_depth_modes_agree(sim):
     assert np.all((k1[valid] >= 0.5) & (k1[valid] <= 4.5))
     _, k3 = sim.render_rgbd(2 * W, 2 * H)
     assert k3.shape == (3, 2 * H, 2 * W)
+
+
+def test_after_each_step_calls_back_once_per_step_and_only_inside_the_block(sim, layout):
+    sim.reset(layout)
+    seen: list[tuple[str, float]] = []
+    q = sim.qpos_arm()
+    with sim.after_each_step(lambda: seen.append(("outer", sim.time))):
+        sim.step(q, 5)
+        with sim.after_each_step(lambda: seen.append(("inner", sim.time))):
+            sim.step(q, 5)
+        sim.step(q, 5)
+    sim.step(q, 5)
+    dt = 5 * sim.model.opt.timestep
+    start = sim.time - 4 * dt
+    assert [name for name, _ in seen] == ["outer", "outer", "inner", "outer"]
+    # each callback sees the state after its step: the clock has advanced by that step
+    np.testing.assert_allclose([t - start for _, t in seen], [dt, 2 * dt, 2 * dt, 3 * dt])
+    with pytest.raises(RuntimeError), sim.after_each_step(lambda: seen.append(("x", 0.0))):
+        raise RuntimeError("the block fails")
+    sim.step(q, 5)
+    assert len(seen) == 4  # the hook left with the failed block
