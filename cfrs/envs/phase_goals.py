@@ -213,26 +213,24 @@ def route_from_path(
             kept.append(c)
     total = float(np.sum(np.linalg.norm(np.diff(points, axis=0), axis=1)))
 
-    def gate(p: np.ndarray) -> float:
-        """The approach point's tolerance: wide, but never holding the goal."""
-        return min(approach_tolerance, 0.8 * float(np.linalg.norm(goal_pos - p)))
-
-    tolerances = [tolerance] * len(kept)
+    approach = False  # whether `kept` ends in an added approach point
     if not kept and total > LIFTOFF_DISTANCE + ALIGN_DISTANCE + 2 * tolerance:
         kept = [
             _point_at_length(points, LIFTOFF_DISTANCE),
             _point_at_length(points, total - ALIGN_DISTANCE),
         ]
-        tolerances = [tolerance, gate(kept[1])]
+        approach = True
     elif len(kept) == 1 and total > 2 * LIFTOFF_DISTANCE:
         kept.insert(0, _point_at_length(points, LIFTOFF_DISTANCE))
-        tolerances.insert(0, tolerance)
     last = kept[-1] if kept else points[0]
     if np.linalg.norm(goal_pos - last) > 2 * ALIGN_DISTANCE:
         # A long last leg (the transfer's 0.5 m descent onto the platform) ends in an align
         # leg of ALIGN_DISTANCE, where the alignment rules and the fine step apply.
         kept.append(_point_at_length(points, total - ALIGN_DISTANCE))
-        tolerances.append(gate(kept[-1]))
+        approach = True
+    tolerances = [tolerance] * len(kept)
+    if approach:  # a wide gate, but never one that holds the goal
+        tolerances[-1] = min(approach_tolerance, 0.8 * float(np.linalg.norm(goal_pos - kept[-1])))
     route = [
         PhaseGoal("start" if i == 0 else "avoid", tuple(map(float, p)), tol)
         for i, (p, tol) in enumerate(zip(kept, tolerances, strict=True))

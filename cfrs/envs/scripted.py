@@ -617,7 +617,7 @@ class ScriptedRoute:
             # line, so that training goes on; the episode is as hard as without phase goals.
             self.fallbacks += 1
             start = e.sim.tcp_pose()[0]
-            return phase_goals.route_from_path(np.vstack([start, e.goal.pos]), e.goal.pos, **kwargs)
+            return phase_goals.route_from_path(start[None], e.goal.pos, **kwargs)
         tcp = np.array([kin.forward(q)[0] for q in plan.path])
         return phase_goals.route_from_path(tcp, plan.goal.pos, **kwargs)
 
