@@ -1164,8 +1164,9 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
             env = _env_factory(config, monitor=False)()
             model, _ = load_model(checkpoint.path, env)
             source = checkpoint.path.relative_to(run_dir).as_posix()
-            _save_final(model, run_dir, config, {**meta, "recovered_from": source})
-            print(f"cfrs: {run_dir.name}: wrote model.zip from {source}", file=sys.stderr)
+            selected = _save_final(model, run_dir, config, {**meta, "recovered_from": source})
+            best = "" if selected is None else f" (keep_best: the weights of step {selected})"
+            print(f"cfrs: {run_dir.name}: wrote model.zip from {source}{best}", file=sys.stderr)
             env.close()
             env = None
         _finish(run_dir, config)
@@ -1214,16 +1215,19 @@ def _resume_point(run_dir: Path, total_steps: int):
     return None, None
 
 
-def _save_final(model, run_dir: Path, config: TrainConfig, meta: dict[str, Any]) -> None:
+def _save_final(model, run_dir: Path, config: TrainConfig, meta: dict[str, Any]) -> int | None:
     """model.zip of a trained model (with keep_best: the best evaluated weights, and the last
-    ones as model_last.zip)."""
+    ones as model_last.zip); returns the step the kept weights come from (None: the last)."""
     from cfrs.agents.checkpoints import save_checkpoint
 
     best_path = run_dir / "best.npz"
+    selected = None
     if config.keep_best and best_path.is_file():
         save_checkpoint(model, run_dir / "model_last.zip", meta)
-        meta = {**meta, "selected_step": _restore_best(model, best_path)}
+        selected = _restore_best(model, best_path)
+        meta = {**meta, "selected_step": selected}
     save_checkpoint(model, run_dir / "model.zip", meta)
+    return selected
 
 
 def _restore_best(model, best: Path) -> int:
