@@ -75,6 +75,7 @@ from cfrs.envs.simulation import Simulation
 
 __all__ = [
     "Plan",
+    "PlannedRoute",
     "PlanningError",
     "RouteFollower",
     "SceneChecker",
@@ -586,9 +587,39 @@ class StraightLinePolicy(TrackingPolicy):
 # ---- phase goals ------------------------------------------------------------------------------
 
 
-class ScriptedRoute:
+class PlannedRoute:
+    """A phase-goal source from a planner: the TCP path of the current stage's joint plan,
+    reduced to its corners (`phase_goals.route_from_path`). Where the planner finds no plan
+    (`PlanningError`) the route is the straight line, so that training goes on; the episode
+    is then as hard as without phase goals, and `fallbacks` counts those stages. A subclass
+    gives `plan_path`."""
+
+    def __init__(self, tolerance: float | None = None) -> None:
+        self.tolerance = tolerance
+        self.fallbacks = 0
+        """Stages whose plan failed and got the straight-line route instead."""
+
+    def plan_path(self, e: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(joint path (T, 6), goal position) of the plan of env `e`'s current stage."""
+        raise NotImplementedError
+
+    def __call__(self, env: Any) -> list:
+        from cfrs.envs import phase_goals
+
+        e = env.unwrapped
+        kwargs = {} if self.tolerance is None else {"tolerance": self.tolerance}
+        try:
+            path, goal_pos = self.plan_path(e)
+        except PlanningError:
+            self.fallbacks += 1
+            return phase_goals.route_from_path(e.sim.tcp_pose()[0][None], e.goal.pos, **kwargs)
+        tcp = np.array([kin.forward(q)[0] for q in path])
+        return phase_goals.route_from_path(tcp, goal_pos, **kwargs)
+
+
+class ScriptedRoute(PlannedRoute):
     """The default source of phase goals: the scripted plan of the env's current stage,
-    reduced to its corners (`phase_goals.route_from_path`).
+    reduced to its corners.
 
     The plan is the collision-checked one `ScriptedPolicy` follows (crossing heights, via
     points past the beam, the carried spool's drop), so the route's legs inherit its
@@ -597,29 +628,15 @@ class ScriptedRoute:
     """
 
     def __init__(self, params: ScriptedParams | None = None, tolerance: float | None = None):
+        super().__init__(tolerance)
         self.params = params or ScriptedParams()
-        self.tolerance = tolerance
         self._checker: SceneChecker | None = None
-        self.fallbacks = 0
-        """Stages whose plan failed and got the straight-line route instead."""
 
-    def __call__(self, env: Any) -> list:
-        from cfrs.envs import phase_goals
-
-        e = env.unwrapped
+    def plan_path(self, e: Any) -> tuple[np.ndarray, np.ndarray]:
         if self._checker is None:
             self._checker = SceneChecker(e.sim)
-        kwargs = {} if self.tolerance is None else {"tolerance": self.tolerance}
-        try:
-            plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
-        except PlanningError:
-            # No collision-free plan from here (never seen on sampled layouts): the straight
-            # line, so that training goes on; the episode is as hard as without phase goals.
-            self.fallbacks += 1
-            start = e.sim.tcp_pose()[0]
-            return phase_goals.route_from_path(start[None], e.goal.pos, **kwargs)
-        tcp = np.array([kin.forward(q)[0] for q in plan.path])
-        return phase_goals.route_from_path(tcp, plan.goal.pos, **kwargs)
+        plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
+        return plan.path, plan.goal.pos
 
 
 class RouteFollower:

@@ -55,6 +55,7 @@ from cfrs.envs import phase_goals, planner, tasks
 from cfrs.envs.layout import Layout, Pose
 from cfrs.envs.scripted import (
     Plan,
+    PlannedRoute,
     PlanningError,
     SceneChecker,
     ScriptedParams,
@@ -492,32 +493,25 @@ class OmplPolicy(TrackingPolicy):
         return Plan(path, approach, goal, route, query.clearance_m, query.nearest, ())
 
 
-class OmplRoute:
+class OmplRoute(PlannedRoute):
     """A phase-goal source (the env's ``phase_route``): the OMPL plan of the env's current
-    stage reduced to its corners (`phase_goals_of_plan`).
-
-    Where no plan is found the route is the straight line (as `scripted.ScriptedRoute`
-    does), so a training run goes on; ``fallbacks`` counts those stages.
+    stage reduced to its corners, as `phase_goals_of_plan` does; the straight line where no
+    plan is found (`scripted.PlannedRoute`). Every query is kept in `queries`.
     """
 
     def __init__(self, params: OmplParams | None = None, tolerance: float | None = None):
+        super().__init__(tolerance)
         self.params = params or OmplParams()
-        self.tolerance = tolerance
         self._planner: OmplPlanner | None = None
-        self.fallbacks = 0
         self.queries: list[Query] = []
 
-    def __call__(self, env: Any) -> list[phase_goals.PhaseGoal]:
-        e = env.unwrapped
+    def plan_path(self, e: Any) -> tuple[np.ndarray, np.ndarray]:
         if self._planner is None:
             self._planner = OmplPlanner(e.sim, self.params)
-        kwargs = {} if self.tolerance is None else {"tolerance": self.tolerance}
         try:
             path, query = self._planner.plan(e.sim, e.layout, e.goal, e.max_joint_step, e.stage)
         except PlanningFailed as exc:
             self.queries.append(exc.query)
-            self.fallbacks += 1
-            start = e.sim.tcp_pose()[0]
-            return phase_goals.route_from_path(np.vstack([start, e.goal.pos]), e.goal.pos, **kwargs)
+            raise
         self.queries.append(query)
-        return phase_goals_of_plan(path, e.goal.pos, **kwargs)
+        return path, e.goal.pos
