@@ -90,7 +90,10 @@ class ServoFinisher(gym.Wrapper):
         """
         cell = self.env.unwrapped
         pos, rot = cell.sim.tcp_pose()
-        if getattr(cell, "action_mode", "joint") == "tcp":
+        mode = getattr(cell, "action_mode", "joint")
+        if mode in ("tcp_task", "tcp_leg"):  # the TCP step; the action holds the orientation
+            return cell.task_action(self.gain * (cell.goal.pos - pos) / cell.twist_scale[:3])
+        if mode == "tcp":
             error = np.concatenate([cell.goal.pos - pos, kin.rotation_log(cell.goal.rot @ rot.T)])
             return np.clip(self.gain * error / cell.twist_scale, -1.0, 1.0).astype(np.float32)
         return servo_action(

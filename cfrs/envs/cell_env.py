@@ -53,9 +53,10 @@ SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
-ACTION_MODES: tuple[str, ...] = ("joint", "tcp", "tcp_task")
+ACTION_MODES: tuple[str, ...] = ("joint", "tcp", "tcp_task", "tcp_leg")
 """joint: joint-target deltas (the paper's); tcp: a TCP twist; tcp_task: a TCP step and a
-bounded tool tilt about the goal orientation (`TextileCellEnv._twist_of_task_action`)."""
+bounded tool tilt about the goal orientation (`TextileCellEnv._twist_of_task_action`);
+tcp_leg: tcp_task with the step in the active leg's frame (`leg_frame`)."""
 TASK_TILT = 0.04
 """Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands away from the goal
 orientation: inside the 3 deg success test, so the action space holds the orientation. With
@@ -63,6 +64,23 @@ orientation: inside the 3 deg success test, so the action space holds the orient
 shaping, and only the success bonus, which they had not yet found, depends on it."""
 DEPTH_SCALE = 1000.0
 """rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
+
+
+def leg_frame(direction: np.ndarray) -> np.ndarray:
+    """Rotation (columns: the leg's axes in the world) whose x axis is `direction`.
+
+    y is horizontal (world z x the leg, or for a near-vertical leg the leg x world x) and z
+    completes the right-handed frame, so a horizontal leg keeps z up. A zero direction gives
+    the world frame.
+    """
+    d = np.asarray(direction, dtype=float)
+    n = float(np.linalg.norm(d))
+    if n < 1e-9:
+        return np.eye(3)
+    x = d / n
+    side = np.cross([0.0, 0.0, 1.0], x) if abs(x[2]) < 0.95 else np.cross(x, [1.0, 0.0, 0.0])
+    y = side / np.linalg.norm(side)
+    return np.column_stack([x, y, np.cross(x, y)])
 
 
 def state_layout() -> dict[str, slice]:
@@ -96,7 +114,12 @@ class TextileCellEnv(gym.Env):
     twist in the world frame: (dx, dy, dz) times `max_tcp_step` (default 2 cm) and a rotation
     vector times `max_tcp_rotation` (default 0.05 rad), turned into joint deltas by damped
     least squares at the commanded pose and scaled down as a whole to stay within
-    `max_joint_step` per joint. `step_joints` takes a joint-space action in either mode.
+    `max_joint_step` per joint. `action_mode="tcp_task"`: the same step, and a tool tilt
+    about the goal orientation bounded by `max_task_tilt`. `action_mode="tcp_leg"` (phase
+    goals): tcp_task with the step in the active leg's frame (`leg_frame`: x from the leg's
+    start to its goal), so "forward" is one action on every leg; the route vectors and
+    nearest_dir of the observation are then in that frame too. `step_joints` takes a
+    joint-space action in any mode.
 
     ## Observation space
     `obs_mode="state"`: `Box(-inf, inf, (63,), float32)`, the baseline's hand-crafted state,
@@ -106,7 +129,9 @@ class TextileCellEnv(gym.Env):
     phase weights (3), carrying (1), progress (1), then the route: the latched phase one-hot
     (3), the fraction of its goals passed (1), the vector to the active phase goal (3, m),
     that vector over (its length + 5 cm) (3) and over (its length + 1 cm) (3), and the
-    orientation error as a world-frame rotation vector (3, rad); 63 in all. Without phase
+    orientation error as a world-frame rotation vector (3, rad); 63 in all. With
+    `action_mode="tcp_leg"` nearest_dir and the three route vectors are in the active leg's
+    frame (the frame the action is in); everything else stays in the world frame. Without phase
     goals the route is the segment goal alone (phase align), so both arms of the ablation
     see the same fields.
     `obs_mode="rgbd"`: `Dict` with `rgb` uint8 (3, H, W, 3), `depth` uint16 (3, H, W) in mm
@@ -164,7 +189,7 @@ class TextileCellEnv(gym.Env):
         renderer: Literal["egl", "raycast"] = "egl",
         depth_noise: bool = False,
         max_joint_step: float = 0.05,
-        action_mode: Literal["joint", "tcp", "tcp_task"] = "joint",
+        action_mode: Literal["joint", "tcp", "tcp_task", "tcp_leg"] = "joint",
         max_tcp_step: float = 0.02,
         max_tcp_rotation: float = 0.05,
         max_task_tilt: float = TASK_TILT,
@@ -212,6 +237,11 @@ class TextileCellEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(phase_goals, bool | np.bool_):
             raise ValueError(f"phase_goals must be True or False, got {phase_goals!r}")
+        if action_mode == "tcp_leg" and not phase_goals:
+            raise ValueError(
+                "action_mode 'tcp_leg' steps in the frame of a route's leg: it "
+                "needs phase_goals=True"
+            )
         if isinstance(phase_route, str) and phase_route != "scripted":
             phase_route = pg.load_routes(phase_route)
         elif not (isinstance(phase_route, str | dict) or callable(phase_route)):
@@ -250,6 +280,7 @@ class TextileCellEnv(gym.Env):
         self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
         """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
         self._leg_scales: list[tuple[float, float]] = []
+        self._leg_frames: list[np.ndarray] = []
         self._align_scale = np.array([self.align_step_scale] * 3 + [1.0] * 3)
 
         self.sim = Simulation(CELL)
@@ -313,6 +344,7 @@ class TextileCellEnv(gym.Env):
             leg_position_scale(float(np.linalg.norm(g.position - p)) + turn, g.tolerance)
             for g, p in zip(route, previous, strict=True)
         ]
+        self._leg_frames = [leg_frame(g.position - p) for g, p in zip(route, previous, strict=True)]
         self._measure()
         self._advance_route()
         self.rewards.reset(self._last["terms"], self._leg())
@@ -404,9 +436,32 @@ class TextileCellEnv(gym.Env):
             action = action * self._align_scale
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
-        elif self.action_mode == "tcp_task":
+        elif self.action_mode in ("tcp_task", "tcp_leg"):
+            if self.action_mode == "tcp_leg":
+                action = np.concatenate([self.active_leg_frame @ action[:3], action[3:]])
             action = self._joint_action_of_twist(self._twist_of_task_action(action))
         return self.step_joints(action)
+
+    @property
+    def active_leg_frame(self) -> np.ndarray:
+        """The active leg's frame (`leg_frame`; the world frame before the first reset)."""
+        if not self._leg_frames:
+            return np.eye(3)
+        return self._leg_frames[self.tracker.index]
+
+    def task_action(self, step: np.ndarray) -> np.ndarray:
+        """The tcp_task / tcp_leg action that steps the TCP by `step` (world frame, in units
+        of `max_tcp_step`, scaled as a whole into [-1, 1]) and holds the goal orientation:
+        what a controller that plans in the world (the route follower, the servo) sends."""
+        if self.action_mode not in ("tcp_task", "tcp_leg"):
+            raise ValueError(
+                f"task_action needs a tcp_task or tcp_leg env, not {self.action_mode!r}"
+            )
+        step = np.asarray(step, dtype=float)
+        if self.action_mode == "tcp_leg":
+            step = self.active_leg_frame.T @ step
+        step = step / max(1.0, float(np.max(np.abs(step))))
+        return np.concatenate([step, np.zeros(3)]).astype(np.float32)
 
     def _twist_of_task_action(self, action: np.ndarray) -> np.ndarray:
         """tcp_task: the normalised twist of a (translation step, tilt) action.
@@ -533,7 +588,7 @@ class TextileCellEnv(gym.Env):
                 goal.rot[:, :2].T.ravel(),
                 goal.pos - last["pos"],
                 [t.e_pos, t.e_rot / 180.0, t.d_min],
-                prox.direction,
+                self._in_leg_frame(prox.direction),
                 stage_hot,
                 weights,
                 [float(self.sim.spool_attached), self.rewards.progress(t)],
@@ -545,13 +600,19 @@ class TextileCellEnv(gym.Env):
     def _route_features(self) -> np.ndarray:
         """Latched phase one-hot, fraction of goals passed, vector to the active goal (m)
         and that vector over (its length + 5 cm) and over (its length + 1 cm)."""
-        tracker, delta = self.tracker, self._last["leg_delta"]
+        tracker, delta = self.tracker, self._in_leg_frame(self._last["leg_delta"])
         hot = np.zeros(3)
         hot[pg.PHASES.index(tracker.phase)] = 1.0
         done = tracker.index / len(tracker.route)
         length = np.linalg.norm(delta)
         scaled = [delta / (length + 0.05), delta / (length + 0.01)]
         return np.concatenate([hot, [done], delta, *scaled])
+
+    def _in_leg_frame(self, vector: np.ndarray) -> np.ndarray:
+        """A world vector as the policy sees it: in the active leg's frame (tcp_leg)."""
+        if self.action_mode != "tcp_leg":
+            return vector
+        return self.active_leg_frame.T @ vector
 
     def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
         rng = self.np_random if self.depth_noise else None

@@ -662,10 +662,8 @@ class RouteFollower:
         e = self.env
         pos, rot = e.sim.tcp_pose()
         delta = e.tracker.goal.position - pos
-        if e.action_mode == "tcp_task":  # hold the goal orientation: zero tilt
-            step = delta / e.twist_scale[:3]
-            step /= max(1.0, float(np.max(np.abs(step))))
-            return np.concatenate([step, np.zeros(3)]).astype(np.float32)
+        if e.action_mode in ("tcp_task", "tcp_leg"):  # hold the goal orientation: zero tilt
+            return e.task_action(delta / e.twist_scale[:3])
         twist = np.concatenate([delta, kin.rotation_log(e.goal.rot @ rot.T)]) / e.twist_scale
         twist /= max(1.0, float(np.max(np.abs(twist))))
         if e.action_mode == "tcp":

@@ -332,3 +332,66 @@ def test_a_failed_plan_falls_back_to_the_straight_route(monkeypatch):
     assert u._route_source.fallbacks == 1
     assert [g.phase for g in u.tracker.route] == ["start", "avoid", "align"]
     np.testing.assert_allclose(u.tracker.route[-1].pos, u.goal.pos)
+
+
+# ---- tcp_leg: the step in the active leg's frame --------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "direction", [[1, 0, 0], [0.3, -0.8, 0.1], [0, 0, -0.42], [0.01, 0, 1], [0, 0, 0]]
+)
+def test_leg_frame_is_a_right_handed_rotation_whose_x_is_the_leg(direction):
+    from cfrs.envs.cell_env import leg_frame
+
+    frame = leg_frame(np.array(direction, float))
+    np.testing.assert_allclose(frame.T @ frame, np.eye(3), atol=1e-12)
+    assert np.linalg.det(frame) == pytest.approx(1.0)
+    n = np.linalg.norm(direction)
+    if n > 0:
+        np.testing.assert_allclose(frame[:, 0], np.array(direction) / n, atol=1e-12)
+    if abs(direction[2]) < 0.95 * max(n, 1e-12):
+        assert frame[2, 1] == pytest.approx(0.0, abs=1e-12)  # y horizontal
+        assert frame[2, 2] > 0  # a horizontal leg keeps z up
+
+
+def test_tcp_leg_is_tcp_task_with_the_step_rotated_into_the_leg_frame():
+    """Same seed, same commanded motion: the tcp_leg action a and the tcp_task action
+    (R a[:3], a[3:]) give the same trajectory; the route vectors are R^T of the world ones."""
+    layout = state_layout()
+    leg, task = make("transfer", action_mode="tcp_leg"), make("transfer", action_mode="tcp_task")
+    obs_l, _ = leg.reset(seed=3)
+    obs_t, _ = task.reset(seed=3)
+    rng, follower, legs = np.random.default_rng(0), RouteFollower(leg), set()
+    for _ in range(120):
+        frame = leg.unwrapped.active_leg_frame
+        legs.add(leg.unwrapped.tracker.index)
+        for name in ("leg_delta", "leg_dir", "leg_fine", "nearest_dir"):
+            np.testing.assert_allclose(
+                obs_l[layout[name]], frame.T @ obs_t[layout[name]], atol=1e-5
+            )
+        # along the route with noise; |a[:3]| <= 1, so the world action is not clipped
+        a = (0.5 * follower(obs_l) + rng.uniform(-0.07, 0.07, 6)).astype(np.float32)
+        world = np.concatenate([frame @ a[:3], a[3:]]).astype(np.float32)
+        obs_l, r_l, term_l, _, _ = leg.step(a)
+        obs_t, r_t, term_t, _, _ = task.step(world)
+        assert r_l == pytest.approx(r_t, abs=1e-6) and term_l == term_t  # float32 actions
+        if term_l:
+            break
+    assert len(legs) >= 4  # several leg frames were checked
+    np.testing.assert_allclose(obs_l[layout["tcp_pos"]], obs_t[layout["tcp_pos"]], atol=1e-6)
+
+
+def test_tcp_leg_forward_moves_along_the_leg_and_the_route_follower_succeeds():
+    env = make("transfer", action_mode="tcp_leg")
+    obs, _ = env.reset(seed=5)
+    e = env.unwrapped
+    start = e.sim.tcp_pose()[0]
+    for _ in range(3):
+        env.step(np.array([1, 0, 0, 0, 0, 0], np.float32))
+    moved = e.sim.tcp_pose()[0] - start
+    cosine = moved @ e.active_leg_frame[:, 0] / np.linalg.norm(moved)
+    assert e.tracker.index == 0 and cosine > 0.95 and np.linalg.norm(moved) > 0.03
+    _, info = follow(make("transfer", action_mode="tcp_leg"), seed=6, max_steps=300)
+    assert info["is_success"], info.get("failure")
+    with pytest.raises(ValueError, match="phase_goals"):
+        gym.make("cfrs/TextileReach-v0", action_mode="tcp_leg")
