@@ -115,11 +115,11 @@ class TextileCellEnv(gym.Env):
     vector times `max_tcp_rotation` (default 0.05 rad), turned into joint deltas by damped
     least squares at the commanded pose and scaled down as a whole to stay within
     `max_joint_step` per joint. `action_mode="tcp_task"`: the same step, and a tool tilt
-    about the goal orientation bounded by `max_task_tilt`. `action_mode="tcp_leg"` (phase
-    goals): tcp_task with the step in the active leg's frame (`leg_frame`: x from the leg's
-    start to its goal), so "forward" is one action on every leg; the route vectors and
-    nearest_dir of the observation are then in that frame too. `step_joints` takes a
-    joint-space action in any mode.
+    about the goal orientation bounded by `max_task_tilt`. `action_mode="tcp_leg"`: tcp_task
+    with the step in the active leg's frame (`leg_frame`: x from the leg's start to its goal;
+    without phase goals the one leg runs from the start to the segment goal), so "forward"
+    is one action on every leg; the route vectors and nearest_dir of the observation are
+    then in that frame too. `step_joints` takes a joint-space action in any mode.
 
     ## Observation space
     `obs_mode="state"`: `Box(-inf, inf, (63,), float32)`, the baseline's hand-crafted state,
@@ -237,11 +237,6 @@ class TextileCellEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if not isinstance(phase_goals, bool | np.bool_):
             raise ValueError(f"phase_goals must be True or False, got {phase_goals!r}")
-        if action_mode == "tcp_leg" and not phase_goals:
-            raise ValueError(
-                "action_mode 'tcp_leg' steps in the frame of a route's leg: it "
-                "needs phase_goals=True"
-            )
         if isinstance(phase_route, str) and phase_route != "scripted":
             phase_route = pg.load_routes(phase_route)
         elif not (isinstance(phase_route, str | dict) or callable(phase_route)):
@@ -366,9 +361,10 @@ class TextileCellEnv(gym.Env):
     def _support_of_goal(self) -> tuple[str, ...]:
         """What the segment's goal is meant to touch, left out of d_min on the last leg.
 
-        C holds the carried spool 10 mm above the platform, so measured to the platform the
-        safety cost of Eq. 4 is ~0.98 at the goal itself and the potential falls on the way
-        down (F 0.3-0.57 at C): the reward would pay to hover. A contact with the platform
+        C holds the carried spool `place_clearance` (30 mm) above the platform, so measured
+        to the platform the safety cost of Eq. 4 is 0.88 at the goal itself (0.98 at the
+        former 10 mm) and the potential falls on the way down (F 0.3-0.57 at C, measured
+        at 10 mm): the reward would pay to hover. A contact with the platform
         still ends the episode as a collision.
         """
         if self.stage == "transfer" and self.tracker.is_last:

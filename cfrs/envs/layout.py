@@ -38,8 +38,13 @@ Grasp geometry
       * B (pre-grasp): TCP on the spool axis, ``pregrasp_height`` = 0.10 m above the spool
         top: z = 0.75 + 0.20 + 0.10 = 1.05;
       * grasp: TCP at the spool centre, z = 0.85 (a vertical descent of 0.20 m from B);
-      * C (placement): TCP where a carried spool's centre is when the spool hovers
-        ``place_clearance`` = 0.01 m above the platform: z = 0.60 + 0.10 + 0.01 = 0.71.
+      * C (pre-placement): TCP where a carried spool's centre is when the spool hovers
+        ``place_clearance`` = 0.03 m above the platform: z = 0.60 + 0.10 + 0.03 = 0.73.
+        Like B, C is a pose above the contact, not at it: the success ball (10 mm) and a
+        full 2 cm TCP step past it stay clear of the platform. At 0.01 m (sessions 1-5) the
+        ball touched the collision: learners descending onto C collided in a quarter of
+        their held-out episodes, 10-20 mm from C (benchmarks/RESULTS.md); the placement
+        skill now lowers the spool the extra 2 cm.
 
 Why the beam is where it is
     The straight TCP line A -> B must hit the beam, yet B and the whole vertical descent
@@ -184,8 +189,9 @@ class CellSpec:
     """Placement platform (Region 2 lies on its top)."""
     region_2: Rect = REGION_2
     """Placement-centre sampling area on the platform."""
-    place_clearance: float = 0.01
-    """Gap between a carried spool's bottom and the platform top at the placement pose C."""
+    place_clearance: float = 0.03
+    """Gap between a carried spool's bottom and the platform top at the placement pose C
+    (larger than the 10 mm success radius plus one TCP step: C is a pre-placement pose)."""
     beam: Box = BEAM
     """Horizontal beam that blocks the straight path from A to B."""
     beam_posts: tuple[Box, Box] = BEAM_POSTS

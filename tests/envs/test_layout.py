@@ -194,7 +194,7 @@ def test_poses_a_b_grasp_c():
     assert b.pos[2] == pytest.approx(0.75 + 0.20 + 0.10)
     assert g.pos[2] == pytest.approx(0.85)
     np.testing.assert_allclose(g.pos, lay.spool_center)
-    assert c.pos[2] == pytest.approx(0.60 + 0.01 + 0.10)
+    assert c.pos[2] == pytest.approx(0.60 + 0.03 + 0.10)
     np.testing.assert_allclose(b.pos[:2], lay.spool_xy)
     np.testing.assert_allclose(c.pos[:2], lay.place_xy)
     np.testing.assert_allclose(a.pos, lay.start_tcp)

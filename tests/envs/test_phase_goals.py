@@ -393,5 +393,11 @@ def test_tcp_leg_forward_moves_along_the_leg_and_the_route_follower_succeeds():
     assert e.tracker.index == 0 and cosine > 0.95 and np.linalg.norm(moved) > 0.03
     _, info = follow(make("transfer", action_mode="tcp_leg"), seed=6, max_steps=300)
     assert info["is_success"], info.get("failure")
-    with pytest.raises(ValueError, match="phase_goals"):
-        gym.make("cfrs/TextileReach-v0", action_mode="tcp_leg")
+    # Without phase goals the one leg runs from the start to the segment goal.
+    plain = gym.make("cfrs/TextileReach-v0", action_mode="tcp_leg")
+    plain.reset(seed=5)
+    p = plain.unwrapped
+    direction = p.goal.pos - p.sim.tcp_pose()[0]
+    np.testing.assert_allclose(
+        p.active_leg_frame[:, 0], direction / np.linalg.norm(direction), atol=1e-9
+    )
