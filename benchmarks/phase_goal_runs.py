@@ -57,7 +57,7 @@ def main() -> None:
     args = p.parse_args()
 
     from cfrs.experiments.evaluate import wilson_interval
-    from cfrs.experiments.train import read_run_config
+    from cfrs.experiments.train_config import read_run_config
 
     counts = tuple(int(n) for n in args.n_obstacles.split(","))
     runs = sorted(glob.glob(args.runs))

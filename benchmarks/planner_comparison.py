@@ -83,13 +83,14 @@ class Timed:
 def factories(kind: str, segment: str, learned: Path | None, planner: str, budget: float):
     """(env factory n -> env, policy factory env -> policy) of one row."""
     if kind == "learned":
-        from cfrs.experiments import train
+        from cfrs.experiments.models import TrainedPolicy, load_model
+        from cfrs.experiments.train_envs import env_kwargs, make_env
 
-        model, config = train.load_model(learned)
-        kwargs = train.env_kwargs(config)
+        model, config = load_model(learned)
+        kwargs = env_kwargs(config)
         return (
-            lambda n: train.make_env(config.env_id, {**kwargs, "n_obstacles": n}, config.finisher),
-            lambda env: train.TrainedPolicy(model),
+            lambda n: make_env(config.env_id, {**kwargs, "n_obstacles": n}, config.finisher),
+            lambda env: TrainedPolicy(model),
         )
     config = ev.EvalConfig(env=segment, policy=kind)
     if kind == "ompl":
@@ -213,9 +214,9 @@ def main() -> None:
     for segment in args.segments.split(","):
         for kind in args.policies.split(","):
             if kind == "learned":
-                from cfrs.experiments import train
+                from cfrs.experiments.train_config import read_run_config
 
-                env_id = train.read_run_config(args.learned).env_id
+                env_id = read_run_config(args.learned).env_id
                 if ev.env_segments()[env_id] != segment:
                     continue
             rows.append(run_row(kind, segment, args.episodes, args))

@@ -30,7 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from cfrs.experiments.train import read_jsonl  # noqa: E402  (torn last lines skipped)
+from cfrs.experiments.run_folder import read_jsonl  # noqa: E402  (torn last lines skipped)
 
 
 def parse() -> argparse.Namespace:
@@ -88,7 +88,7 @@ def parse() -> argparse.Namespace:
 def train_config(args, arm: str, seed: int):
     """The `cfrs train` config of one (arm, seed) run: what a user would run. An arm is a
     reward, with the suffix _pg for phase goals."""
-    from cfrs.experiments.train import TrainConfig
+    from cfrs.experiments.train_config import TrainConfig
 
     reward, _, variant = arm.partition("_")
     return TrainConfig(

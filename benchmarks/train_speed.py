@@ -27,7 +27,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def measure(config, steps: int) -> tuple[float, float]:
     """(env steps/s of learning, env steps/s of the bare env with random actions)."""
     from cfrs.agents import make_agent
-    from cfrs.experiments.train import agent_config, make_vec_env
+    from cfrs.experiments.train_config import agent_config
+    from cfrs.experiments.train_envs import make_vec_env
 
     env = make_vec_env(config)
     model = make_agent(agent_config(config), env, buffer_size=config.buffer_size)
@@ -55,7 +56,7 @@ def main() -> None:
 
     import torch as th
 
-    from cfrs.experiments.train import TrainConfig
+    from cfrs.experiments.train_config import TrainConfig
 
     th.set_num_threads(args.threads)
     cases = {}

@@ -48,9 +48,10 @@ def _render(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     from cfrs.experiments import train
+    from cfrs.experiments.train_config import TrainConfig
 
-    config = build(train.TrainConfig, args)
-    return train.main(config, given=given_fields(train.TrainConfig, args))
+    config = build(TrainConfig, args)
+    return train.main(config, given=given_fields(TrainConfig, args))
 
 
 def _protocol(args: argparse.Namespace) -> int:
@@ -85,7 +86,7 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
     from cfrs.experiments.protocol import ProtocolConfig
     from cfrs.experiments.render import RenderConfig
     from cfrs.experiments.surfaces import SurfacesConfig
-    from cfrs.experiments.train import TrainConfig
+    from cfrs.experiments.train_config import TrainConfig
     from cfrs.experiments.trajectory import ExportConfig, ReplayConfig
 
     return {

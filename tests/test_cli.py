@@ -249,7 +249,7 @@ def test_user_errors_are_one_line_and_bugs_keep_their_traceback(tmp_path, monkey
 
 
 def test_a_damaged_model_is_one_line_naming_the_file(tmp_path, capsys):
-    from cfrs.experiments.train import TrainConfig
+    from cfrs.experiments.train_config import TrainConfig
 
     run = tmp_path / "run"
     run.mkdir()

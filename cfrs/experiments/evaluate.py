@@ -9,7 +9,7 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
     env_id, policy      what ran
     episodes            number of episodes
     success_rate        fraction of episodes ending with ``info["is_success"]``
-    success_ci95        95 % Wilson score interval of it (`wilson_interval`)
+    success_ci95        95 % Wilson score interval of it (`stats.wilson_interval`)
     collision_rate      fraction of episodes ending with ``info["collision"]``
     collision_ci95      95 % Wilson score interval of it
     mean_steps          mean env steps per episode
@@ -22,7 +22,7 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
                         'skill', 'physics', 'planning')
     records             one `EpisodeRecord` per episode
     learning_aids,      only for a trained policy (a run or a chain of runs): the privileged
-    finisher, trained   aids of its training (`train.learning_aids`; [] is pure RL, the
+    finisher, trained   aids of its training (`learning_aids`; [] is pure RL, the
                         paper's method), its finisher, and per run its algorithm, reward,
                         observations, aids and finisher, as its model file records them
     videos              the video files of the first ``video_episodes`` episodes when
@@ -55,6 +55,8 @@ import numpy as np
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
 from cfrs.experiments.render import CameraChoice
+from cfrs.experiments.stats import wilson_interval
+from cfrs.experiments.train_config import learning_aids
 
 __all__ = [
     "POLICIES",
@@ -67,14 +69,9 @@ __all__ = [
     "main",
     "make_env",
     "make_policy",
-    "outcome_rates",
     "register_policy",
     "resolve_env_id",
-    "wilson_interval",
 ]
-
-Z_95 = 1.959963984540054
-"""Standard normal quantile of 0.975."""
 
 VIDEO_WIDTH, VIDEO_HEIGHT = 640, 480
 """Size of a video camera's image (the Kinect's, as ``env.render()``)."""
@@ -174,51 +171,6 @@ class EpisodeRecord:
     """Final largest Euler-angle error (deg)."""
     video: str = ""
     """Video file of the episode ('' when it was not filmed)."""
-
-
-# ---- statistics -----------------------------------------------------------------------------
-
-
-def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion ``k / n`` (default: 95 %).
-
-    ``(p + z^2 / 2n -/+ z sqrt(p (1 - p) / n + z^2 / 4n^2)) / (1 + z^2 / n)`` with
-    ``p = k / n``; unlike the normal approximation it stays inside [0, 1] and is not
-    degenerate at k = 0 or k = n.
-    """
-    if isinstance(k, bool) or isinstance(n, bool) or int(k) != k or int(n) != n:
-        raise ValueError(f"k and n must be integers, got k={k!r}, n={n!r}")
-    if n <= 0:
-        raise ValueError(f"n must be positive, got {n}")
-    if not 0 <= k <= n:
-        raise ValueError(f"k must be in 0..n={n}, got {k}")
-    if not z > 0.0:
-        raise ValueError(f"z must be positive, got {z}")
-    p = k / n
-    z2 = z * z
-    denom = 1.0 + z2 / n
-    centre = (p + z2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1.0 - p) / n + z2 / (4 * n * n)) / denom
-    lo = 0.0 if k == 0 else max(0.0, centre - half)
-    hi = 1.0 if k == n else min(1.0, centre + half)
-    return lo, hi
-
-
-def outcome_rates(episodes: Any) -> dict[str, Any]:
-    """Success and collision counts, rates and 95 % Wilson intervals of episode records (any
-    mappings with boolean ``success`` and ``collision``); rates are NaN for no episodes."""
-    n = len(episodes)
-    successes = sum(bool(e["success"]) for e in episodes)
-    collisions = sum(bool(e["collision"]) for e in episodes)
-    return {
-        "episodes": n,
-        "successes": successes,
-        "success_rate": successes / n if n else float("nan"),
-        "success_ci95": list(wilson_interval(successes, n)) if n else [0.0, 1.0],
-        "collisions": collisions,
-        "collision_rate": collisions / n if n else float("nan"),
-        "collision_ci95": list(wilson_interval(collisions, n)) if n else [0.0, 1.0],
-    }
 
 
 # ---- policies -------------------------------------------------------------------------------
@@ -560,14 +512,15 @@ class ChainedPolicy:
 
 def _chain_factory(config: EvalConfig):
     """(env factory, policy factory, env id) for a ``chain:`` policy on the full task."""
-    from cfrs.experiments import train
+    from cfrs.experiments.models import load_model
+    from cfrs.experiments.train_envs import env_kwargs, make_env
 
     runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
-    loaded = [train.load_model(r) for r in runs]
+    loaded = [load_model(r) for r in runs]
     segments = [env_segments()[c.env_id] for _, c in loaded]
     if segments != ["reach", "transfer", "return"]:
         raise ConfigError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
-    kwargs = [train.env_kwargs(c) for _, c in loaded]
+    kwargs = [env_kwargs(c) for _, c in loaded]
     shared = {k: v for k, v in kwargs[0].items() if k != "max_episode_steps"}
     if any({k: v for k, v in kw.items() if k != "max_episode_steps"} != shared for kw in kwargs):
         raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
@@ -578,24 +531,25 @@ def _chain_factory(config: EvalConfig):
     env_id = resolve_env_id("full")
 
     def env_factory(n: int) -> Any:
-        return train.make_env(env_id, {**shared, "n_obstacles": n})
+        return make_env(env_id, {**shared, "n_obstacles": n})
 
     return env_factory, (lambda env, seed: ChainedPolicy(models, env)), env_id
 
 
 def _trained_factory(config: EvalConfig):
     """(env factory, policy factory, env id) for a trained run, built from its own config."""
-    from cfrs.experiments import train
+    from cfrs.experiments.models import TrainedPolicy, load_model
+    from cfrs.experiments.train_envs import env_kwargs, make_env
 
-    model, run_config = train.load_model(config.policy)
-    kwargs = train.env_kwargs(run_config)
+    model, run_config = load_model(config.policy)
+    kwargs = env_kwargs(run_config)
     if config.max_steps is not None:
         kwargs["max_episode_steps"] = config.max_steps
 
     def env_factory(n: int) -> Any:
-        return train.make_env(run_config.env_id, {**kwargs, "n_obstacles": n}, run_config.finisher)
+        return make_env(run_config.env_id, {**kwargs, "n_obstacles": n}, run_config.finisher)
 
-    return env_factory, (lambda env, seed: train.TrainedPolicy(model)), run_config.env_id
+    return env_factory, (lambda env, seed: TrainedPolicy(model)), run_config.env_id
 
 
 def factories(config: EvalConfig):
@@ -698,7 +652,7 @@ def planning_summary(queries: list[dict[str, Any]]) -> dict[str, Any]:
 def training_settings(config: EvalConfig) -> dict[str, Any]:
     """How a trained policy was trained (result keys learning_aids, finisher, trained; none
     for a built-in policy), so that its result never reads as pure RL when it is not."""
-    from cfrs.experiments import train
+    from cfrs.experiments.models import trained_config
 
     if is_chain(config.policy):
         runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
@@ -708,7 +662,7 @@ def training_settings(config: EvalConfig) -> dict[str, Any]:
         return {}
     trained = []
     for run in runs:
-        c = train.trained_config(run)
+        c = trained_config(run)
         trained.append(
             {
                 "run": run,
@@ -717,7 +671,7 @@ def training_settings(config: EvalConfig) -> dict[str, Any]:
                 "reward": c.reward,
                 "obs_mode": c.obs_mode,
                 "finisher": c.finisher,
-                "learning_aids": train.learning_aids(c),
+                "learning_aids": learning_aids(c),
             }
         )
     finishers = {t["finisher"] for t in trained}

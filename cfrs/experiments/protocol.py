@@ -29,7 +29,8 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, UsageError
-from cfrs.experiments.evaluate import POLICIES, env_segments, outcome_rates
+from cfrs.experiments.evaluate import POLICIES, env_segments
+from cfrs.experiments.stats import outcome_rates
 
 LABELS: dict[str, tuple[str, str]] = {
     "BS1": ("reach", "state"),
@@ -117,7 +118,7 @@ class Entry:
     reward: str | None
     finisher: str | None
     learning_aids: list[str] | None
-    """Privileged aids of a trained run (`train.learning_aids`; [] none); None: not known."""
+    """Privileged aids of a trained run (`train_config.learning_aids`; [] none); None: not known."""
     episodes: list[dict[str, Any]]
     """Per episode: success, collision, steps, wall_s (or None), n_obstacles (or None)."""
     training: Training
@@ -137,7 +138,7 @@ def _run_folder_of(policy: Path) -> Path | None:
 
 def read_training(run_dir: Path, model_file: Path | None = None) -> Training:
     """Training time and env steps of `model_file` (default: what `load_model` picks)."""
-    from cfrs.experiments.train import list_checkpoints, read_jsonl
+    from cfrs.experiments.run_folder import list_checkpoints, read_jsonl
 
     if model_file is None:
         newest = [p for _, p in reversed(list_checkpoints(run_dir / "checkpoints"))]
@@ -194,7 +195,7 @@ def _trained_settings(data: dict[str, Any]) -> dict[str, Any]:
 
 def load_entry(label: str, path: str | Path) -> Entry:
     """The evaluation at `path` (eval JSON or run folder), checked against `label`."""
-    from cfrs.experiments.train import learning_aids, read_run_config
+    from cfrs.experiments.train_config import learning_aids, read_run_config
 
     flag, path = label.lower(), Path(path)
     if not path.exists():

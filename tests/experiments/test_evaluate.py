@@ -1,4 +1,4 @@
-"""`cfrs eval`: Wilson intervals, a tiny end-to-end run, videos, the CLI, bad inputs."""
+"""`cfrs eval`: a tiny end-to-end run, videos, the CLI, bad inputs, trained runs."""
 
 import os
 
@@ -15,45 +15,12 @@ import gymnasium as gym
 import imageio.v3 as iio
 import numpy as np
 import pytest
-from scipy.stats import binomtest
 
 from cfrs.cli import main as cli_main
 from cfrs.configuration import field_docs
 from cfrs.experiments import evaluate
-from cfrs.experiments.evaluate import EvalConfig, main, make_policy, wilson_interval
-
-
-@pytest.mark.parametrize(
-    ("k", "n", "expected"),
-    [
-        (0, 10, (0.0, 0.2775)),  # by hand: z^2 / (n + z^2) = 3.8415 / 13.8415
-        (5, 10, (0.2366, 0.7634)),  # by hand: 0.5 -/+ 1.96 * 0.18602 / 1.38415
-        (10, 10, (0.7225, 1.0)),
-    ],
-)
-def test_wilson_golden_values(k, n, expected):
-    lo, hi = wilson_interval(k, n)
-    assert lo == pytest.approx(expected[0], abs=5e-5)
-    assert hi == pytest.approx(expected[1], abs=5e-5)
-
-
-@pytest.mark.parametrize("n", [1, 7, 20, 100, 1000])
-def test_wilson_matches_scipy(n):
-    for k in sorted({0, 1, n // 3, n // 2, n - 1, n}):
-        ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
-        lo, hi = wilson_interval(k, n)
-        assert lo == pytest.approx(ci.low, abs=1e-12)
-        assert hi == pytest.approx(ci.high, abs=1e-12)
-        assert lo <= k / n <= hi
-
-
-def test_wilson_other_levels_and_bad_input():
-    ci = binomtest(3, 9).proportion_ci(confidence_level=0.99, method="wilson")
-    lo, hi = wilson_interval(3, 9, z=2.5758293035489004)
-    assert (lo, hi) == pytest.approx((ci.low, ci.high), abs=1e-12)
-    for k, n in [(1, 0), (-1, 5), (6, 5), (1.5, 5), (True, 5)]:
-        with pytest.raises(ValueError):
-            wilson_interval(k, n)
+from cfrs.experiments.evaluate import EvalConfig, main, make_policy
+from cfrs.experiments.stats import wilson_interval
 
 
 def test_every_config_field_is_documented():
@@ -236,11 +203,12 @@ def test_video_must_be_a_folder(tmp_path):
 
 
 def test_chained_segment_runs_drive_the_full_task(tmp_path):
-    from cfrs.experiments import train as T
+    from cfrs.experiments.train import train
+    from cfrs.experiments.train_config import TrainConfig
 
     runs = []
     for segment in ("Reach", "Transfer", "Return"):
-        config = T.TrainConfig(
+        config = TrainConfig(
             env_id=f"cfrs/Textile{segment}-v0",
             algorithm="td3",
             action_mode="tcp_task",
@@ -256,7 +224,7 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
             out=tmp_path / segment,
             progress_bar=False,
         )
-        runs.append(str(T.train(config)))
+        runs.append(str(train(config)))
     result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
     assert all(r["steps"] <= 60 for r in result["records"])  # the three limits summed

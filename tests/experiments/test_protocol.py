@@ -18,7 +18,7 @@ from scipy.stats import binomtest
 from cfrs.cli import main as cli_main
 from cfrs.configuration import ConfigError, UsageError, field_docs, to_toml
 from cfrs.experiments import protocol as P
-from cfrs.experiments.train import TrainConfig
+from cfrs.experiments.train_config import TrainConfig
 from tests.paper import PAPER
 
 REACH, TRANSFER, RETURN, FULL = (

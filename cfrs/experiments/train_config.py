@@ -1,0 +1,386 @@
+"""`TrainConfig`, the config of a `cfrs train` run, and what follows from it alone.
+
+Its own module so that the CLI (``--help``), `cfrs eval` and `cfrs protocol` can read a run's
+config without importing the training loop; every run folder's config.toml is one of these.
+
+Seeds: training resets draw layouts from the env's generator seeded with ``seed + rank``
+(``seed`` < 10 000 000); periodic evaluations use seeds 20 000 000 + k, the final evaluation
+10 000 000 + k, so neither shares a seed with training.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from cfrs.configuration import ConfigError, from_dict, load_toml, non_finite_fields
+
+EVAL_SEED_BASE = 10_000_000
+"""Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""
+VALIDATION_SEED_BASE = 20_000_000
+"""Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Train an agent on a textile-cell env (Zhao et al. 2024, Algorithm 1 / Table 5)."""
+
+    env_id: str = "cfrs/TextileReach-v0"
+    """Gymnasium id: cfrs/TextileReach-v0, cfrs/TextileTransfer-v0, cfrs/TextileReturn-v0
+    or cfrs/TextileFull-v0."""
+    reward: Literal["urs", "ufrs", "cfrs"] = "cfrs"
+    """Reward system: urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade)."""
+    obs_mode: Literal["state", "rgbd"] = "state"
+    """state: the 63-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
+    algorithm: Literal["ddpg", "td3", "sac"] = "ddpg"
+    """Learner: ddpg (the paper's), td3 or sac."""
+    library: Literal["sb3", "sbx"] = "sb3"
+    """sb3 (Stable-Baselines3, PyTorch; every feature) or sbx (Stable-Baselines-Jax: the same
+    algorithms 1.4x (TD3) to 1.9x (SAC) faster per second on a CPU; state observations, no
+    demonstrations)."""
+    total_steps: int = 400_000
+    """Env steps (agent decisions) to train for; the paper trains 400 k iterations."""
+    seed: int = 1
+    """Seed of networks, exploration and training layouts (0 <= seed < 10 000 000)."""
+    n_envs: int = 1
+    """Parallel training envs; > 1 runs them in subprocesses (SubprocVecEnv, forkserver)."""
+    n_obstacles: int = 3
+    """Boxes on the table (the paper uses 3-7)."""
+    image_size: int = 64
+    """Camera width = height in pixels for obs_mode rgbd (the Kinect's 640 x 480 is too big)."""
+    renderer: Literal["egl", "raycast"] = "egl"
+    """rgbd renderer: egl (RGB + depth, OpenGL) or raycast (depth only, no OpenGL)."""
+    max_episode_steps: int | None = None
+    """Time limit per episode; None keeps the registry's 2000 (Table 5)."""
+    device: str = "auto"
+    """Torch device: auto (CUDA where present), cpu, cuda, cuda:1, ..."""
+    torch_threads: int = 1
+    """Torch CPU threads (0: torch's default). One is fastest for these small batches on a
+    shared CPU: measured 100 vs 6 env steps/s with two threads on a loaded 2-core machine."""
+    learning_rate: float = 0.003
+    """Adam learning rate of actor and critic (Table 5: 0.003)."""
+    gamma: float = 0.99
+    """Discount factor (Table 5)."""
+    tau: float = 0.005
+    """Soft target-update factor (Table 5)."""
+    batch_size: int = 64
+    """Mini-batch size (Table 5)."""
+    buffer_size: int | None = None
+    """Replay capacity in transitions; None: min(1e6, buffer_ram_fraction of free RAM)."""
+    buffer_ram_fraction: float = 0.5
+    """Largest fraction of the available RAM an automatic replay buffer may take."""
+    learning_starts: int = 1000
+    """Env steps of uniformly random actions before learning starts."""
+    ou_theta: float = 0.2
+    """OU noise mean-reversion rate (Table 5: theta = 0.2, mu = 0)."""
+    ou_sigma: float = 0.2
+    """OU noise diffusion per unit of the normalised action."""
+    noise: Literal["ou", "gaussian"] = "ou"
+    """Exploration noise of ddpg/td3: ou (Table 5) or gaussian (independent per step, the
+    TD3 paper's), both scaled by the epsilon decay."""
+    gaussian_sigma: float = 0.1
+    """Standard deviation of the gaussian noise per unit of the normalised action."""
+    epsilon: float = 0.9
+    """Exploring factor (Table 5): the noise scale is epsilon ** (step / epsilon_decay_steps)."""
+    epsilon_decay_steps: int = 40_000
+    """Env steps per factor of epsilon in the noise-scale decay (1.0 at step 0)."""
+    net_arch: tuple[int, ...] = (400, 300)
+    """Hidden layer sizes of actor and critic."""
+    features_dim: int = 256
+    """Output size of the rgbd feature extractor."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints (0: none); the last two are kept."""
+    save_replay_buffer: bool = True
+    """Store the replay buffer with each checkpoint (rgbd buffers take GBs)."""
+    eval_every: int = 20_000
+    """Env steps between periodic evaluations on held-out seeds (0: none)."""
+    eval_episodes: int = 5
+    """Episodes per periodic evaluation (deterministic policy)."""
+    final_eval_episodes: int = 100
+    """Episodes of the final evaluation written to eval.json (0: skip)."""
+    final_video: bool = False
+    """After the final evaluation, film its first successful episode (or its first episode,
+    if none succeeded) into videos/ of the run folder (`cfrs eval --video`)."""
+    explain: bool = False
+    """Print a newcomer's reading of the results and what to run next (`make demo`)."""
+    keep_best: bool = False
+    """Model selection: model.zip is the periodic-evaluation model with the best success
+    rate minus collision rate (the latest among equals), saved as best.npz when it is
+    evaluated; the last model is kept as model_last.zip. Validation seeds (20 000 000 + k)
+    are disjoint from the final evaluation's, so eval.json stays a held-out estimate.
+    Guards against TD3's late collapses (benchmarks/RESULTS.md)."""
+    action_mode: Literal["joint", "tcp", "tcp_task", "tcp_leg"] = "joint"
+    """joint: the paper's six joint-target deltas (up to 0.05 rad a step); tcp: a TCP twist
+    (up to 2 cm and 0.05 rad a step) turned into joint deltas by the env's Jacobian;
+    tcp_task: a TCP step (up to 2 cm) and a tool tilt about the goal orientation bounded by
+    2.3 deg (the env holds the orientation the task needs); tcp_leg (phase goals): tcp_task
+    with the step, the route vectors and nearest_dir in the active leg's frame, so one action
+    means "forward along the leg" on every leg (benchmarks/RESULTS.md)."""
+    phase_goals: bool = False
+    """Give each segment a route of phase goals (lift-off, via points past the obstacles,
+    goal; `cfrs.envs.phase_goals`) with a latched phase and a staged potential. Part of the
+    reward, not a learning aid: the policy sees only its latched phase and the vector to the
+    active goal, which a controller knows of its own route."""
+    align_step_scale: float = 1.0
+    """TCP step in the align phase (the last leg, within ~10 cm of the goal) as a fraction of
+    the full step (tcp and tcp_task actions): a finer step there lets a deterministic policy
+    settle inside the 10 mm success radius (benchmarks/RESULTS.md)."""
+    phase_route: Path | None = None
+    """A TOML file of your own phase goals per stage (`cfrs.envs.phase_goals.load_routes`);
+    unset: the scripted planner's route. Only with phase_goals."""
+    scripted_starts: float = 0.0
+    """Fraction of training episodes that begin part-way along the scripted path
+    (`cfrs.envs.curriculum.ScriptedStarts`); evaluation always starts at A. Privileged: runs
+    with it are named _ss and reported apart from the paper-faithful ones."""
+    layer_norm: bool = False
+    """LayerNorm in the critics' hidden layers (library sbx only): steadier Q targets on the
+    long routes of the transfer and the full task."""
+    n_steps: int = 1
+    """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
+    one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
+    in fewer updates."""
+    demo_episodes: int = 0
+    """Scripted demonstration episodes (ddpg/td3, joint actions): put in the replay buffer,
+    and the actor gets a behaviour-cloning term (`cfrs.agents.demonstrations`,
+    DDPGfD-style). Privileged: runs with it are named _demo{N} and reported apart."""
+    demo_bc_weight: float = 1.0
+    """Weight of the cloning term against the normalised Q term (only with demo_episodes)."""
+    demo_bc_decay_steps: int = 0
+    """Env steps over which the cloning weight falls linearly to 0 (0: constant). After it the
+    actor learns from its reward alone: what it keeps of the demonstrations it keeps for
+    that reward."""
+    demo_noise: float = 0.3
+    """Std of the Gaussian noise added to the demonstrator's executed actions (normalised
+    units); the labels stay clean, so the demonstrations show how to get back onto the path
+    (DART). 0 records clean demonstrations, which an MLP clones badly (see RESULTS.md)."""
+    demo_q_filter: bool = False
+    """Clone only where the critic rates the demonstrated action above the actor's (Nair et
+    al. 2018); off by default: a young critic overrates its actor's actions and the filter
+    then drops nearly every demonstration (see `cfrs.agents.demonstrations`)."""
+    finisher: Literal["none", "servo"] = "none"
+    """servo: a Jacobian servo takes over within 50 mm / 10 deg of the goal (privileged state;
+    a different method, reported separately); none: the policy alone (the paper's)."""
+    out: Path = Path("runs")
+    """Folder that receives the run folder."""
+    exp_name: str | None = None
+    """Experiment name in the run folder; None: {algorithm}_{reward}_{obs_mode}[_servo]."""
+    resume: Path | None = None
+    """Run folder to continue from its last checkpoint (its config.toml is used; of the
+    other flags only those in RESUME_CHANGES, e.g. total_steps, may change)."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar on stderr."""
+
+    def __post_init__(self) -> None:
+        from cfrs.envs import ENV_IDS
+
+        def need(name: str, ok: bool, expected: str) -> None:
+            if not ok:
+                raise ConfigError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
+
+        for name, choices in (
+            ("reward", ("urs", "ufrs", "cfrs")),
+            ("obs_mode", ("state", "rgbd")),
+            ("algorithm", ("ddpg", "td3", "sac")),
+            ("renderer", ("egl", "raycast")),
+            ("finisher", ("none", "servo")),
+            ("action_mode", ("joint", "tcp", "tcp_task", "tcp_leg")),
+            ("library", ("sb3", "sbx")),
+            ("noise", ("ou", "gaussian")),
+        ):
+            if getattr(self, name) not in choices:
+                raise ConfigError(
+                    f"{name}: {getattr(self, name)!r} is not one of {', '.join(choices)}"
+                )
+        if self.env_id not in ENV_IDS:
+            raise ConfigError(f"env_id: unknown env {self.env_id!r}; one of {', '.join(ENV_IDS)}")
+        for name in non_finite_fields(self):
+            need(name, False, "a finite number")
+        need("total_steps", self.total_steps >= 1, ">= 1")
+        need("seed", 0 <= self.seed < EVAL_SEED_BASE - 1000, "in [0, 9 999 000)")
+        need("n_envs", 1 <= self.n_envs <= 256, "in 1..256")
+        need("n_obstacles", 0 <= self.n_obstacles <= 10, "in 0..10")
+        need("image_size", 8 <= self.image_size <= 4096, "in 8..4096")
+        need(
+            "max_episode_steps",
+            self.max_episode_steps is None or self.max_episode_steps >= 1,
+            ">= 1 or unset",
+        )
+        need("torch_threads", self.torch_threads >= 0, ">= 0")
+        need("learning_rate", self.learning_rate > 0, "> 0")
+        need("gamma", 0 < self.gamma <= 1, "in (0, 1]")
+        need("tau", 0 < self.tau <= 1, "in (0, 1]")
+        need("batch_size", self.batch_size >= 1, ">= 1")
+        need("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or unset")
+        need("buffer_ram_fraction", 0 < self.buffer_ram_fraction <= 1, "in (0, 1]")
+        need("learning_starts", self.learning_starts >= 0, ">= 0")
+        need("ou_theta", self.ou_theta >= 0, ">= 0")
+        need("ou_sigma", self.ou_sigma >= 0, ">= 0")
+        need("gaussian_sigma", self.gaussian_sigma >= 0, ">= 0")
+        need("epsilon", 0 < self.epsilon <= 1, "in (0, 1]")
+        need("epsilon_decay_steps", self.epsilon_decay_steps >= 1, ">= 1")
+        need("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes")
+        need("features_dim", self.features_dim >= 1, ">= 1")
+        need("checkpoint_every", self.checkpoint_every >= 0, ">= 0")
+        need("eval_every", self.eval_every >= 0, ">= 0")
+        need("eval_episodes", self.eval_episodes >= 0, ">= 0")
+        need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
+        need("align_step_scale", 0 < self.align_step_scale <= 1, "in (0, 1]")
+        need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
+        need("n_steps", self.n_steps >= 1, ">= 1")
+        if self.n_steps > 1 and self.obs_mode == "rgbd":
+            raise ConfigError(
+                "n_steps: n-step returns need obs_mode 'state' (SB3 has no n-step buffer for "
+                "the rgbd Dict observations)"
+            )
+        need("demo_episodes", self.demo_episodes >= 0, ">= 0")
+        need("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0")
+        need("demo_noise", 0 <= self.demo_noise <= 2, "in [0, 2]")
+        need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
+        if self.demo_episodes > 0 and self.algorithm == "sac":
+            raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.action_mode == "tcp_leg" and not self.phase_goals:
+            raise ConfigError("action_mode: tcp_leg steps along a route's legs; set phase_goals")
+        if self.phase_route is not None:
+            from cfrs.envs.phase_goals import PhaseGoalError, load_routes
+
+            if not self.phase_goals:
+                raise ConfigError("phase_route: set phase_goals = true to use it")
+            try:
+                load_routes(self.phase_route)
+            except PhaseGoalError as exc:
+                raise ConfigError(f"phase_route: {exc}") from None
+        if self.library == "sbx" and (self.obs_mode != "state" or self.demo_episodes > 0):
+            raise ConfigError(
+                "library: sbx takes state observations and no demonstrations "
+                f"(obs_mode {self.obs_mode!r}, demo_episodes {self.demo_episodes}); use sb3"
+            )
+        if self.demo_episodes > 0 and self.action_mode != "joint":
+            raise ConfigError(
+                "demo_episodes: demonstrations need action_mode 'joint' (the scripted "
+                f"controller commands joint targets), got {self.action_mode!r}"
+            )
+        if self.exp_name is not None and (
+            not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", self.exp_name) or "__" in self.exp_name
+        ):
+            raise ConfigError(
+                f"exp_name: {self.exp_name!r} must be letters, digits and _ . + - without '__'"
+            )
+
+
+# ---- config helpers -------------------------------------------------------------------------
+
+
+def config_dict(config: TrainConfig) -> dict[str, Any]:
+    """JSON-able field values (Paths as strings, tuples as lists)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, Path):
+            value = str(value)
+        elif isinstance(value, tuple):
+            value = list(value)
+        out[f.name] = value
+    return out
+
+
+def learning_aids(config: TrainConfig) -> list[str]:
+    """The privileged learning aids of a run, as its folder names them; [] is the paper's
+    method (pure RL from the policy's own observations). TCP-twist actions are a choice of
+    action space (the paper says only "6 motion-space actions"), and phase goals are part of
+    the reward: neither is an aid, both are named in the run folder (`default_exp_name`)."""
+    aids = []
+    if config.scripted_starts > 0:
+        aids.append(f"ss{config.scripted_starts:g}")
+    if config.demo_episodes > 0:
+        aids.append(f"demo{config.demo_episodes}")
+    if config.finisher == "servo":
+        aids.append("servo")
+    return aids
+
+
+def run_exp_name(config: TrainConfig) -> str:
+    """The experiment name of the run folder: `exp_name` (or `default_exp_name`), with each
+    learning aid it does not name appended, so an aided run never reads as pure RL."""
+    exp_name = config.exp_name or default_exp_name(config)
+    unnamed = [aid for aid in learning_aids(config) if aid not in exp_name.split("_")]
+    return "_".join([exp_name, *unnamed])
+
+
+def default_exp_name(config: TrainConfig) -> str:
+    choices = ["pg"] if config.phase_goals else []
+    if config.action_mode != "joint":
+        choices.append(config.action_mode.replace("_", ""))
+    return "_".join(
+        [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *choices, *learning_aids(config)]
+    )
+
+
+def agent_config(config: TrainConfig, seed: int | None = None, learning_starts: int | None = None):
+    """The learner's half of `config` (`cfrs.agents.AgentConfig`): every AgentConfig field
+    that `TrainConfig` also has, by name (``policy_kwargs`` is not a file setting)."""
+    from cfrs.agents import AgentConfig
+
+    shared = {
+        f.name: getattr(config, f.name)
+        for f in dataclasses.fields(AgentConfig)
+        if f.name != "policy_kwargs"
+    }
+    if seed is not None:
+        shared["seed"] = seed
+    if learning_starts is not None:
+        shared["learning_starts"] = learning_starts
+    return AgentConfig(**shared)
+
+
+def read_run_config(run_dir: str | Path) -> TrainConfig:
+    """The TrainConfig stored in a run folder's config.toml."""
+    path = Path(run_dir) / "config.toml"
+    if not path.is_file():
+        raise ConfigError(f"resume: {run_dir} is not a run folder (no config.toml)")
+    return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+
+
+RESUME_CHANGES = (
+    "total_steps",
+    "checkpoint_every",
+    "final_eval_episodes",
+    "final_video",
+    "explain",
+    "progress_bar",
+    "device",
+    "torch_threads",
+)
+"""Fields a ``--resume`` may change: the length of the run, its checkpoint interval, the final
+report, and where it computes. Every other field shapes what is learned (the env, the
+learner, the seeds, the periodic evaluations that keep_best compares) and stays the run's."""
+
+
+def resume_config(run_dir: str | Path, changes: dict[str, Any] | None = None) -> TrainConfig:
+    """The run's stored config with `changes` (field -> value, e.g. the flags given with
+    ``--resume``) applied where `RESUME_CHANGES` allows; any other change is refused by name.
+    (`train` writes the changed config to the run's config.toml, so a later resume keeps it.)"""
+    run_dir = Path(run_dir)
+    stored = read_run_config(run_dir)
+    if stored.buffer_size is None:
+        raise ConfigError(f"{run_dir}/config.toml: buffer_size must be resolved")
+    changes = dict(changes or {})
+    if changes.get("exp_name") is not None:  # compared as the folder names it
+        changes["exp_name"] = run_exp_name(
+            dataclasses.replace(stored, exp_name=changes["exp_name"])
+        )
+    changed = {k: v for k, v in changes.items() if k != "resume" and v != getattr(stored, k)}
+    refused = [k for k in changed if k not in RESUME_CHANGES]
+    if refused:
+        what = "; ".join(
+            f"--{k.replace('_', '-')} {changed[k]!r} (the run has {getattr(stored, k)!r})"
+            for k in refused
+        )
+        allowed = ", ".join(f"--{k.replace('_', '-')}" for k in RESUME_CHANGES)
+        raise ConfigError(
+            f"resume: {run_dir} cannot change {what}; a resume may change only {allowed} "
+            "(start a new run for the others)"
+        )
+    return dataclasses.replace(stored, **changed) if changed else stored

@@ -1,0 +1,85 @@
+"""Import rules of `cfrs.experiments`, read from the source (imports inside functions count):
+only the CLI imports the training loop, and the experiments modules import one another one
+way, so no circle (such as train <-> evaluate) can come back."""
+
+import ast
+from pathlib import Path
+
+import cfrs
+
+PACKAGE = Path(cfrs.__file__).parent
+TRAIN = "cfrs.experiments.train"
+
+
+def _module(path: Path, root: Path = PACKAGE) -> str:
+    """The dotted name of the module at `path` in the package at `root`."""
+    parts = path.relative_to(root.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imports(path: Path, root: Path = PACKAGE) -> set[str]:
+    """The modules `path` imports: ``import a.b`` gives a.b; ``from a import b`` gives a and
+    a.b (b may be a module); relative imports are resolved against the file's package."""
+    name = _module(path, root)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*anchor, *([base] if base else [])])
+            found.add(base)
+            found |= {f"{base}.{alias.name}" for alias in node.names}
+    return found
+
+
+def _files() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_the_resolver_reads_the_forms_of_import(tmp_path):
+    folder = tmp_path / "cfrs" / "experiments"
+    folder.mkdir(parents=True)
+    source = folder / "probe.py"
+    forms = {
+        "import cfrs.experiments.train": TRAIN,
+        "from cfrs.experiments import train": TRAIN,
+        "from cfrs.experiments.train import main": TRAIN,
+        "from . import train": TRAIN,
+        "from .train import main": TRAIN,
+        "from .. import cli": "cfrs.cli",
+        "def f():\n    from cfrs.experiments import train as T": TRAIN,
+    }
+    for code, expected in forms.items():
+        source.write_text(code + "\n")
+        assert expected in _imports(source, root=tmp_path / "cfrs"), code
+
+
+def test_only_the_cli_imports_the_training_loop():
+    importers = {
+        path.relative_to(PACKAGE.parent).as_posix()
+        for path in _files()
+        if TRAIN in _imports(path) and _module(path) != TRAIN
+    }
+    assert importers == {"cfrs/cli.py"}
+
+
+def test_experiments_modules_import_one_another_one_way():
+    modules = {_module(p): p for p in (PACKAGE / "experiments").glob("*.py")}
+    edges = {m: sorted(_imports(p) & modules.keys() - {m}) for m, p in modules.items()}
+    state: dict[str, str] = {}
+
+    def visit(module: str, path: list[str]) -> None:
+        state[module] = "open"
+        for other in edges[module]:
+            assert state.get(other) != "open", " -> ".join([*path, module, other])
+            if other not in state:
+                visit(other, [*path, module])
+        state[module] = "done"
+
+    for module in sorted(modules):
+        if module not in state:
+            visit(module, [])

@@ -1,0 +1,147 @@
+"""`cfrs.experiments.train_config`: defaults, validation, TOML files, the learner's half, resume."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import pytest
+
+from cfrs.configuration import ConfigError, build, field_docs, from_dict
+from cfrs.experiments.train_config import TrainConfig, agent_config, resume_config
+from tests.paper import PAPER
+
+
+def test_defaults_follow_table5_and_every_field_is_documented():
+    c = TrainConfig()
+    table5 = PAPER["table5"]  # the transcription in tests/data, not the defaults' own copy
+    for name in ("learning_rate", "gamma", "tau", "batch_size", "ou_theta", "epsilon"):
+        assert getattr(c, name) == table5[name], name
+    assert c.total_steps == 400_000  # "400 k iterations per model" (Section 5.1)
+    assert (c.algorithm, c.reward) == ("ddpg", "cfrs")
+    assert c.env_id == "cfrs/TextileReach-v0" and c.n_obstacles == 3 and c.finisher == "none"
+    docs = field_docs(TrainConfig)
+    assert {f.name for f in dataclasses.fields(TrainConfig)} <= set(docs)
+
+
+@pytest.mark.parametrize(
+    ("values", "field"),
+    [
+        ({"reward": "sparse"}, "reward"),
+        ({"algorithm": "ppo"}, "algorithm"),
+        ({"env_id": "cfrs/Nope-v0"}, "env_id"),
+        ({"total_steps": -5}, "total_steps"),
+        ({"total_steps": 0}, "total_steps"),
+        ({"n_envs": 0}, "n_envs"),
+        ({"seed": 10_000_000}, "seed"),
+        ({"gamma": 2.0}, "gamma"),
+        ({"exp_name": "a__b"}, "exp_name"),
+        ({"batch_size": "many"}, "batch_size"),
+        ({"lr": 0.1}, "unknown fields"),
+        ({"scripted_starts": 1.5}, "scripted_starts"),
+        ({"action_mode": "cartesian"}, "action_mode"),
+        ({"demo_episodes": -1}, "demo_episodes"),
+        ({"demo_episodes": 5, "algorithm": "sac"}, "demo_episodes"),
+        ({"demo_episodes": 5, "action_mode": "tcp"}, "action_mode"),
+        ({"demo_bc_weight": -0.5}, "demo_bc_weight"),
+        ({"demo_noise": -0.1}, "demo_noise"),
+        ({"demo_bc_decay_steps": -1}, "demo_bc_decay_steps"),
+        ({"n_steps": 0}, "n_steps"),
+        ({"n_steps": 3, "obs_mode": "rgbd"}, "n_steps"),
+        ({"ou_sigma": math.inf}, "ou_sigma: must be a finite number, got inf"),
+        ({"ou_theta": "inf"}, "ou_theta: must be a finite number, got inf"),
+        ({"demo_bc_weight": math.inf}, "demo_bc_weight: must be a finite number"),
+        ({"learning_rate": math.inf}, "learning_rate: must be a finite number"),
+        ({"gaussian_sigma": "nan"}, "gaussian_sigma: must be a finite number"),
+        ({"out": 5}, r"out: expected a path \(a string\), got 5"),
+        ({"phase_route": ["a.toml"]}, "phase_route: expected a path"),
+        ({"net_arch": [[64]]}, "net_arch: expected int"),
+        ({"exp_name": 5}, "exp_name: expected a string"),
+    ],
+)
+def test_bad_configs_name_the_field(values, field):
+    with pytest.raises(ConfigError, match=field):
+        from_dict(TrainConfig, values)
+
+
+def test_every_float_field_must_be_finite():
+    floats = [f.name for f in dataclasses.fields(TrainConfig) if f.type == "float"]
+    assert {"ou_sigma", "ou_theta", "demo_bc_weight", "learning_rate", "gamma"} <= set(floats)
+    for name in floats:
+        for bad in (math.inf, -math.inf, math.nan):
+            with pytest.raises(ConfigError, match=f"^{name}: must be"):
+                TrainConfig(**{name: bad})
+
+
+def test_a_wrong_toml_type_is_a_one_line_error_naming_the_field(tmp_path, capsys):
+    from cfrs.cli import main as cli_main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text("out = 5\n")
+    with pytest.raises(ConfigError, match=r"bad\.toml: out: expected a path"):
+        build(TrainConfig, {"config": bad})
+    assert cli_main(["train", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cfrs: error: ") and "out: expected a path" in err
+    assert err.count("\n") == 1
+
+
+def test_direct_construction_is_validated_too():
+    with pytest.raises(ConfigError, match="reward"):
+        TrainConfig(reward="sparse")  # type: ignore[arg-type]
+
+
+def test_sbx_refuses_what_it_cannot_do():
+    with pytest.raises(ConfigError, match="library: sbx takes state observations"):
+        TrainConfig(library="sbx", obs_mode="rgbd")
+    with pytest.raises(ConfigError, match="library"):
+        TrainConfig(library="jax")
+
+
+@pytest.mark.parametrize(
+    "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
+)
+def test_shipped_configs_load(path):
+    from cfrs.configuration import load_toml
+
+    config = from_dict(TrainConfig, load_toml(TrainConfig, path))
+    assert config.total_steps >= 1000 and config.env_id.startswith("cfrs/Textile")
+
+
+def test_agent_config_carries_every_learner_field():
+    from cfrs.agents import AgentConfig
+
+    config = TrainConfig(
+        algorithm="td3",
+        learning_rate=1e-4,
+        batch_size=32,
+        ou_sigma=0.3,
+        net_arch=(32, 16),
+        epsilon_decay_steps=5,
+        seed=7,
+        device="cpu",
+    )
+    agent = agent_config(config)
+    for f in dataclasses.fields(AgentConfig):
+        if f.name != "policy_kwargs":
+            assert getattr(agent, f.name) == getattr(config, f.name), f.name
+    assert agent_config(config, seed=9, learning_starts=3).seed == 9
+    assert agent_config(config, seed=9, learning_starts=3).learning_starts == 3
+
+
+def test_resume_config_applies_safe_changes_and_names_the_others(tmp_path):
+    from cfrs.configuration import to_toml
+
+    stored = TrainConfig(exp_name="ablation_servo", finisher="servo", buffer_size=100)
+    (tmp_path / "config.toml").write_text(to_toml(stored))
+    # the same values as the folder names them (exp_name without its aids) change nothing
+    same = {"exp_name": "ablation", "finisher": "servo", "seed": stored.seed}
+    assert resume_config(tmp_path, same) == stored
+    longer = resume_config(tmp_path, {"total_steps": 9, "device": "cpu"})
+    assert (longer.total_steps, longer.device) == (9, "cpu")
+    with pytest.raises(ConfigError) as exc:
+        resume_config(tmp_path, {"total_steps": 9, "seed": 5, "reward": "urs"})
+    message = str(exc.value)
+    assert "cannot change --seed 5 (the run has 1); --reward 'urs' (the run has 'cfrs')" in message
+    assert "--total-steps" in message.split("may change only")[1]
