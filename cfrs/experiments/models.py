@@ -30,11 +30,16 @@ def load_model(path: str | Path, env=None, device: str | None = None):
     with `make_agent` (a replay buffer of one transition) on `env` (default: a fresh env of
     the run's config) and the arrays are copied in.
     """
-    from cfrs.agents import make_agent
-    from cfrs.agents.checkpoints import read_checkpoint, restore_checkpoint
+    from cfrs.agents.checkpoints import read_checkpoint
 
-    path = model_file(Path(path))
-    checkpoint = read_checkpoint(path)
+    return model_from_checkpoint(read_checkpoint(model_file(Path(path))), env, device)
+
+
+def model_from_checkpoint(checkpoint, env=None, device: str | None = None):
+    """(model, config) of a checkpoint already read (`load_model` without reading the file)."""
+    from cfrs.agents import make_agent
+    from cfrs.agents.checkpoints import restore_checkpoint
+
     config = _stored_config(checkpoint)
     if device is not None:
         config = dataclasses.replace(config, device=device)

@@ -41,7 +41,7 @@ import gymnasium as gym
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, to_toml
 from cfrs.experiments.learning_curve import plot_learning_curve
-from cfrs.experiments.models import load_model, run_episodes
+from cfrs.experiments.models import model_from_checkpoint, run_episodes
 from cfrs.experiments.run_folder import list_checkpoints, new_run_dir, truncate_jsonl
 from cfrs.experiments.stats import summarise
 from cfrs.experiments.train_config import (
@@ -211,7 +211,7 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
             # Killed after the last checkpoint (at total_steps) but before model.zip: the
             # checkpoint is the trained model. Its training time is not known.
             env = env_factory(config, monitor=False)()
-            model, _ = load_model(checkpoint.path, env)
+            model, _ = model_from_checkpoint(checkpoint, env)
             source = checkpoint.path.relative_to(run_dir).as_posix()
             selected = _save_final(model, run_dir, config, {**meta, "recovered_from": source})
             best = "" if selected is None else f" (keep_best: the weights of step {selected})"
@@ -291,19 +291,15 @@ def _restore_best(model, best: Path) -> int:
     return checkpoint.num_timesteps
 
 
-def _selected_step(path: Path) -> int | None:
-    """The step whose weights model.zip holds when keep_best chose them (else None)."""
-    from cfrs.agents.checkpoints import read_checkpoint
-
-    return read_checkpoint(path).meta.get("selected_step")
-
-
 def _finish(run_dir: Path, config: TrainConfig) -> None:
     """Final evaluation (eval.json) and learning curve of a trained run."""
+    from cfrs.agents.checkpoints import read_checkpoint
+
     if config.final_eval_episodes > 0:
+        final = read_checkpoint(run_dir / "model.zip")
         eval_env = env_factory(config, monitor=False)()
         try:
-            model, _ = load_model(run_dir / "model.zip", eval_env)
+            model, _ = model_from_checkpoint(final, eval_env)
             seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.final_eval_episodes)
             records = run_episodes(model, eval_env, seeds)
         finally:
@@ -318,7 +314,7 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             "demo_episodes": config.demo_episodes,
             "learning_aids": learning_aids(config),
             "env_steps": int(model.num_timesteps),
-            "selected_step": _selected_step(run_dir / "model.zip"),
+            "selected_step": final.meta.get("selected_step"),  # keep_best chose these weights
             "deterministic": True,
             "seed_start": EVAL_SEED_BASE,
             **summarise(records),
