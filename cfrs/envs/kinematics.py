@@ -338,6 +338,26 @@ def geodesic_angle_deg(R_a: np.ndarray, R_b: np.ndarray) -> np.ndarray | float:
     return float(angle) if angle.ndim == 0 else angle
 
 
+def quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z), MuJoCo's order, of one rotation matrix (its sign is
+    not normalised: q and -q are the same rotation)."""
+    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
+        q = [0.0, 0.0, 0.0, 0.0]
+        q[0] = (R[k, j] - R[j, k]) / s
+        q[1 + i] = 0.25 * s
+        q[1 + j] = (R[j, i] + R[i, j]) / s
+        q[1 + k] = (R[k, i] + R[i, k]) / s
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
 def tool_down_rotation(yaw: np.ndarray | float) -> np.ndarray:
     """TCP rotation with the tool z axis along world -z and tool x at ``yaw`` in the xy plane.
 

@@ -155,25 +155,6 @@ def crosses_beam(start: np.ndarray, goal: np.ndarray, layout: Layout, margin: fl
     return True
 
 
-def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), MuJoCo's order, of a rotation matrix."""
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    else:
-        i = int(np.argmax(np.diag(R)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
-        q = [0.0, 0.0, 0.0, 0.0]
-        q[0] = (R[k, j] - R[j, k]) / s
-        q[1 + i] = 0.25 * s
-        q[1 + j] = (R[j, i] + R[i, j]) / s
-        q[1 + k] = (R[k, i] + R[i, k]) / s
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
-
-
 class CheckResult(NamedTuple):
     """Verdict of `SceneChecker.check_path`."""
 
@@ -240,7 +221,7 @@ class SceneChecker:
             rel_p, rel_R = self._carry
             adr = self.sim.spool_qpos_adr
             self.sim.data.qpos[adr : adr + 3] = p + R @ rel_p
-            self.sim.data.qpos[adr + 3 : adr + 7] = _quat_from_matrix(R @ rel_R)
+            self.sim.data.qpos[adr + 3 : adr + 7] = kin.quat_from_matrix(R @ rel_R)
         self.sim.set_arm(q)
 
     def collides(self, q: np.ndarray) -> tuple[bool, tuple]:

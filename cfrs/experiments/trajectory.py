@@ -239,9 +239,10 @@ def layout_from_dict(data: Any, source: str) -> Any:
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
-    from cfrs.envs.scripted import _quat_from_matrix
+    """`kinematics.quat_from_matrix`, imported on first use (`cfrs.envs` imports gymnasium)."""
+    from cfrs.envs.kinematics import quat_from_matrix
 
-    return _quat_from_matrix(R)
+    return quat_from_matrix(R)
 
 
 class _Recorder:

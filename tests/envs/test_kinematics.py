@@ -402,6 +402,20 @@ def test_rotation_log_exp_round_trip_including_near_pi():
     np.testing.assert_allclose(kin.rotation_log(R)[:250], rotvec[:250], atol=1e-6)
 
 
+def test_quat_from_matrix_matches_scipy_including_half_turns():
+    rng = np.random.default_rng(5)
+    axes = rng.normal(size=(200, 3))
+    axes /= np.linalg.norm(axes, axis=-1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 150), np.pi - np.logspace(-9, -1, 50)])
+    rotvecs = np.concatenate([axes * angles[:, None], np.pi * np.eye(3), np.zeros((1, 3))])
+    for rotvec in rotvecs:  # the trace <= 0 branch: every angle past 120 deg, half turns
+        R = Rotation.from_rotvec(rotvec)
+        expected = np.roll(R.as_quat(), 1)  # SciPy puts the scalar last
+        q = kin.quat_from_matrix(R.as_matrix())
+        assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
+        assert min(np.abs(q - expected).max(), np.abs(q + expected).max()) < 1e-9
+
+
 def test_tool_down_rotation():
     for yaw in (0.0, 0.4, -2.0):
         R = kin.tool_down_rotation(yaw)
