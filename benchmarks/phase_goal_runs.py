@@ -56,7 +56,7 @@ def main() -> None:
     p.add_argument("--json", type=Path, help="write the results here")
     args = p.parse_args()
 
-    from cfrs.experiments.evaluate import wilson_interval
+    from cfrs.experiments.stats import wilson_interval
     from cfrs.experiments.train_config import read_run_config
 
     counts = tuple(int(n) for n in args.n_obstacles.split(","))

@@ -49,6 +49,7 @@ import numpy as np  # noqa: E402
 
 from cfrs.atomic import atomic_write_text  # noqa: E402
 from cfrs.experiments import evaluate as ev  # noqa: E402
+from cfrs.experiments.stats import wilson_interval  # noqa: E402
 
 OBSTACLES = (3, 4, 5, 6, 7)
 
@@ -142,7 +143,7 @@ def summarise(row: dict[str, Any]) -> dict[str, Any]:
         "policy": row["policy"],
         "episodes": len(recs),
         "successes": len(ok),
-        "success_ci95": list(ev.wilson_interval(len(ok), len(recs))),
+        "success_ci95": list(wilson_interval(len(ok), len(recs))),
         "collisions": sum(r["collision"] for r in recs),
         "mean_tcp_path_m": float(np.mean([r["path_length_m"] for r in ok])) if ok else None,
         "mean_clearance_mm": float(dmin.mean()),

@@ -28,7 +28,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cfrs.atomic import atomic_write_text  # noqa: E402
-from cfrs.experiments.evaluate import EvalConfig, evaluate, wilson_interval  # noqa: E402
+from cfrs.experiments.evaluate import EvalConfig, evaluate  # noqa: E402
+from cfrs.experiments.stats import wilson_interval  # noqa: E402
 
 SEGMENTS = ("reach", "transfer", "return", "full")
 OBSTACLES = (3, 4, 5, 6, 7)

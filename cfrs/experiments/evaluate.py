@@ -9,7 +9,7 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
     env_id, policy      what ran
     episodes            number of episodes
     success_rate        fraction of episodes ending with ``info["is_success"]``
-    success_ci95        95 % Wilson score interval of it (`stats.wilson_interval`)
+    success_ci95        95 % Wilson score interval of it (`stats.outcome_rates`)
     collision_rate      fraction of episodes ending with ``info["collision"]``
     collision_ci95      95 % Wilson score interval of it
     mean_steps          mean env steps per episode
@@ -55,8 +55,8 @@ import numpy as np
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
 from cfrs.experiments.render import CameraChoice
-from cfrs.experiments.stats import wilson_interval
-from cfrs.experiments.train_config import learning_aids
+from cfrs.experiments.stats import outcome_rates
+from cfrs.experiments.train_config import EVAL_SEED_BASE, learning_aids
 
 __all__ = [
     "POLICIES",
@@ -477,8 +477,9 @@ def run_filmed_episode(
     return dataclasses.replace(record, video=str(path))
 
 
-TRAINED_SEED_BASE = 10_000_000
-"""Default first evaluation seed of a trained run: layouts training never drew."""
+TRAINED_SEED_BASE = EVAL_SEED_BASE
+"""Default first evaluation seed of a trained run: layouts training never drew (the seeds of
+its final evaluation)."""
 
 
 def is_trained(policy: str) -> bool:
@@ -599,28 +600,20 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
     finally:
         for env in envs.values():
             env.close()
-    n_ep = len(records)
-    successes = sum(r.success for r in records)
-    collisions = sum(r.collision for r in records)
+    rows = [dataclasses.asdict(r) for r in records]
     return {
         "config": _config_dict(config),
         "env_id": env_id,
         "policy": config.policy,
         **training_settings(config),
-        "episodes": n_ep,
-        "successes": successes,
-        "success_rate": successes / n_ep,
-        "success_ci95": list(wilson_interval(successes, n_ep)),
-        "collisions": collisions,
-        "collision_rate": collisions / n_ep,
-        "collision_ci95": list(wilson_interval(collisions, n_ep)),
+        **outcome_rates(rows),
         "mean_steps": float(np.mean([r.steps for r in records])),
         "mean_return": float(np.mean([r.episode_return for r in records])),
         "mean_path_length_m": float(np.mean([r.path_length_m for r in records])),
         "mean_episode_wall_s": float(np.mean([r.wall_s for r in records])),
         "mean_min_distance_m": float(np.mean([r.min_distance_m for r in records])),
         "failures": dict(Counter(_failure_kind(r.failure) for r in records if r.failure)),
-        "records": [dataclasses.asdict(r) for r in records],
+        "records": rows,
         "videos": [r.video for r in records if r.video],
         **({"planning": planning_summary(queries), "queries": queries} if queries else {}),
     }

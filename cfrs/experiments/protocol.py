@@ -137,12 +137,12 @@ def _run_folder_of(policy: Path) -> Path | None:
 
 
 def read_training(run_dir: Path, model_file: Path | None = None) -> Training:
-    """Training time and env steps of `model_file` (default: what `load_model` picks)."""
-    from cfrs.experiments.run_folder import list_checkpoints, read_jsonl
+    """Training time and env steps of `model_file` (default: `newest_model`, which
+    `load_model` loads)."""
+    from cfrs.experiments.run_folder import newest_model, read_jsonl
 
     if model_file is None:
-        newest = [p for _, p in reversed(list_checkpoints(run_dir / "checkpoints"))]
-        model_file = next((p for p in (run_dir / "model.zip", *newest) if p.is_file()), None)
+        model_file = newest_model(run_dir)
     if model_file is None or not model_file.is_file():
         return Training(None, None, f"{run_dir}: no model.zip or checkpoint")
     from cfrs.agents import read_checkpoint

@@ -13,8 +13,7 @@ from typing import Any
 import gymnasium as gym
 
 from cfrs.experiments.train_config import TrainConfig
-
-PHASES = ("start", "avoid", "align")
+from cfrs.fuzzy import PHASES
 
 
 class EpisodeStats(gym.Wrapper):
