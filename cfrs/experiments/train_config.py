@@ -116,7 +116,7 @@ class TrainConfig:
     """joint: the paper's six joint-target deltas (up to 0.05 rad a step); tcp: a TCP twist
     (up to 2 cm and 0.05 rad a step) turned into joint deltas by the env's Jacobian;
     tcp_task: a TCP step (up to 2 cm) and a tool tilt about the goal orientation bounded by
-    2.3 deg (the env holds the orientation the task needs); tcp_leg (phase goals): tcp_task
+    2.3 deg (the env holds the orientation the task needs); tcp_leg: tcp_task
     with the step, the route vectors and nearest_dir in the active leg's frame, so one action
     means "forward along the leg" on every leg (benchmarks/RESULTS.md)."""
     phase_goals: bool = False
@@ -241,8 +241,6 @@ class TrainConfig:
         need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
-        if self.action_mode == "tcp_leg" and not self.phase_goals:
-            raise ConfigError("action_mode: tcp_leg steps along a route's legs; set phase_goals")
         if self.phase_route is not None:
             from cfrs.envs.phase_goals import PhaseGoalError, load_routes
 
