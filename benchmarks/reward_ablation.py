@@ -40,6 +40,13 @@ def parse() -> argparse.Namespace:
         default="urs,ufrs,cfrs",
         help="ablation arms: a reward, with _pg for phase goals, e.g. urs,cfrs,urs_pg,cfrs_pg",
     )
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="a `cfrs train` TOML (e.g. configs/cfrs_transfer.toml) as every arm's recipe: "
+        "the arms change only reward and phase_goals (and seed, --steps, --out); the "
+        "learner, segment and action flags below are then taken from the file",
+    )
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--steps", type=int, default=150_000)
     p.add_argument("--algo", default="ddpg", choices=["ddpg", "td3"])
@@ -72,7 +79,9 @@ def parse() -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=25_000)
     p.add_argument("--finisher", default="none", choices=["none", "servo"])
     p.add_argument("--segment", default="reach", choices=["reach", "transfer", "return"])
-    p.add_argument("--action-mode", default="joint", choices=["joint", "tcp", "tcp_task"])
+    p.add_argument(
+        "--action-mode", default="joint", choices=["joint", "tcp", "tcp_task", "tcp_leg"]
+    )
     p.add_argument("--library", default="sb3", choices=["sb3", "sbx"])
     p.add_argument("--noise", default="ou", choices=["ou", "gaussian"])
     p.add_argument("--gaussian-sigma", type=float, default=0.1)
@@ -82,15 +91,37 @@ def parse() -> argparse.Namespace:
     p.add_argument("--out", type=Path, default=Path("runs/ablation"))
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
-    return p.parse_args()
+    args = p.parse_args()
+    if args.config is not None:  # the run folders sit under the recipe's algorithm
+        from cfrs.configuration import load_toml
+        from cfrs.experiments.train_config import TrainConfig
+
+        args.algo = load_toml(TrainConfig, args.config).get("algorithm", args.algo)
+    return args
 
 
 def train_config(args, arm: str, seed: int):
     """The `cfrs train` config of one (arm, seed) run: what a user would run. An arm is a
     reward, with the suffix _pg for phase goals."""
+    import dataclasses
+
+    from cfrs.configuration import from_dict, load_toml
     from cfrs.experiments.train_config import TrainConfig
 
     reward, _, variant = arm.partition("_")
+    if args.config is not None:
+        base = from_dict(TrainConfig, load_toml(TrainConfig, args.config), source=str(args.config))
+        return dataclasses.replace(
+            base,
+            reward=reward,
+            phase_goals=variant == "pg",
+            total_steps=args.steps,
+            seed=seed,
+            final_eval_episodes=args.final_eval_episodes,
+            out=args.out / args.algo,
+            exp_name=arm,
+            progress_bar=False,
+        )
     return TrainConfig(
         env_id=f"cfrs/Textile{args.segment.capitalize()}-v0",
         reward=reward,
@@ -227,11 +258,20 @@ def aggregate(args) -> None:
         ax.set_xlabel("env steps")
         ax.set_ylim(-0.02, 1.02)
         ax.legend()
-    fig.suptitle(
-        f"{args.segment} segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state obs, "
-        f"{args.action_mode} actions, scripted starts {args.scripted_starts:g}, "
-        f"finisher {args.finisher}{demonstration_caption(args)}"
-    )
+    if args.config is not None:
+        c = train_config(args, rewards[0], seeds[0])
+        title = (
+            f"{c.env_id.split('/')[-1]}, {c.n_obstacles} obstacles, {c.algorithm.upper()} "
+            f"({c.library}), {c.action_mode} actions, layer_norm {c.layer_norm}, "
+            f"n_steps {c.n_steps}: the recipe of {args.config.name}"
+        )
+    else:
+        title = (
+            f"{args.segment} segment, {args.n_obstacles} obstacles, {args.algo.upper()}, state "
+            f"obs, {args.action_mode} actions, scripted starts {args.scripted_starts:g}, "
+            f"finisher {args.finisher}{demonstration_caption(args)}"
+        )
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(root / "learning_curves.png", dpi=110)
     (root / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -438,6 +438,19 @@ class TextileCellEnv(gym.Env):
             action = self._joint_action_of_twist(self._twist_of_task_action(action))
         return self.step_joints(action)
 
+    def switch_action_mode(self, mode: str):
+        """Change between the two TCP frames (tcp_task <-> tcp_leg) mid-episode and return
+        the current observation in the new one. The chained evaluation drives each stage with
+        the run trained on it, and the runs may have been trained in different frames."""
+        frames = ("tcp_task", "tcp_leg")
+        if mode not in frames or self.action_mode not in frames:
+            raise ValueError(
+                f"switch_action_mode changes between {list(frames)}, not from "
+                f"{self.action_mode!r} to {mode!r}"
+            )
+        self.action_mode = mode
+        return self._observe(reward_terms={}, collision=False, success=False)[0]
+
     @property
     def active_leg_frame(self) -> np.ndarray:
         """The active leg's frame (`leg_frame`; the world frame before the first reset)."""

@@ -496,18 +496,26 @@ def is_chain(policy: str) -> bool:
     return policy.startswith(CHAIN_PREFIX)
 
 
+FRAME_MODES = ("tcp_task", "tcp_leg")
+"""Action modes that differ only in the frame of the TCP step (`cell_env.leg_frame`)."""
+
+
 class ChainedPolicy:
     """The full task by three segment policies: each stage is driven by the run trained on
     it; the scripted grasp and placement run between them, as in any full episode."""
 
-    def __init__(self, models: dict[str, Any], env: Any) -> None:
+    def __init__(self, models: dict[str, tuple[Any, str]], env: Any) -> None:
         self.models, self.env = models, env.unwrapped
+        """stage -> (model, the action mode it was trained in)."""
 
     def reset(self, seed: int | None = None) -> None:
         pass
 
     def __call__(self, obs: Any) -> np.ndarray:
-        action, _ = self.models[self.env.stage].predict(obs, deterministic=True)
+        model, mode = self.models[self.env.stage]
+        if mode != self.env.action_mode:  # tcp_task <-> tcp_leg: the same step, two frames
+            obs = self.env.switch_action_mode(mode)
+        action, _ = model.predict(obs, deterministic=True)
         return action
 
 
@@ -522,13 +530,18 @@ def _chain_factory(config: EvalConfig):
     if segments != ["reach", "transfer", "return"]:
         raise ConfigError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
     kwargs = [env_kwargs(c) for _, c in loaded]
-    shared = {k: v for k, v in kwargs[0].items() if k != "max_episode_steps"}
-    if any({k: v for k, v in kw.items() if k != "max_episode_steps"} != shared for kw in kwargs):
+    modes = [c.action_mode for _, c in loaded]
+    # tcp_task and tcp_leg are one action space in two frames: the chain switches per stage.
+    free = {"max_episode_steps"} | ({"action_mode"} if set(modes) <= set(FRAME_MODES) else set())
+    shared = {k: v for k, v in kwargs[0].items() if k not in free}
+    if any({k: v for k, v in kw.items() if k not in free} != shared for kw in kwargs):
         raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
+    if "action_mode" in free:
+        shared["action_mode"] = modes[0]
     shared["max_episode_steps"] = config.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )
-    models = dict(zip(segments, (m for m, _ in loaded), strict=True))
+    models = dict(zip(segments, ((m, c.action_mode) for m, c in loaded), strict=True))
     env_id = resolve_env_id("full")
 
     def env_factory(n: int) -> Any:

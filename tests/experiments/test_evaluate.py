@@ -202,6 +202,14 @@ def test_video_must_be_a_folder(tmp_path):
     assert cli_main(["eval", "--video-episodes", "-1", "--json", str(tmp_path / "e.json")]) == 2
 
 
+class _Recorder:
+    """A model stand-in that remembers the observation it was asked about."""
+
+    def predict(self, obs, deterministic=True):
+        self.seen = obs
+        return np.zeros(6, np.float32), None
+
+
 def test_chained_segment_runs_drive_the_full_task(tmp_path):
     from cfrs.experiments.train import train
     from cfrs.experiments.train_config import TrainConfig
@@ -211,7 +219,7 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
         config = TrainConfig(
             env_id=f"cfrs/Textile{segment}-v0",
             algorithm="td3",
-            action_mode="tcp_task",
+            action_mode="tcp_leg" if segment == "Transfer" else "tcp_task",  # frames may differ
             phase_goals=True,
             total_steps=60,
             learning_starts=30,
@@ -228,6 +236,17 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
     result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
     assert all(r["steps"] <= 60 for r in result["records"])  # the three limits summed
+    # The stage's policy sees its own frame: after a switch the env speaks tcp_leg.
+    env = gym.make("cfrs/TextileFull-v0", phase_goals=True, action_mode="tcp_task")
+    env.reset(seed=5)
+    models = {stage: (None, "tcp_task") for stage in ("reach", "transfer", "return")}
+    models["reach"] = (_Recorder(), "tcp_leg")
+    action = evaluate.ChainedPolicy(models, env)(np.zeros(63, np.float32))
+    fresh = gym.make("cfrs/TextileFull-v0", phase_goals=True, action_mode="tcp_leg")
+    np.testing.assert_array_equal(models["reach"][0].seen, fresh.reset(seed=5)[0])
+    assert env.unwrapped.action_mode == "tcp_leg" and action.shape == (6,)
+    with pytest.raises(ValueError, match="switch_action_mode"):
+        gym.make("cfrs/TextileReach-v0").unwrapped.switch_action_mode("tcp_leg")
     with pytest.raises(ValueError, match="reach, transfer, return in order"):
         evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs[::-1]), episodes=1))
     with pytest.raises(ValueError, match="three run folders"):
