@@ -585,12 +585,19 @@ def factories(config: EvalConfig):
     return env_factory, policy_factory, resolve_env_id(config.env)
 
 
+def first_layout_seed(config: EvalConfig) -> int:
+    """The first layout's seed: `config.seed`, else the held-out base for trained runs and
+    chains (never drawn in training) and 0 for the built-in policies."""
+    if config.seed is not None:
+        return config.seed
+    return TRAINED_SEED_BASE if is_trained(config.policy) or is_chain(config.policy) else 0
+
+
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run the episodes of ``config``; the result dict (module docstring) without writing."""
     _validate(config)
-    trained = is_trained(config.policy) or is_chain(config.policy)
     env_factory, policy_factory, env_id = factories(config)
-    first_seed = config.seed if config.seed is not None else (TRAINED_SEED_BASE if trained else 0)
+    first_seed = first_layout_seed(config)
     if config.video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless; a no-op once mujoco is imported
     envs: dict[int, Any] = {}
@@ -714,14 +721,14 @@ def _finite(value: Any) -> Any:
 
 
 def _default_json(config: EvalConfig) -> Path:
-    stamp = time.strftime("%Y%m%d-%H%M%S")
+    stamp, seed = time.strftime("%Y%m%d-%H%M%S"), first_layout_seed(config)
     if is_trained(config.policy):  # beside the run it evaluates
         run = Path(config.policy)
-        return (run if run.is_dir() else run.parent) / f"eval_cli__{config.seed}__{stamp}.json"
+        return (run if run.is_dir() else run.parent) / f"eval_cli__{seed}__{stamp}.json"
     if is_chain(config.policy):
-        return Path("runs/eval") / f"full__chain__{config.seed}__{stamp}.json"
+        return Path("runs/eval") / f"full__chain__{seed}__{stamp}.json"
     segment = env_segments()[resolve_env_id(config.env)]
-    return Path("runs/eval") / f"{segment}__{config.policy}__{config.seed}__{stamp}.json"
+    return Path("runs/eval") / f"{segment}__{config.policy}__{seed}__{stamp}.json"
 
 
 def records_csv(records: list[dict[str, Any]]) -> str:

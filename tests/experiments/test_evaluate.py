@@ -251,3 +251,14 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
         evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs[::-1]), episodes=1))
     with pytest.raises(ValueError, match="three run folders"):
         evaluate.evaluate(EvalConfig(policy="chain:" + runs[0], episodes=1))
+
+
+def test_the_default_json_is_named_after_the_first_layout_seed():
+    """Without --seed the file names the seed actually used, never 'None'."""
+    assert evaluate._default_json(EvalConfig()).name.startswith("reach__scripted__0__")
+    chain = EvalConfig(policy="chain:a,b,c")
+    assert evaluate.first_layout_seed(chain) == evaluate.TRAINED_SEED_BASE == 10_000_000
+    assert evaluate._default_json(chain).name.startswith("full__chain__10000000__")
+    assert evaluate._default_json(dataclasses.replace(chain, seed=7)).name.startswith(
+        "full__chain__7__"
+    )
