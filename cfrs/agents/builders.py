@@ -124,6 +124,10 @@ class AgentConfig:
     """LayerNorm after each hidden layer of the critics (sbx only; SB3's critics have none).
     It keeps the critic's targets bounded where the replay data is thin (Ball et al.'s RLPD,
     Nauman et al.'s BRO)."""
+    actor_squash_penalty: float = 0.0
+    """Weight w of w * mean(u^2) on the actor's pre-tanh output u (sbx td3/ddpg only;
+    `cfrs.agents.squash_penalty`): keeps a deterministic actor out of tanh saturation,
+    where the critic's gradient no longer reaches it. 0: SBX's actor loss unchanged."""
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
@@ -163,6 +167,7 @@ class AgentConfig:
             ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
             ("features_dim", self.features_dim >= 1, ">= 1"),
             ("n_steps", self.n_steps >= 1, ">= 1"),
+            ("actor_squash_penalty", self.actor_squash_penalty >= 0, ">= 0"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
             ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
@@ -172,6 +177,13 @@ class AgentConfig:
                 raise ConfigError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
         if self.demo_episodes > 0 and self.algorithm == "sac":
             raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.actor_squash_penalty > 0 and (
+            self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "actor_squash_penalty: needs library sbx and algorithm td3 or ddpg (a "
+                f"deterministic tanh actor), got {self.library} {self.algorithm}"
+            )
         if self.layer_norm and self.library != "sbx":
             raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
         if self.demo_episodes > 0 and self.library == "sbx":
@@ -279,7 +291,12 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
         policy_kwargs["layer_norm"] = True
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
-    return sbx_class(config.algorithm)("MlpPolicy", env, **kwargs)
+    algorithm = sbx_class(config.algorithm)
+    if config.actor_squash_penalty > 0:
+        from cfrs.agents.squash_penalty import squash_penalty_class
+
+        algorithm = squash_penalty_class(algorithm, float(config.actor_squash_penalty))
+    return algorithm("MlpPolicy", env, **kwargs)
 
 
 def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, verbose: int):

@@ -138,6 +138,10 @@ class TrainConfig:
     layer_norm: bool = False
     """LayerNorm in the critics' hidden layers (library sbx only): steadier Q targets on the
     long routes of the transfer and the full task."""
+    actor_squash_penalty: float = 0.0
+    """Weight of a penalty on the actor's pre-tanh output (library sbx, td3/ddpg): keeps
+    the deterministic actor out of tanh saturation, where the critic's gradient vanishes
+    (`cfrs.agents.squash_penalty`). A learner setting, not a learning aid."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path

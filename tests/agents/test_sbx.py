@@ -231,3 +231,40 @@ def test_the_sb3_path_never_imports_jax(tmp_path):
         check=False,
     )
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_actor_squash_penalty_reads_the_actors_pre_activation_and_shrinks_it():
+    """pre_tanh is the actor's own u (tanh u = the action); the penalised loss is the plain
+    one plus w mean(u^2), and training with a large w keeps |u| far below the plain run's."""
+    import jax
+    import jax.numpy as jnp
+
+    from cfrs.agents.squash_penalty import pre_tanh, squash_penalty_class
+
+    model = make_agent(_config("td3", actor_squash_penalty=0.5), _env())
+    assert type(model).__name__ == "TD3SquashPenalty" and model.squash_penalty == 0.5
+    assert squash_penalty_class(type(model).__mro__[1], 0.5) is type(model)  # one per weight
+    actor = model.policy.actor_state
+    u = pre_tanh(actor.params, jnp.asarray(OBS))
+    np.testing.assert_allclose(np.tanh(u), actor.apply_fn(actor.params, OBS), atol=1e-6)
+    # the loss SBX would compute, plus the penalty
+    state, qf, key = model.policy.actor_state, model.policy.qf_state, jax.random.PRNGKey(1)
+    _, _, loss, _ = type(model).update_actor(state, qf, jnp.asarray(OBS), key)
+    _, dropout = jax.random.split(key)
+    q = qf.apply_fn(qf.params, OBS, np.tanh(u), rngs={"dropout": dropout})
+    plain = -np.min(np.asarray(q), axis=0).mean()
+    assert float(loss) == pytest.approx(plain + 0.5 * float(np.mean(np.asarray(u) ** 2)), 1e-5)
+
+    def trained_u(weight):
+        config = _config("td3", actor_squash_penalty=weight, learning_rate=3e-3)
+        m = make_agent(config, _env())
+        _learn(m, config, 400)
+        return float(np.abs(pre_tanh(m.policy.actor_state.params, jnp.asarray(OBS))).mean())
+
+    assert trained_u(0.5) < 0.5 * trained_u(0.0)
+    with pytest.raises(ValueError, match="actor_squash_penalty: needs library sbx"):
+        AgentConfig(library="sb3", algorithm="td3", actor_squash_penalty=0.1)
+    with pytest.raises(ValueError, match="actor_squash_penalty: needs library sbx"):
+        AgentConfig(library="sbx", algorithm="sac", actor_squash_penalty=0.1)
+    with pytest.raises(ValueError, match="actor_squash_penalty: must be >= 0"):
+        AgentConfig(library="sbx", algorithm="td3", actor_squash_penalty=-1.0)
