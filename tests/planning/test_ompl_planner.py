@@ -67,7 +67,7 @@ def test_validity_checker_agrees_with_the_env_collision_test(segment):
     clear = StateChecker(checker, 0.02, np.zeros((1, 6)) + 99, 0.0)
     rng = np.random.default_rng(1)
     verdicts = []
-    for q in _samples(env, 150, rng):
+    for q in _samples(env, 250, rng):  # enough that every class occurs
         e.sim.set_arm(q)
         if e.sim.spool_attached:
             tp, tR = kin.forward(q)
@@ -79,7 +79,7 @@ def test_validity_checker_agrees_with_the_env_collision_test(segment):
         verdicts.append((hit, distance))
     hits = sum(h for h, _ in verdicts)
     near = sum(not h and d < 0.02 for h, d in verdicts)
-    assert 10 <= hits <= 140 and near >= 3  # every class occurs
+    assert 10 <= hits <= 240 and near >= 3  # every class occurs
     env.close()
 
 
