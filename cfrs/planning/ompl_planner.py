@@ -16,8 +16,8 @@ Planning Library instead of candidate via-point routes:
    MuJoCo scene, the carried spool moved with the claw, self-collisions counted) and keeps
    `OmplParams.clearance` from everything `Simulation.min_distance` measures. Within
    `OmplParams.endpoint_radius` (rad) of the start or the goal configuration only the contact
-   test applies: C holds the carried spool 10 mm above the platform by design. Motions are
-   checked every `OmplParams.resolution` rad (OMPL's discrete motion validator).
+   test applies: C holds the carried spool just above the platform (`place_clearance`) by
+   design. Motions are checked every `OmplParams.resolution` rad (OMPL's discrete motion validator).
 4. The planner (`OmplParams.planner`: RRT-Connect, RRT*, BIT* or PRM) runs within
    `OmplParams.time_limit` seconds; RRT-Connect stops at its first solution, the others use
    the budget to shorten the path. The solution is simplified (OMPL's `PathSimplifier`:
