@@ -92,11 +92,14 @@ def parse() -> argparse.Namespace:
     p.add_argument("--aggregate-only", action="store_true")
     p.add_argument("--worker", nargs=2, metavar=("REWARD", "SEED"), help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.config is not None:  # the run folders sit under the recipe's algorithm
-        from cfrs.configuration import load_toml
+    args.recipe = None
+    if args.config is not None:  # read once; the run folders sit under its algorithm
+        from cfrs.configuration import from_dict, load_toml
         from cfrs.experiments.train_config import TrainConfig
 
-        args.algo = load_toml(TrainConfig, args.config).get("algorithm", args.algo)
+        fields = load_toml(TrainConfig, args.config)
+        args.recipe = from_dict(TrainConfig, fields, source=str(args.config))
+        args.algo = args.recipe.algorithm
     return args
 
 
@@ -105,14 +108,12 @@ def train_config(args, arm: str, seed: int):
     reward, with the suffix _pg for phase goals."""
     import dataclasses
 
-    from cfrs.configuration import from_dict, load_toml
     from cfrs.experiments.train_config import TrainConfig
 
     reward, _, variant = arm.partition("_")
-    if args.config is not None:
-        base = from_dict(TrainConfig, load_toml(TrainConfig, args.config), source=str(args.config))
+    if args.recipe is not None:
         return dataclasses.replace(
-            base,
+            args.recipe,
             reward=reward,
             phase_goals=variant == "pg",
             total_steps=args.steps,
@@ -258,7 +259,7 @@ def aggregate(args) -> None:
         ax.set_xlabel("env steps")
         ax.set_ylim(-0.02, 1.02)
         ax.legend()
-    if args.config is not None:
+    if args.recipe is not None:
         c = train_config(args, rewards[0], seeds[0])
         title = (
             f"{c.env_id.split('/')[-1]}, {c.n_obstacles} obstacles, {c.algorithm.upper()} "

@@ -90,8 +90,10 @@ class ServoFinisher(gym.Wrapper):
         """
         cell = self.env.unwrapped
         pos, rot = cell.sim.tcp_pose()
+        from cfrs.envs.cell_env import TCP_STEP_MODES
+
         mode = getattr(cell, "action_mode", "joint")
-        if mode in ("tcp_task", "tcp_leg"):  # the TCP step; the action holds the orientation
+        if mode in TCP_STEP_MODES:  # the TCP step; the action holds the orientation
             return cell.task_action(self.gain * (cell.goal.pos - pos) / cell.twist_scale[:3])
         if mode == "tcp":
             error = np.concatenate([cell.goal.pos - pos, kin.rotation_log(cell.goal.rot @ rot.T)])

@@ -57,6 +57,8 @@ ACTION_MODES: tuple[str, ...] = ("joint", "tcp", "tcp_task", "tcp_leg")
 """joint: joint-target deltas (the paper's); tcp: a TCP twist; tcp_task: a TCP step and a
 bounded tool tilt about the goal orientation (`TextileCellEnv._twist_of_task_action`);
 tcp_leg: tcp_task with the step in the active leg's frame (`leg_frame`)."""
+TCP_STEP_MODES: tuple[str, ...] = ("tcp_task", "tcp_leg")
+"""The modes whose action is a TCP step and a tilt: one action space in two frames."""
 TASK_TILT = 0.04
 """Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands away from the goal
 orientation: inside the 3 deg success test, so the action space holds the orientation. With
@@ -432,7 +434,7 @@ class TextileCellEnv(gym.Env):
             action = action * self._align_scale
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
-        elif self.action_mode in ("tcp_task", "tcp_leg"):
+        elif self.action_mode in TCP_STEP_MODES:
             if self.action_mode == "tcp_leg":
                 action = np.concatenate([self.active_leg_frame @ action[:3], action[3:]])
             action = self._joint_action_of_twist(self._twist_of_task_action(action))
@@ -442,10 +444,9 @@ class TextileCellEnv(gym.Env):
         """Change between the two TCP frames (tcp_task <-> tcp_leg) mid-episode and return
         the current observation in the new one. The chained evaluation drives each stage with
         the run trained on it, and the runs may have been trained in different frames."""
-        frames = ("tcp_task", "tcp_leg")
-        if mode not in frames or self.action_mode not in frames:
+        if mode not in TCP_STEP_MODES or self.action_mode not in TCP_STEP_MODES:
             raise ValueError(
-                f"switch_action_mode changes between {list(frames)}, not from "
+                f"switch_action_mode changes between {list(TCP_STEP_MODES)}, not from "
                 f"{self.action_mode!r} to {mode!r}"
             )
         self.action_mode = mode
@@ -462,7 +463,7 @@ class TextileCellEnv(gym.Env):
         """The tcp_task / tcp_leg action that steps the TCP by `step` (world frame, in units
         of `max_tcp_step`, scaled as a whole into [-1, 1]) and holds the goal orientation:
         what a controller that plans in the world (the route follower, the servo) sends."""
-        if self.action_mode not in ("tcp_task", "tcp_leg"):
+        if self.action_mode not in TCP_STEP_MODES:
             raise ValueError(
                 f"task_action needs a tcp_task or tcp_leg env, not {self.action_mode!r}"
             )

@@ -70,6 +70,7 @@ import numpy as np
 
 from cfrs.envs import kinematics as kin
 from cfrs.envs import planner, tasks
+from cfrs.envs.cell_env import TCP_STEP_MODES
 from cfrs.envs.layout import Layout, Pose
 from cfrs.envs.simulation import Simulation
 
@@ -643,7 +644,7 @@ class RouteFollower:
         e = self.env
         pos, rot = e.sim.tcp_pose()
         delta = e.tracker.goal.position - pos
-        if e.action_mode in ("tcp_task", "tcp_leg"):  # hold the goal orientation: zero tilt
+        if e.action_mode in TCP_STEP_MODES:  # hold the goal orientation: zero tilt
             return e.task_action(delta / e.twist_scale[:3])
         twist = np.concatenate([delta, kin.rotation_log(e.goal.rot @ rot.T)]) / e.twist_scale
         twist /= max(1.0, float(np.max(np.abs(twist))))

@@ -496,10 +496,6 @@ def is_chain(policy: str) -> bool:
     return policy.startswith(CHAIN_PREFIX)
 
 
-FRAME_MODES = ("tcp_task", "tcp_leg")
-"""Action modes that differ only in the frame of the TCP step (`cell_env.leg_frame`)."""
-
-
 class ChainedPolicy:
     """The full task by three segment policies: each stage is driven by the run trained on
     it; the scripted grasp and placement run between them, as in any full episode."""
@@ -521,6 +517,7 @@ class ChainedPolicy:
 
 def _chain_factory(config: EvalConfig):
     """(env factory, policy factory, env id) for a ``chain:`` policy on the full task."""
+    from cfrs.envs.cell_env import TCP_STEP_MODES
     from cfrs.experiments.models import load_model
     from cfrs.experiments.train_envs import env_kwargs, make_env
 
@@ -532,7 +529,7 @@ def _chain_factory(config: EvalConfig):
     kwargs = [env_kwargs(c) for _, c in loaded]
     modes = [c.action_mode for _, c in loaded]
     # tcp_task and tcp_leg are one action space in two frames: the chain switches per stage.
-    free = {"max_episode_steps"} | ({"action_mode"} if set(modes) <= set(FRAME_MODES) else set())
+    free = {"max_episode_steps"} | ({"action_mode"} if set(modes) <= set(TCP_STEP_MODES) else set())
     shared = {k: v for k, v in kwargs[0].items() if k not in free}
     if any({k: v for k, v in kw.items() if k not in free} != shared for kw in kwargs):
         raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
