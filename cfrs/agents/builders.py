@@ -128,6 +128,10 @@ class AgentConfig:
     """Weight w of w * mean(u^2) on the actor's pre-tanh output u (sbx td3/ddpg only;
     `cfrs.agents.squash_penalty`): keeps a deterministic actor out of tanh saturation,
     where the critic's gradient no longer reaches it. 0: SBX's actor loss unchanged."""
+    actor_hidden_fields: tuple[str, ...] = ()
+    """State fields the actor does not read (sbx td3/ddpg, state observations;
+    `cfrs.agents.actor_inputs`), e.g. ("phase", "route_phase"): the critic still reads them.
+    (): the actor reads the whole state."""
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
@@ -183,6 +187,18 @@ class AgentConfig:
             raise ConfigError(
                 "actor_squash_penalty: needs library sbx and algorithm td3 or ddpg (a "
                 f"deterministic tanh actor), got {self.library} {self.algorithm}"
+            )
+        if self.actor_hidden_fields and (
+            self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "actor_hidden_fields: needs library sbx and algorithm td3 or ddpg, got "
+                f"{self.library} {self.algorithm}"
+            )
+        if self.actor_hidden_fields and self.actor_squash_penalty > 0:
+            raise ConfigError(
+                "actor_hidden_fields and actor_squash_penalty: choose one (the penalty "
+                "reads the whole state's actor)"
             )
         if self.layer_norm and self.library != "sbx":
             raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
@@ -289,6 +305,12 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
     if config.layer_norm:
         policy_kwargs["layer_norm"] = True
+    policy: str | type = "MlpPolicy"
+    if config.actor_hidden_fields:
+        from cfrs.agents.actor_inputs import PartialInputTD3Policy, kept_indices
+
+        policy = PartialInputTD3Policy
+        policy_kwargs["actor_keep"] = kept_indices(tuple(config.actor_hidden_fields))
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
     algorithm = sbx_class(config.algorithm)
@@ -296,7 +318,7 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
         from cfrs.agents.squash_penalty import squash_penalty_class
 
         algorithm = squash_penalty_class(algorithm, float(config.actor_squash_penalty))
-    return algorithm("MlpPolicy", env, **kwargs)
+    return algorithm(policy, env, **kwargs)
 
 
 def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, verbose: int):

@@ -142,6 +142,11 @@ class TrainConfig:
     """Weight of a penalty on the actor's pre-tanh output (library sbx, td3/ddpg): keeps
     the deterministic actor out of tanh saturation, where the critic's gradient vanishes
     (`cfrs.agents.squash_penalty`). A learner setting, not a learning aid."""
+    actor_hidden_fields: tuple[str, ...] = ()
+    """State fields the actor does not read, the critic still does (library sbx, td3/ddpg;
+    `cfrs.agents.actor_inputs`). ["phase", "route_phase"]: the actor acts on the last leg
+    as it learned to on the others, instead of extrapolating from an input it first meets
+    there. A learner setting, not a learning aid."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
@@ -259,6 +264,20 @@ class TrainConfig:
                 "library: sbx takes state observations and no demonstrations "
                 f"(obs_mode {self.obs_mode!r}, demo_episodes {self.demo_episodes}); use sb3"
             )
+        if self.actor_hidden_fields:
+            from cfrs.envs.cell_env import state_layout
+
+            unknown = [f for f in self.actor_hidden_fields if f not in state_layout()]
+            if unknown:
+                raise ConfigError(
+                    f"actor_hidden_fields: {unknown} are not state fields; choose from "
+                    f"{list(state_layout())}"
+                )
+            if self.library != "sbx" or self.algorithm not in ("td3", "ddpg"):
+                raise ConfigError(
+                    "actor_hidden_fields: needs library sbx and algorithm td3 or ddpg, got "
+                    f"{self.library} {self.algorithm}"
+                )
         if self.demo_episodes > 0 and self.action_mode != "joint":
             raise ConfigError(
                 "demo_episodes: demonstrations need action_mode 'joint' (the scripted "

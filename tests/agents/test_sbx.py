@@ -268,3 +268,38 @@ def test_actor_squash_penalty_reads_the_actors_pre_activation_and_shrinks_it():
         AgentConfig(library="sbx", algorithm="sac", actor_squash_penalty=0.1)
     with pytest.raises(ValueError, match="actor_squash_penalty: must be >= 0"):
         AgentConfig(library="sbx", algorithm="td3", actor_squash_penalty=-1.0)
+
+
+def test_an_actor_with_hidden_fields_ignores_them_the_critic_does_not(tmp_path):
+    """actor_hidden_fields: changing only the hidden fields leaves every action unchanged
+    (and changing a kept one does not); the actor's first layer is narrower by their width;
+    it trains, and a checkpoint round trip gives the same actions."""
+    from cfrs.envs.cell_env import state_layout
+
+    hidden = ("phase", "route_phase")
+    config = _config("td3", actor_hidden_fields=hidden, learning_rate=3e-3)
+    model = make_agent(config, _env())
+    layout = state_layout()
+    kernel = model.policy.actor_state.params["params"]["Dense_0"]["kernel"]
+    assert kernel.shape[0] == STATE_DIM - 6
+    _learn(model, config, 200)
+    before = _actions(model)
+    shuffled = OBS.copy()
+    for name in hidden:
+        shuffled[:, layout[name]] = np.random.default_rng(1).normal(size=(8, 3))
+    assert np.array_equal(model.predict(shuffled, deterministic=True)[0], before)
+    kept = OBS.copy()
+    kept[:, layout["leg_delta"]] += 1.0
+    assert not np.allclose(model.predict(kept, deterministic=True)[0], before)
+    q = model.policy.qf_state
+    q_of = lambda o: np.asarray(q.apply_fn(q.params, o, before, rngs={"dropout": model.key}))  # noqa: E731
+    assert not np.allclose(q_of(OBS), q_of(shuffled))  # the critic reads the phase
+    path = tmp_path / "masked.npz"
+    save_checkpoint(model, path)
+    fresh = make_agent(config, _env())
+    restore_checkpoint(fresh, read_checkpoint(path))
+    np.testing.assert_array_equal(_actions(fresh), before)
+    with pytest.raises(ValueError, match="actor_hidden_fields: \\['phse'\\] are not state"):
+        make_agent(_config("td3", actor_hidden_fields=("phse",)), _env())
+    with pytest.raises(ValueError, match="actor_hidden_fields: needs library sbx"):
+        AgentConfig(library="sbx", algorithm="sac", actor_hidden_fields=hidden)

@@ -1,0 +1,80 @@
+"""An SBX TD3/DDPG policy whose actor reads only part of the state (``actor_hidden_fields``).
+
+Why. The route's phase (the latched one-hot ``route_phase`` and the CFRS weights ``phase``)
+is in the state so that the critic's problem stays Markov: the rule base and the staged
+potential depend on it. But "align" first appears on the last leg, which a learner reaches
+last, so the actor's answer to that input is whatever its random weights extrapolate. On
+the transfer, two TD3 seeds that never learned the last leg drove forward along all nine
+earlier legs and, on entering the align leg, turned to a saturated (-1, -1, ...) and
+climbed away; with only the phase fields of the same state set back to "avoid", the same
+actors drove forward (benchmarks/RESULTS.md, issue 9). An actor that does not see the phase
+does on the last leg what it learned on the others (forward, in `tcp_leg` actions), and the
+route vectors (`leg_fine` resolves the last centimetre) and `route_done` still tell it
+where it is. The critic keeps the whole state.
+
+Not a learning aid: both networks read only the policy's own observation; the actor simply
+reads less of it.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from sbx.common.type_aliases import RLTrainState
+from sbx.td3.policies import TD3Policy
+
+from cfrs.configuration import ConfigError
+
+
+def kept_indices(hidden: tuple[str, ...]) -> tuple[int, ...]:
+    """Indices of the state vector the actor reads: all but the `hidden` fields (names of
+    `cfrs.envs.cell_env.STATE_FIELDS`); a name that is not a field is a `ConfigError`."""
+    from cfrs.envs.cell_env import STATE_DIM, state_layout
+
+    layout = state_layout()
+    unknown = [name for name in hidden if name not in layout]
+    if unknown:
+        raise ConfigError(
+            f"actor_hidden_fields: {unknown} are not state fields; choose from {list(layout)}"
+        )
+    drop = {i for name in hidden for i in range(STATE_DIM)[layout[name]]}
+    return tuple(i for i in range(STATE_DIM) if i not in drop)
+
+
+class PartialInputTD3Policy(TD3Policy):
+    """SBX's TD3 policy with the actor (and its target) applied to ``obs[..., keep]``.
+
+    Everything SBX does with the actor goes through ``actor_state.apply_fn`` (acting, the
+    target policy of TD3's targets, the actor loss), so replacing that one function and the
+    actor's first-layer width is the whole change."""
+
+    def __init__(self, *args, actor_keep: tuple[int, ...], **kwargs):
+        self.actor_keep = tuple(int(i) for i in actor_keep)
+        super().__init__(*args, **kwargs)
+
+    def build(self, key, lr_schedule, qf_learning_rate):
+        key = super().build(key, lr_schedule, qf_learning_rate)
+        dim = int(np.prod(self.observation_space.shape))
+        if not self.actor_keep or max(self.actor_keep) >= dim:
+            raise ConfigError(
+                f"actor_hidden_fields: the actor's inputs {self.actor_keep} do not fit a "
+                f"state of {dim} values"
+            )
+        keep = jnp.asarray(self.actor_keep)
+        obs = jnp.asarray(self.observation_space.sample()[None])[..., keep]
+        key, actor_key = jax.random.split(key)
+        params = self.actor.init(actor_key, obs)
+        self.actor_state = RLTrainState.create(
+            apply_fn=functools.partial(_apply_on_kept, self.actor.apply, keep),
+            params=params,
+            target_params=params,
+            tx=self.optimizer_class(learning_rate=lr_schedule(1), **self.optimizer_kwargs),
+        )
+        return key
+
+
+def _apply_on_kept(apply, keep, params, observations):
+    return apply(params, observations[..., keep])
