@@ -61,6 +61,13 @@ def _protocol(args: argparse.Namespace) -> int:
     return protocol.main(config)
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from cfrs.experiments import reproduce, train
+
+    config = build(reproduce.ReproduceConfig, args)
+    return reproduce.main(config, train.train)  # the CLI wires the training loop in
+
+
 def _export(args: argparse.Namespace) -> int:
     from cfrs.experiments import trajectory
 
@@ -85,6 +92,7 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
     from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
     from cfrs.experiments.protocol import ProtocolConfig
     from cfrs.experiments.render import RenderConfig
+    from cfrs.experiments.reproduce import ReproduceConfig
     from cfrs.experiments.surfaces import SurfacesConfig
     from cfrs.experiments.train_config import TrainConfig
     from cfrs.experiments.trajectory import ExportConfig, ReplayConfig
@@ -104,6 +112,12 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
             "tabulate BS1-3 / ETE0-3 evaluations as the paper's Figure 9 and Table 6",
             ProtocolConfig,
             _protocol,
+        ),
+        "reproduce": (
+            "the paper's Section 5 by one command: plan, train what is missing (in parallel, "
+            "or on Ray), evaluate, report Fig. 9, Table 6, Figs. 10-11",
+            ReproduceConfig,
+            _reproduce,
         ),
         "render": (
             "write the cameras' RGB and depth images and a video of a seeded scene",

@@ -131,7 +131,8 @@ def non_finite_fields(config: Any) -> list[str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
-    """One ``--flag`` per field, all defaulting to 'not given' so TOML values can show through."""
+    """One ``--flag`` per field, all defaulting to 'not given' so TOML values can show through;
+    a bool flag given alone means true (``--dry-run``), or takes a value (``--dry-run false``)."""
     docs = field_docs(cls)
     hints = typing.get_type_hints(cls)
     parser.add_argument("--config", type=Path, help="TOML file of values (flags override it)")
@@ -141,12 +142,14 @@ def add_arguments(parser: argparse.ArgumentParser, cls: type) -> None:
         inner, _ = _unwrap(hints[f.name])
         if typing.get_origin(inner) is Literal:
             help_text += f" One of: {', '.join(map(str, typing.get_args(inner)))}."
+        flag = {"nargs": "?", "const": "true"} if inner is bool else {}  # --dry-run = true
         parser.add_argument(
             "--" + f.name.replace("_", "-"),
             dest=f.name,
             default=argparse.SUPPRESS,
             metavar=f.name.upper(),
             help=f"{help_text} (default: {default})".replace("%", "%%"),
+            **flag,
         )
 
 

@@ -70,3 +70,42 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "mean_return": float(np.mean([r["return"] for r in records])) if n else float("nan"),
         "mean_length": float(np.mean([r["length"] for r in records])) if n else float("nan"),
     }
+
+
+def iqm(values: Sequence[float]) -> float:
+    """Interquartile mean (Agarwal et al. 2021, rliable): the mean of the middle 50 % of
+    `values`, the outer quarters weighted fractionally where n is not a multiple of 4, so
+    it equals ``scipy.stats.trim_mean(values, 0.25)`` when 4 divides n and moves smoothly
+    between; robust to one lucky or collapsed seed, yet uses more of them than a median."""
+    x = np.sort(np.asarray(values, dtype=float))
+    n = x.size
+    if n == 0:
+        raise ValueError("iqm of no values")
+    lo, hi = 0.25 * n, 0.75 * n
+    edges = np.arange(n + 1)  # value k covers [k, k+1) of the n slots
+    weight = np.clip(np.minimum(edges[1:], hi) - np.maximum(edges[:-1], lo), 0.0, None)
+    return float(weight @ x / weight.sum())
+
+
+def bootstrap_interval(
+    values: Sequence[float],
+    statistic=iqm,
+    resamples: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of `statistic` over `values` (runs, e.g. one success
+    rate per seed), resampled with replacement `resamples` times from a fixed seed, so the
+    same values always give the same interval. One value gives a zero-width interval: with
+    a single seed there is no spread over seeds to show."""
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        raise ValueError("bootstrap of no values")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    rng = np.random.default_rng(seed)
+    draws = x[rng.integers(0, x.size, size=(resamples, x.size))]
+    stats = np.array([statistic(row) for row in draws])
+    tail = 100 * (1.0 - level) / 2
+    lo, hi = np.percentile(stats, [tail, 100 - tail])
+    return float(lo), float(hi)
