@@ -189,6 +189,23 @@ class PoolBackend:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 
+class InProcessBackend:
+    """Threads of this process: for stand-in trials (the tests) and for debugging with a
+    debugger; real trials belong in the pool, whose workers have one thread each."""
+
+    def __init__(self, workers: int) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.pool = ThreadPoolExecutor(max_workers=workers)
+
+    submit, wait, running, close = (
+        PoolBackend.submit,
+        PoolBackend.wait,
+        PoolBackend.running,
+        PoolBackend.close,
+    )
+
+
 class RayBackend:
     """Ray tasks (one CPU each) on the cluster at `address`; trial folders on shared storage."""
 
@@ -300,8 +317,11 @@ class Progress:
         )
 
 
-def sweep(config: ReproduceConfig, trials: list[Trial], train_fn, eval_fn=None) -> dict[str, str]:
-    """Run every trial not done yet; returns trial id -> final status."""
+def sweep(
+    config: ReproduceConfig, trials: list[Trial], train_fn, eval_fn=None, backend=None
+) -> dict[str, str]:
+    """Run every trial not done yet (on `backend`; default: Ray with ``ray``, else the
+    process pool); returns trial id -> final status."""
     storage = config.storage_path()
     workers = config.worker_count()
     progress = Progress(trials, storage, workers)
@@ -317,7 +337,8 @@ def sweep(config: ReproduceConfig, trials: list[Trial], train_fn, eval_fn=None) 
         progress.say(f"skipped  {skipped} trials done before (their result.json)")
     if not pending:
         return progress.finished
-    backend = RayBackend(config.ray) if config.ray else PoolBackend(min(workers, len(pending)))
+    if backend is None:
+        backend = RayBackend(config.ray) if config.ray else PoolBackend(min(workers, len(pending)))
     handles = {backend.submit(t, storage, train_fn, eval_fn): t.trial_id for t in pending}
     last = 0.0
     try:
@@ -358,7 +379,7 @@ def collect(trials: list[Trial], storage: Path) -> tuple[dict[str, Any], dict[st
     return results, failures
 
 
-def run(config: ReproduceConfig, train_fn, eval_fn=None) -> int:
+def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed."""
     from cfrs.experiments.reproduce_report import write_report
 
@@ -378,7 +399,7 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None) -> int:
         {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in trials
     ]
     atomic_write_text(config.out / "plan.json", json.dumps(plan_record, indent=1) + "\n")
-    sweep(config, trials, train_fn, eval_fn)
+    sweep(config, trials, train_fn, eval_fn, backend)
     results, failures = collect(trials, storage)
     path = write_report(config.out, trials, results, failures, time.monotonic() - started)
     print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")

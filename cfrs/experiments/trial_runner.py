@@ -180,9 +180,13 @@ def training_curve(run_dir: Path, total: int, bins: int = CURVE_BINS) -> list[di
 
 
 def _result(trial: Trial, run_dir: Path, evaluation: dict[str, Any]) -> dict[str, Any]:
-    from cfrs.experiments.protocol import read_training
+    from cfrs.agents.checkpoints import CheckpointError
+    from cfrs.experiments.protocol import Training, read_training
 
-    training = read_training(run_dir)
+    try:
+        training = read_training(run_dir)
+    except CheckpointError as exc:  # evaluated, yet its model file cannot be read back
+        training = Training(None, None, str(exc))
     keep = ("success", "collision", "steps", "wall_s", "n_obstacles", "seed")
     return {
         **trial.describe(),

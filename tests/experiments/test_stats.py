@@ -48,3 +48,35 @@ def test_summary_uses_wilson_intervals():
     assert (s["successes"], s["collisions"], s["episodes"]) == (3, 1, 10)
     lo, hi = s["success_ci95"]
     assert lo == pytest.approx(0.10779, abs=1e-4) and hi == pytest.approx(0.60322, abs=1e-4)
+
+
+def test_iqm_by_hand_and_against_scipy():
+    from scipy.stats import trim_mean
+
+    from cfrs.experiments.stats import iqm
+
+    assert iqm([0.2, 0.4, 0.6, 1.0]) == pytest.approx(0.5)  # the middle two
+    assert iqm([5.0]) == 5.0
+    # n = 3: the middle value whole, the outer two a quarter each -> (0.25*0 + 6 + 0.25*30)/1.5
+    assert iqm([0.0, 6.0, 30.0]) == pytest.approx((6.0 + 7.5) / 1.5)
+    values = [0.9, 0.1, 0.5, 0.7, 0.3, 0.95, 0.0, 0.6]
+    assert iqm(values) == pytest.approx(trim_mean(values, 0.25))
+    assert iqm([0.0, 0.0, 0.0, 1.0]) == 0.0  # one lucky seed does not move it
+
+
+def test_bootstrap_interval_is_reproducible_and_agrees_with_scipy():
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    from cfrs.experiments.stats import bootstrap_interval
+
+    values = np.random.default_rng(3).uniform(0, 1, 20)
+    lo, hi = bootstrap_interval(values, np.mean, resamples=5000)
+    assert (lo, hi) == bootstrap_interval(values, np.mean, resamples=5000)  # fixed seed
+    ref = bootstrap((values,), np.mean, n_resamples=5000, method="percentile", random_state=1)
+    assert lo == pytest.approx(ref.confidence_interval.low, abs=0.02)
+    assert hi == pytest.approx(ref.confidence_interval.high, abs=0.02)
+    assert lo < np.mean(values) < hi
+    assert bootstrap_interval([0.4]) == (0.4, 0.4)  # one seed: no spread to show
+    with pytest.raises(ValueError):
+        bootstrap_interval([])

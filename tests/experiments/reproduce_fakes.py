@@ -1,0 +1,63 @@
+"""Stand-ins for the training loop and the evaluation of `cfrs reproduce`, importable by the
+pool's spawned workers: they write what the real ones write that the sweep reads (a run
+folder with config.toml; an evaluation's records), in milliseconds."""
+
+import json
+import os
+from pathlib import Path
+
+from cfrs.atomic import atomic_write_text
+from cfrs.configuration import to_toml
+
+FAIL_LABEL_ENV = "CFRS_FAKE_FAIL_LABEL"
+"""Trials of this label raise in training (a failed trial)."""
+
+
+def train(config, callbacks=()):
+    """Create (or reuse, on resume) the run folder; log the call in calls.jsonl beside it."""
+    folder = Path(config.out)
+    with (folder / "calls.jsonl").open("a") as fh:
+        fh.write(json.dumps({"resume": str(config.resume or ""), "pid": os.getpid()}) + "\n")
+    if os.environ.get(FAIL_LABEL_ENV) and folder.name.startswith(os.environ[FAIL_LABEL_ENV] + "__"):
+        raise RuntimeError("fake divergence: NaN in the critic")
+    run = Path(config.resume) if config.resume else folder / f"Fake__{config.exp_name}__0__now"
+    run.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run / "config.toml", to_toml(config))
+    atomic_write_text(
+        run / "metrics.jsonl",
+        "".join(
+            json.dumps({"step": s, "return": -s / 10, "success": s > 150, "collision": s < 50})
+            + "\n"
+            for s in (40, 80, 120, 160, 200)
+        ),
+    )
+    return run
+
+
+def evaluate(trial, run_dir):
+    """Episode k succeeds when (seed + k) % 3 == 0 and collides when it is 1: the numbers
+    depend on the trial only, as a deterministic evaluation's do."""
+    records = []
+    for k in range(trial.eval_episodes):
+        v = (trial.seed + k + len(trial.arm)) % 3
+        records.append(
+            {
+                "seed": 10_000_000 + k,
+                "n_obstacles": 3 + k % 5,
+                "success": v == 0,
+                "collision": v == 1,
+                "steps": 10 + k,
+                "wall_s": 0.01,
+            }
+        )
+    n = len(records)
+    s = sum(r["success"] for r in records)
+    c = sum(r["collision"] for r in records)
+    return {
+        "episodes": n,
+        "successes": s,
+        "success_rate": s / n,
+        "collisions": c,
+        "collision_rate": c / n,
+        "records": records,
+    }
