@@ -105,28 +105,22 @@ def parse() -> argparse.Namespace:
 
 def train_config(args, arm: str, seed: int):
     """The `cfrs train` config of one (arm, seed) run: what a user would run. An arm is a
-    reward, with the suffix _pg for phase goals."""
-    import dataclasses
-
+    reward, with the suffix _pg for phase goals (`cfrs.experiments.trials.arm_config`, the
+    arms of `cfrs reproduce`)."""
     from cfrs.experiments.train_config import TrainConfig
+    from cfrs.experiments.trials import arm_config
 
-    reward, _, variant = arm.partition("_")
+    run = {
+        "total_steps": args.steps,
+        "seed": seed,
+        "final_eval_episodes": args.final_eval_episodes,
+        "out": args.out / args.algo,
+        "progress_bar": False,
+    }
     if args.recipe is not None:
-        return dataclasses.replace(
-            args.recipe,
-            reward=reward,
-            phase_goals=variant == "pg",
-            total_steps=args.steps,
-            seed=seed,
-            final_eval_episodes=args.final_eval_episodes,
-            out=args.out / args.algo,
-            exp_name=arm,
-            progress_bar=False,
-        )
-    return TrainConfig(
+        return arm_config(args.recipe, arm, **run)
+    recipe = TrainConfig(
         env_id=f"cfrs/Textile{args.segment.capitalize()}-v0",
-        reward=reward,
-        phase_goals=variant == "pg",
         library=args.library,
         noise=args.noise,
         gaussian_sigma=args.gaussian_sigma,
@@ -134,8 +128,6 @@ def train_config(args, arm: str, seed: int):
         batch_size=args.batch_size,
         keep_best=args.keep_best,
         algorithm=args.algo,
-        total_steps=args.steps,
-        seed=seed,
         n_obstacles=args.n_obstacles,
         max_episode_steps=args.max_episode_steps,
         learning_rate=args.learning_rate,
@@ -145,7 +137,6 @@ def train_config(args, arm: str, seed: int):
         buffer_size=args.steps + 250 * args.demos,  # demonstrations are never overwritten
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes,
-        final_eval_episodes=args.final_eval_episodes,
         checkpoint_every=args.checkpoint_every,
         action_mode=args.action_mode,
         scripted_starts=args.scripted_starts,
@@ -155,10 +146,8 @@ def train_config(args, arm: str, seed: int):
         demo_bc_decay_steps=args.demo_bc_decay_steps,
         demo_q_filter=args.demo_q_filter,
         finisher=args.finisher,
-        out=args.out / args.algo,
-        exp_name=arm,
-        progress_bar=False,
     )
+    return arm_config(recipe, arm, **run)
 
 
 def worker(args, reward: str, seed: int) -> None:

@@ -83,3 +83,29 @@ def test_experiments_modules_import_one_another_one_way():
     for module in sorted(modules):
         if module not in state:
             visit(module, [])
+
+
+def test_ray_is_imported_only_where_it_is_asked_for():
+    """Ray is an optional extra (cfrs[ray]): no module may import it at module level."""
+    for path in _files():
+        tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
+        top = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+        names = {a.name for n in top for a in n.names} | {
+            n.module for n in top if isinstance(n, ast.ImportFrom) and n.module
+        }
+        assert not any(name == "ray" or name.startswith("ray.") for name in names), path
+
+
+def test_the_reproduce_plan_needs_no_learner():
+    """`cfrs reproduce --dry-run` plans without torch, JAX or MuJoCo (instant)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from pathlib import Path; from cfrs.experiments import reproduce as R; "
+        "R.dry_run_lines(R.plan('paper', Path('configs')), Path('/nonexistent'), 2); "
+        "print(sorted(m for m in ('torch', 'jax', 'mujoco', 'ray') if m in sys.modules))"
+    )
+    root = PACKAGE.parent
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert out.stdout.strip() == "[]", out.stderr
