@@ -25,6 +25,7 @@ from typing import Any, Literal
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
 from cfrs.experiments import trial_runner as runner
+from cfrs.experiments.run_folder import read_jsonl
 from cfrs.experiments.trials import ARMS, LABELS, Trial, estimate_seconds, makespan, plan
 
 THREAD_ENV = {
@@ -182,9 +183,6 @@ class PoolBackend:
                 out.append((f, {"status": "failed", "reason": f"worker died: {exc!r}"}))
         return out
 
-    def running(self, handle: Any) -> bool:
-        return handle.running()
-
     def close(self) -> None:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
@@ -198,12 +196,7 @@ class InProcessBackend:
 
         self.pool = ThreadPoolExecutor(max_workers=workers)
 
-    submit, wait, running, close = (
-        PoolBackend.submit,
-        PoolBackend.wait,
-        PoolBackend.running,
-        PoolBackend.close,
-    )
+    submit, wait, close = PoolBackend.submit, PoolBackend.wait, PoolBackend.close
 
 
 class RayBackend:
@@ -234,9 +227,6 @@ class RayBackend:
                 out.append((ref, {"status": "failed", "reason": reason}))
         return out
 
-    def running(self, handle: Any) -> bool:
-        return True  # Ray schedules as it can; a trial's progress.json tells if it runs
-
     def close(self) -> None:
         pass
 
@@ -251,6 +241,7 @@ class Progress:
         self.trials = {t.trial_id: t for t in trials}
         self.storage, self.workers = storage, workers
         self.stream = stream or sys.stdout
+        self.since = time.time()  # attempts begun before are not this sweep's
         self.started: dict[str, float] = {}
         self.finished: dict[str, str] = {}
         self.actual = self.estimated = 0.0  # of the trials finished in this sweep
@@ -266,9 +257,16 @@ class Progress:
             return 0, None
         return int(record["step"]), float(record["steps_per_s"])
 
-    def start(self, trial_id: str) -> None:
+    def is_running(self, trial_id: str) -> bool:
+        """Whether an attempt at the trial began in this sweep (its attempts.jsonl says so:
+        true of a Ray task on another node as of a pool worker); notes when it was seen."""
         if trial_id not in self.started:
+            folder = runner.trial_folder(self.storage, self.trials[trial_id])
+            attempts = read_jsonl(folder / runner.ATTEMPTS)
+            if not attempts or attempts[-1]["time"] < self.since:
+                return False
             self.started[trial_id] = time.monotonic()
+        return True
 
     def finish(self, trial_id: str, outcome: dict[str, Any]) -> None:
         t = self.trials[trial_id]
@@ -352,9 +350,7 @@ def sweep(
                     handles[again] = trial_id
                     continue
                 progress.finish(trial_id, outcome)
-            running = [i for h, i in handles.items() if backend.running(h)]
-            for trial_id in running:
-                progress.start(trial_id)
+            running = [i for i in handles.values() if progress.is_running(i)]
             if time.monotonic() - last >= config.progress_every and handles:
                 queued = [i for h, i in handles.items() if i not in running]
                 progress.report(running, queued)
