@@ -84,7 +84,9 @@ class ReproduceConfig:
                 raise ConfigError(f"{name}: unknown {unknown}; known: {', '.join(known)}")
 
     def storage_path(self) -> Path:
-        return Path(self.storage) if self.storage is not None else self.out / "trials"
+        """The trial folders' root, absolute: a Ray worker's working directory is not ours."""
+        path = Path(self.storage) if self.storage is not None else self.out / "trials"
+        return path.absolute()
 
     def worker_count(self) -> int:
         return self.workers or os.cpu_count() or 1
@@ -187,7 +189,7 @@ class PoolBackend:
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 
-class InProcessBackend:
+class InProcessBackend(PoolBackend):
     """Threads of this process: for stand-in trials (the tests) and for debugging with a
     debugger; real trials belong in the pool, whose workers have one thread each."""
 
@@ -195,8 +197,6 @@ class InProcessBackend:
         from concurrent.futures import ThreadPoolExecutor
 
         self.pool = ThreadPoolExecutor(max_workers=workers)
-
-    submit, wait, close = PoolBackend.submit, PoolBackend.wait, PoolBackend.close
 
 
 class RayBackend:

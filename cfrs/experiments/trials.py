@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
+from cfrs.experiments.protocol import LABELS  # label -> (segment, observations)
 from cfrs.experiments.train_config import TrainConfig, config_dict, learning_aids
 
 ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
@@ -34,16 +35,6 @@ SEGMENT_ENVS: dict[str, str] = {
     "return": "cfrs/TextileReturn-v0",
     "full": "cfrs/TextileFull-v0",
 }
-LABELS: dict[str, tuple[str, str]] = {
-    "BS1": ("reach", "state"),
-    "BS2": ("transfer", "state"),
-    "BS3": ("return", "state"),
-    "ETE1": ("reach", "rgbd"),
-    "ETE2": ("transfer", "rgbd"),
-    "ETE3": ("return", "rgbd"),
-    "ETE0": ("full", "rgbd"),
-}
-"""Trained labels -> (segment, observations), as `cfrs.experiments.protocol.LABELS`."""
 EVAL_OBSTACLES: tuple[int, ...] = (3, 4, 5, 6, 7)
 """Obstacle counts of the held-out evaluation (Table 6's columns); episode k has entry k mod 5."""
 IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
@@ -150,12 +141,18 @@ class Trial:
 
     label: str
     arm: str
-    seed: int
     scale: str
     config: TrainConfig
     eval_episodes: int
-    eval_max_steps: int | None
-    """Step limit of an evaluation episode (the training episodes' limit)."""
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+    @property
+    def eval_max_steps(self) -> int | None:
+        """Step limit of an evaluation episode: the training episodes' limit."""
+        return self.config.max_episode_steps
 
     @property
     def segment(self) -> str:
@@ -253,17 +250,7 @@ def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
                     torch_threads=1,
                     n_envs=1,
                 )
-                trials.append(
-                    Trial(
-                        label=label,
-                        arm=arm,
-                        seed=seed,
-                        scale=scale,
-                        config=config,
-                        eval_episodes=episodes,
-                        eval_max_steps=config.max_episode_steps,
-                    )
-                )
+                trials.append(Trial(label, arm, scale, config, episodes))
     return trials
 
 
