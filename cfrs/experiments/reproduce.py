@@ -36,8 +36,8 @@ THREAD_ENV = {
     "PYOPENGL_PLATFORM": "egl",
 }
 """Environment of every worker: one BLAS thread, headless rendering."""
-XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-"""XLA_FLAGS of every worker: JAX (SBX) on one thread."""
+XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false"
+"""XLA_FLAGS of every worker: JAX (SBX) without Eigen's thread pool (one compute thread)."""
 
 
 @dataclass(frozen=True)
