@@ -13,6 +13,7 @@ import dataclasses
 import inspect
 import math
 import textwrap
+import threading
 import tomllib
 import types
 import typing
@@ -33,6 +34,12 @@ class ConfigError(UsageError):
     """A config file or value that does not fit its dataclass."""
 
 
+_AST_LOCK = threading.Lock()
+"""CPython 3.11's ``ast.parse`` is not safe in two threads at once ("AST constructor recursion
+depth mismatch", seen here); `cfrs reproduce`'s thread backend writes two configs at
+a time."""
+
+
 def field_docs(cls: type) -> dict[str, str]:
     """The docstrings written under each field of a dataclass (attribute docstrings)."""
     docs: dict[str, str] = {}
@@ -40,7 +47,8 @@ def field_docs(cls: type) -> dict[str, str]:
         if not dataclasses.is_dataclass(klass):
             continue
         try:
-            tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
+            with _AST_LOCK:
+                tree = ast.parse(textwrap.dedent(inspect.getsource(klass)))
         except (OSError, TypeError):
             continue
         body = tree.body[0].body  # type: ignore[attr-defined]

@@ -265,14 +265,9 @@ class TrainConfig:
                 f"(obs_mode {self.obs_mode!r}, demo_episodes {self.demo_episodes}); use sb3"
             )
         if self.actor_hidden_fields:
-            from cfrs.envs.cell_env import state_layout
-
-            unknown = [f for f in self.actor_hidden_fields if f not in state_layout()]
-            if unknown:
-                raise ConfigError(
-                    f"actor_hidden_fields: {unknown} are not state fields; choose from "
-                    f"{list(state_layout())}"
-                )
+            # The field names are checked where the actor is built (before any training
+            # step, `cfrs.agents.actor_inputs.kept_indices`): a config stays importable
+            # without MuJoCo (`cfrs reproduce --dry-run`).
             if self.library != "sbx" or self.algorithm not in ("td3", "ddpg"):
                 raise ConfigError(
                     "actor_hidden_fields: needs library sbx and algorithm td3 or ddpg, got "

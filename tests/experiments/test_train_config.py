@@ -102,8 +102,6 @@ def test_sbx_refuses_what_it_cannot_do():
 def test_actor_hidden_fields_are_checked_before_training():
     ok = TrainConfig(library="sbx", algorithm="td3", actor_hidden_fields=("phase", "route_phase"))
     assert agent_config(ok).actor_hidden_fields == ("phase", "route_phase")
-    with pytest.raises(ConfigError, match=r"actor_hidden_fields: \['route'\] are not state"):
-        TrainConfig(library="sbx", algorithm="td3", actor_hidden_fields=("route",))
     with pytest.raises(ConfigError, match="actor_hidden_fields: needs library sbx"):
         TrainConfig(library="sb3", algorithm="td3", actor_hidden_fields=("phase",))
 
