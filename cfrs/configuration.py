@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import math
 import textwrap
@@ -40,8 +41,10 @@ depth mismatch", seen here); `cfrs reproduce`'s thread backend writes two config
 a time."""
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The docstrings written under each field of a dataclass (attribute docstrings)."""
+@functools.cache
+def field_docs(cls: type) -> types.MappingProxyType[str, str]:
+    """The docstrings written under each field of a dataclass (attribute docstrings), read
+    from the source once per class (every `to_toml` of a run asks again), read-only."""
     docs: dict[str, str] = {}
     for klass in reversed(cls.__mro__):
         if not dataclasses.is_dataclass(klass):
@@ -61,7 +64,7 @@ def field_docs(cls: type) -> dict[str, str]:
                 and isinstance(nxt.value.value, str)
             ):
                 docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
+    return types.MappingProxyType(docs)
 
 
 def _unwrap(tp: Any) -> tuple[Any, bool]:
