@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -121,7 +122,10 @@ class TextileCellEnv(gym.Env):
     with the step in the active leg's frame (`leg_frame`: x from the leg's start to its goal;
     without phase goals the one leg runs from the start to the segment goal), so "forward"
     is one action on every leg; the route vectors and nearest_dir of the observation are
-    then in that frame too. `step_joints` takes a joint-space action in any mode.
+    then in that frame too. `leg_frame_stages` (with tcp_task) names the stages that step in
+    the leg's frame while the others keep the world frame: one policy on the full task can
+    then use the frame each segment learns best in (benchmarks/RESULTS.md). `action_mode`
+    is always the current stage's. `step_joints` takes a joint-space action in any mode.
 
     ## Observation space
     `obs_mode="state"`: `Box(-inf, inf, (63,), float32)`, the baseline's hand-crafted state,
@@ -170,7 +174,8 @@ class TextileCellEnv(gym.Env):
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
-    max_task_tilt, align_step_scale (TCP step in the align phase, as a fraction; tcp modes),
+    max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
+    fraction; tcp modes),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     render_mode.
 
@@ -195,6 +200,7 @@ class TextileCellEnv(gym.Env):
         max_tcp_step: float = 0.02,
         max_tcp_rotation: float = 0.05,
         max_task_tilt: float = TASK_TILT,
+        leg_frame_stages: Sequence[str] = (),
         align_step_scale: float = 1.0,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
@@ -222,6 +228,17 @@ class TextileCellEnv(gym.Env):
         if action_mode not in ACTION_MODES:
             raise ValueError(
                 f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}"
+            )
+        leg_frame_stages = tuple(leg_frame_stages)
+        unknown = sorted(set(leg_frame_stages) - set(tasks.STAGES))
+        if unknown:
+            raise ValueError(
+                f"leg_frame_stages: {unknown} are not stages; choose from {list(tasks.STAGES)}"
+            )
+        if leg_frame_stages and action_mode != "tcp_task":
+            raise ValueError(
+                "leg_frame_stages: the named stages step in tcp_leg's frame and the others in "
+                f"tcp_task's, so action_mode must be 'tcp_task', got {action_mode!r}"
             )
         if not 0.0 < max_tcp_step <= 0.2:
             raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
@@ -259,6 +276,7 @@ class TextileCellEnv(gym.Env):
         self.depth_noise = depth_noise
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
+        self.leg_frame_stages = leg_frame_stages
         self.max_task_tilt = float(max_task_tilt)
         self.align_step_scale = float(align_step_scale)
         self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
@@ -330,6 +348,8 @@ class TextileCellEnv(gym.Env):
 
     def _begin_stage(self) -> None:
         self.goal = tasks.goal_pose(self.layout, self.stage)
+        if self.leg_frame_stages:
+            self.action_mode = "tcp_leg" if self.stage in self.leg_frame_stages else "tcp_task"
         self._target = self.sim.qpos_arm()
         route = self._route()
         self.tracker = pg.RouteTracker(route)

@@ -527,9 +527,14 @@ def _chain_factory(config: EvalConfig):
     if segments != ["reach", "transfer", "return"]:
         raise ConfigError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
     kwargs = [env_kwargs(c) for _, c in loaded]
-    modes = [c.action_mode for _, c in loaded]
+    # Each run acts in the frame it was trained in on its own segment (leg_frame_stages).
+    modes = [
+        "tcp_leg" if segment in c.leg_frame_stages else c.action_mode
+        for segment, (_, c) in zip(segments, loaded, strict=True)
+    ]
     # tcp_task and tcp_leg are one action space in two frames: the chain switches per stage.
-    free = {"max_episode_steps"} | ({"action_mode"} if set(modes) <= set(TCP_STEP_MODES) else set())
+    free = {"max_episode_steps", "leg_frame_stages"}
+    free |= {"action_mode"} if set(modes) <= set(TCP_STEP_MODES) else set()
     shared = {k: v for k, v in kwargs[0].items() if k not in free}
     if any({k: v for k, v in kw.items() if k not in free} != shared for kw in kwargs):
         raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
@@ -538,7 +543,7 @@ def _chain_factory(config: EvalConfig):
     shared["max_episode_steps"] = config.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )
-    models = dict(zip(segments, ((m, c.action_mode) for m, c in loaded), strict=True))
+    models = dict(zip(segments, ((m, mode) for (m, _), mode in zip(loaded, modes)), strict=True))
     env_id = resolve_env_id("full")
 
     def env_factory(n: int) -> Any:

@@ -119,6 +119,11 @@ class TrainConfig:
     2.3 deg (the env holds the orientation the task needs); tcp_leg: tcp_task
     with the step, the route vectors and nearest_dir in the active leg's frame, so one action
     means "forward along the leg" on every leg (benchmarks/RESULTS.md)."""
+    leg_frame_stages: tuple[str, ...] = ()
+    """With action_mode tcp_task: the stages (reach, transfer, return) whose TCP step is in
+    the active leg's frame, as tcp_leg, while the others keep the world frame. For one policy
+    on the full task: the transfer learns in the leg's frame, the reach in the world's
+    (benchmarks/RESULTS.md)."""
     phase_goals: bool = False
     """Give each segment a route of phase goals (lift-off, via points past the obstacles,
     goal; `cfrs.envs.phase_goals`) with a latched phase and a staged potential. Part of the
@@ -238,6 +243,13 @@ class TrainConfig:
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
         need("align_step_scale", 0 < self.align_step_scale <= 1, "in (0, 1]")
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
+        stages = ("reach", "transfer", "return")
+        need("leg_frame_stages", set(self.leg_frame_stages) <= set(stages), f"among {stages}")
+        if self.leg_frame_stages and self.action_mode != "tcp_task":
+            raise ConfigError(
+                "leg_frame_stages: the named stages step in tcp_leg's frame and the others in "
+                f"tcp_task's, so action_mode must be 'tcp_task', got {self.action_mode!r}"
+            )
         need("n_steps", self.n_steps >= 1, ">= 1")
         if self.n_steps > 1 and self.obs_mode == "rgbd":
             raise ConfigError(
@@ -329,6 +341,8 @@ def default_exp_name(config: TrainConfig) -> str:
     choices = ["pg"] if config.phase_goals else []
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
+    if config.leg_frame_stages:
+        choices.append("leg" + "".join(config.leg_frame_stages))
     return "_".join(
         [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *choices, *learning_aids(config)]
     )

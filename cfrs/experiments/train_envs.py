@@ -70,6 +70,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
     }
     if config.action_mode != "joint":
         kwargs["action_mode"] = config.action_mode
+    if config.leg_frame_stages:
+        kwargs["leg_frame_stages"] = tuple(config.leg_frame_stages)
     if config.align_step_scale != 1.0:
         kwargs["align_step_scale"] = config.align_step_scale
     if config.phase_goals:

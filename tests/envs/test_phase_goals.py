@@ -401,3 +401,33 @@ def test_tcp_leg_forward_moves_along_the_leg_and_the_route_follower_succeeds():
     np.testing.assert_allclose(
         p.active_leg_frame[:, 0], direction / np.linalg.norm(direction), atol=1e-9
     )
+
+
+def test_leg_frame_stages_switch_the_frame_per_stage_on_the_full_task():
+    """tcp_task with leg_frame_stages=("transfer",): the reach and the return step in the
+    world frame, the transfer in its legs' frames; the route follower (which plans in the
+    world) still runs the whole task."""
+    env = make("full", action_mode="tcp_task", leg_frame_stages=("transfer",))
+    e, layout = env.unwrapped, state_layout()
+    obs, _ = env.reset(seed=4)
+    follower, modes, entries = RouteFollower(env), {}, {}
+    for _ in range(700):
+        modes.setdefault(e.stage, set()).add(e.action_mode)
+        entries.setdefault(e.stage, obs[layout["leg_delta"]].copy())
+        obs, _, terminated, truncated, info = env.step(follower(obs))
+        if terminated or truncated:
+            break
+    assert info["is_success"], info.get("failure")
+    assert modes == {"reach": {"tcp_task"}, "transfer": {"tcp_leg"}, "return": {"tcp_task"}}
+    # At a leg's start the vector to its goal is the leg itself: (length, 0, 0) in its frame.
+    delta = entries["transfer"]
+    assert delta[0] > 0.05 and np.abs(delta[1:]).max() < 1e-4 * delta[0] + 1e-6
+    world = entries["reach"]
+    assert np.abs(world[1:]).max() > 0.01  # the reach's vector is in the world frame
+
+
+def test_leg_frame_stages_are_checked():
+    with pytest.raises(ValueError, match="leg_frame_stages.*'carry'"):
+        make("full", action_mode="tcp_task", leg_frame_stages=("carry",))
+    with pytest.raises(ValueError, match="leg_frame_stages.*must be 'tcp_task'"):
+        make("full", action_mode="tcp_leg", leg_frame_stages=("transfer",))

@@ -106,6 +106,22 @@ def test_actor_hidden_fields_are_checked_before_training():
         TrainConfig(library="sb3", algorithm="td3", actor_hidden_fields=("phase",))
 
 
+def test_leg_frame_stages_reach_the_env_and_the_run_name():
+    from cfrs.experiments.train_config import default_exp_name
+    from cfrs.experiments.train_envs import env_kwargs
+
+    config = TrainConfig(
+        env_id="cfrs/TextileFull-v0", action_mode="tcp_task", leg_frame_stages=("transfer",)
+    )
+    assert env_kwargs(config)["leg_frame_stages"] == ("transfer",)
+    assert default_exp_name(config).endswith("_tcptask_legtransfer")
+    assert "leg_frame_stages" not in env_kwargs(TrainConfig(action_mode="tcp_task"))
+    with pytest.raises(ConfigError, match="leg_frame_stages: must be among"):
+        TrainConfig(action_mode="tcp_task", leg_frame_stages=("carry",))
+    with pytest.raises(ConfigError, match="action_mode must be 'tcp_task', got 'joint'"):
+        TrainConfig(leg_frame_stages=("transfer",))
+
+
 @pytest.mark.parametrize(
     "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
 )
