@@ -12,8 +12,17 @@ does on the last leg what it learned on the others (forward, in `tcp_leg` action
 route vectors (`leg_fine` resolves the last centimetre) and `route_done` still tell it
 where it is. The critic keeps the whole state.
 
-Not a learning aid: both networks read only the policy's own observation; the actor simply
-reads less of it.
+Stage heads (``actor_stage_heads``). One actor for the full task serves three segments
+whose states overlap: the reach leaves A where the return must settle on A, and the transfer
+steps in its legs' frame. With one shared network the policy of seed 1 reached 0.85
+validation success at 70k steps, then lost it, dithering 2-4 cm from A while its reach and
+transfer stayed intact (benchmarks/RESULTS.md). With a head per stage, each an MLP of its
+own, the stage one-hot picks the head: one network, one critic and one replay buffer
+trained on the full task, and no stage's updates overwrite another's actions (Meta-World's
+multi-head multi-task SAC does the same across tasks). The critic keeps one network.
+
+Not a learning aid: both networks read only the policy's own observation (the stage is
+part of it); the actor simply reads less of it.
 """
 
 from __future__ import annotations
@@ -51,8 +60,16 @@ class PartialInputTD3Policy(TD3Policy):
     target policy of TD3's targets, the actor loss), so replacing that one function and the
     actor's first-layer width is the whole change."""
 
-    def __init__(self, *args, actor_keep: tuple[int, ...], **kwargs):
+    def __init__(
+        self,
+        *args,
+        actor_keep: tuple[int, ...],
+        actor_heads_by: tuple[int, ...] = (),
+        **kwargs,
+    ):
         self.actor_keep = tuple(int(i) for i in actor_keep)
+        self.actor_heads_by = tuple(int(i) for i in actor_heads_by)
+        """Indices of a one-hot in the state (the stage): one actor head per entry, or ()."""
         super().__init__(*args, **kwargs)
 
     def build(self, key, lr_schedule, qf_learning_rate):
@@ -66,9 +83,22 @@ class PartialInputTD3Policy(TD3Policy):
         keep = jnp.asarray(self.actor_keep)
         obs = jnp.asarray(self.observation_space.sample()[None])[..., keep]
         key, actor_key = jax.random.split(key)
-        params = self.actor.init(actor_key, obs)
+        if self.actor_heads_by:
+            if max(self.actor_heads_by) >= dim:
+                raise ConfigError(
+                    f"actor_stage_heads: the one-hot {self.actor_heads_by} is not in a state "
+                    f"of {dim} values"
+                )
+            keys = jax.random.split(actor_key, len(self.actor_heads_by))
+            params = jax.vmap(self.actor.init, in_axes=(0, None))(keys, obs)
+            apply_fn = functools.partial(
+                _apply_per_head, self.actor.apply, keep, jnp.asarray(self.actor_heads_by)
+            )
+        else:
+            params = self.actor.init(actor_key, obs)
+            apply_fn = functools.partial(_apply_on_kept, self.actor.apply, keep)
         self.actor_state = RLTrainState.create(
-            apply_fn=functools.partial(_apply_on_kept, self.actor.apply, keep),
+            apply_fn=apply_fn,
             params=params,
             target_params=params,
             tx=self.optimizer_class(learning_rate=lr_schedule(1), **self.optimizer_kwargs),
@@ -78,3 +108,11 @@ class PartialInputTD3Policy(TD3Policy):
 
 def _apply_on_kept(apply, keep, params, observations):
     return apply(params, observations[..., keep])
+
+
+def _apply_per_head(apply, keep, one_hot, params, observations):
+    """Every head on the kept inputs, then the head the one-hot names (an exact one-hot
+    selects one head's action; the others get no gradient)."""
+    actions = jax.vmap(apply, in_axes=(0, None))(params, observations[..., keep])
+    weights = observations[..., one_hot]
+    return jnp.einsum("k...a,...k->...a", actions, weights)

@@ -132,6 +132,10 @@ class AgentConfig:
     """State fields the actor does not read (sbx td3/ddpg, state observations;
     `cfrs.agents.actor_inputs`), e.g. ("phase", "route_phase"): the critic still reads them.
     (): the actor reads the whole state."""
+    actor_stage_heads: bool = False
+    """One actor head (an MLP of its own) per stage, picked by the state's stage one-hot
+    (sbx td3/ddpg, state observations; `cfrs.agents.actor_inputs`): one policy for the full
+    task without one stage's updates overwriting another's actions."""
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
@@ -195,7 +199,14 @@ class AgentConfig:
                 "actor_hidden_fields: needs library sbx and algorithm td3 or ddpg, got "
                 f"{self.library} {self.algorithm}"
             )
-        if self.actor_hidden_fields and self.actor_squash_penalty > 0:
+        if self.actor_stage_heads and (
+            self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "actor_stage_heads: needs library sbx and algorithm td3 or ddpg, got "
+                f"{self.library} {self.algorithm}"
+            )
+        if (self.actor_hidden_fields or self.actor_stage_heads) and self.actor_squash_penalty > 0:
             raise ConfigError(
                 "actor_hidden_fields and actor_squash_penalty: choose one (the penalty "
                 "reads the whole state's actor)"
@@ -306,11 +317,15 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
     if config.layer_norm:
         policy_kwargs["layer_norm"] = True
     policy: str | type = "MlpPolicy"
-    if config.actor_hidden_fields:
+    if config.actor_hidden_fields or config.actor_stage_heads:
         from cfrs.agents.actor_inputs import PartialInputTD3Policy, kept_indices
 
         policy = PartialInputTD3Policy
         policy_kwargs["actor_keep"] = kept_indices(tuple(config.actor_hidden_fields))
+        if config.actor_stage_heads:
+            from cfrs.envs.cell_env import STATE_DIM, state_layout
+
+            policy_kwargs["actor_heads_by"] = tuple(range(STATE_DIM)[state_layout()["stage"]])
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
     algorithm = sbx_class(config.algorithm)

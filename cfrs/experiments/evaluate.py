@@ -543,7 +543,8 @@ def _chain_factory(config: EvalConfig):
     shared["max_episode_steps"] = config.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )
-    models = dict(zip(segments, ((m, mode) for (m, _), mode in zip(loaded, modes)), strict=True))
+    stage_models = [(model, mode) for (model, _), mode in zip(loaded, modes, strict=True)]
+    models = dict(zip(segments, stage_models, strict=True))
     env_id = resolve_env_id("full")
 
     def env_factory(n: int) -> Any:

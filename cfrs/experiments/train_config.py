@@ -152,6 +152,11 @@ class TrainConfig:
     `cfrs.agents.actor_inputs`). ["phase", "route_phase"]: the actor acts on the last leg
     as it learned to on the others, instead of extrapolating from an input it first meets
     there. A learner setting, not a learning aid."""
+    actor_stage_heads: bool = False
+    """One actor head (an MLP of its own) per stage, picked by the stage one-hot (library
+    sbx, td3/ddpg; `cfrs.agents.actor_inputs`): one policy on the full task in which the
+    return's updates no longer undo the reach's actions near A. A learner setting, not a
+    learning aid."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
@@ -285,6 +290,13 @@ class TrainConfig:
                     "actor_hidden_fields: needs library sbx and algorithm td3 or ddpg, got "
                     f"{self.library} {self.algorithm}"
                 )
+        if self.actor_stage_heads and (
+            self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "actor_stage_heads: needs library sbx and algorithm td3 or ddpg, got "
+                f"{self.library} {self.algorithm}"
+            )
         if self.demo_episodes > 0 and self.action_mode != "joint":
             raise ConfigError(
                 "demo_episodes: demonstrations need action_mode 'joint' (the scripted "

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from stable_baselines3.common.buffers import NStepReplayBuffer
@@ -303,3 +304,48 @@ def test_an_actor_with_hidden_fields_ignores_them_the_critic_does_not(tmp_path):
         make_agent(_config("td3", actor_hidden_fields=("phse",)), _env())
     with pytest.raises(ValueError, match="actor_hidden_fields: needs library sbx"):
         AgentConfig(library="sbx", algorithm="sac", actor_hidden_fields=hidden)
+
+
+def test_stage_heads_act_by_the_stage_one_hot_and_train_only_that_head(tmp_path):
+    """actor_stage_heads: the same state in another stage gets another head's action; training
+    on reach states only changes the reach head and leaves the other two bit-identical; a
+    checkpoint round trip gives the same actions."""
+    from cfrs.envs.cell_env import state_layout
+
+    stage = state_layout()["stage"]
+
+    class ReachOnly(FakeEnv):
+        def _obs(self):
+            obs = super()._obs()
+            obs[stage] = (1.0, 0.0, 0.0)
+            return obs
+
+    config = _config("td3", actor_stage_heads=True, actor_hidden_fields=("stage",))
+    model = make_agent(config, ReachOnly(length=25))
+    kernel = model.policy.actor_state.params["params"]["Dense_0"]["kernel"]
+    assert kernel.shape == (3, STATE_DIM - 3, 32)  # three heads, the stage not an input
+    obs = np.repeat(OBS[:1], 3, axis=0)
+    obs[:, stage] = np.eye(3)
+    first = model.predict(obs, deterministic=True)[0]
+    assert not np.allclose(first[0], first[1]) and not np.allclose(first[1], first[2])
+    initial = jax.tree_util.tree_map(np.asarray, model.policy.actor_state.params)
+    _learn(model, config, 200)
+    trained = model.policy.actor_state.params
+    for path, leaf in jax.tree_util.tree_leaves_with_path(trained):
+        np.testing.assert_array_equal(np.asarray(leaf[1:]), _leaf(initial, path)[1:], str(path))
+    after = model.predict(obs, deterministic=True)[0]
+    assert not np.allclose(after[0], first[0])
+    np.testing.assert_array_equal(after[1:], first[1:])
+    path = tmp_path / "heads.npz"
+    save_checkpoint(model, path)
+    fresh = make_agent(config, ReachOnly())
+    restore_checkpoint(fresh, read_checkpoint(path))
+    np.testing.assert_array_equal(fresh.predict(obs, deterministic=True)[0], after)
+    with pytest.raises(ValueError, match="actor_stage_heads: needs library sbx"):
+        AgentConfig(library="sb3", algorithm="td3", actor_stage_heads=True)
+
+
+def _leaf(tree, path):
+    for key in path:
+        tree = tree[key.key]
+    return tree

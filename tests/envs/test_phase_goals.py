@@ -427,7 +427,7 @@ def test_leg_frame_stages_switch_the_frame_per_stage_on_the_full_task():
 
 
 def test_leg_frame_stages_are_checked():
-    with pytest.raises(ValueError, match="leg_frame_stages.*'carry'"):
+    with pytest.raises(ValueError, match=r"leg_frame_stages.*'carry'"):
         make("full", action_mode="tcp_task", leg_frame_stages=("carry",))
-    with pytest.raises(ValueError, match="leg_frame_stages.*must be 'tcp_task'"):
+    with pytest.raises(ValueError, match=r"leg_frame_stages.*must be 'tcp_task'"):
         make("full", action_mode="tcp_leg", leg_frame_stages=("transfer",))
