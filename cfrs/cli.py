@@ -54,6 +54,14 @@ def _train(args: argparse.Namespace) -> int:
     return train.main(config, given=given_fields(TrainConfig, args))
 
 
+def _distill(args: argparse.Namespace) -> int:
+    from cfrs.experiments import distill
+    from cfrs.experiments.distill_config import DistillConfig
+
+    config = build(DistillConfig, args)
+    return distill.main(config, given=given_fields(DistillConfig, args))
+
+
 def _protocol(args: argparse.Namespace) -> int:
     from cfrs.experiments import protocol
 
@@ -88,6 +96,7 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
+    from cfrs.experiments.distill_config import DistillConfig
     from cfrs.experiments.evaluate import EvalConfig
     from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
     from cfrs.experiments.protocol import ProtocolConfig
@@ -102,6 +111,12 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
             "train a DDPG/TD3/SAC agent on a cell env (checkpoints, --resume, eval)",
             TrainConfig,
             _train,
+        ),
+        "distill": (
+            "distil a state teacher (a train run, or the route follower) into an RGB-D "
+            "student by DAgger (checkpoints, --resume, eval)",
+            DistillConfig,
+            _distill,
         ),
         "eval": (
             "run episodes of a policy or a trained run; success/collision rates as JSON",

@@ -427,3 +427,30 @@ def load_replay(buffer: ReplayBuffer, path: str | Path) -> dict[str, Any]:
     buffer.pos = state["pos"]
     buffer.full = state["full"]
     return state
+
+
+# ---- other records ----------------------------------------------------------------------------
+
+
+def save_record(path: str | Path, fmt: str, tree: dict[str, Any], meta: dict | None = None) -> None:
+    """A tree of tensors, arrays and JSON values (e.g. a torch module's and its optimizer's
+    ``state_dict``) in the checkpoint file format, tagged `fmt` (atomic). For what is not an
+    SB3 or SBX model: the distilled student and its DAgger buffer (`cfrs.experiments.distill`)."""
+    arrays: dict[str, np.ndarray] = {}
+    state = {"format": fmt, "tree": _encode(tree, arrays), "meta": meta or {}}
+    _write_npz(Path(path), arrays, state)
+
+
+def read_record(path: str | Path, fmt: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(tree, meta) of a `save_record` file of format `fmt`, read without unpickling; any
+    damage, or another format, is a one-line `CheckpointError`."""
+    state, arrays = _read_npz(Path(path))
+    if state.get("format") != fmt:
+        raise CheckpointError(f"{path}: format {state.get('format')!r}, expected {fmt!r}")
+    if "tree" not in state or not isinstance(state.get("meta", {}), dict):
+        raise CheckpointError(f"{path}: malformed record: no tree or meta")
+    try:
+        tree = _decode(state["tree"], arrays)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{path}: damaged record: {exc!r}") from None
+    return tree, state.get("meta", {})

@@ -144,7 +144,9 @@ class TextileCellEnv(gym.Env):
     (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
     one-hot, `route` float32 (7,): the latched phase one-hot, the fraction of goals passed
     and the vector to the active phase goal (what a controller knows of its own route).
-    With `renderer="raycast"` (no OpenGL) there is no `rgb`.
+    With `renderer="raycast"` (no OpenGL) there is no `rgb`. In either mode
+    `state_observation()` returns the state vector of the current state (a privileged
+    teacher's input when an image student is distilled from it).
 
     ## Phase goals
     `phase_goals=True` gives each segment a route of phase goals (`cfrs.envs.phase_goals`):
@@ -603,6 +605,17 @@ class TextileCellEnv(gym.Env):
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
         return self._images(stage_hot), info
+
+    def state_observation(self) -> np.ndarray:
+        """The `obs_mode="state"` observation (63 floats, `STATE_FIELDS`) of the current
+        state, whatever `obs_mode` is: what a privileged teacher trained on the state reads
+        while an image student acts (`cfrs.experiments.distill`). In the frame of the
+        current `action_mode`, as the state observation itself."""
+        if self.layout is None:
+            raise RuntimeError("call reset() before state_observation()")
+        stage_hot = np.zeros(3, np.float32)
+        stage_hot[tasks.STAGES.index(self.stage)] = 1.0
+        return self._state_vector(stage_hot, self._phase_weights())
 
     def _state_vector(self, stage_hot: np.ndarray, weights: np.ndarray) -> np.ndarray:
         last, t = self._last, self._last["terms"]

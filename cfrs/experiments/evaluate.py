@@ -88,9 +88,10 @@ class EvalConfig:
     goal), route (proportional follower of the phase-goal route; sets phase_goals), ompl
     (OMPL joint-space planner, see --planner and --planning-time), random (uniform actions),
     zero (hold still), chain:REACH,TRANSFER,RETURN (three segment runs on
-    the full task, each driving its own stage), or the folder of a `cfrs train` run (or
-    a model file of one): it then runs deterministically in the env it was trained in (id,
-    observations, image size, reward, finisher), and --env, --reward, --obs-mode are ignored."""
+    the full task, each driving its own stage), or the folder of a `cfrs train` or
+    `cfrs distill` run (or a model file of one): it then runs deterministically in the env it
+    was trained in (id, observations, image size, reward, finisher), and --env, --reward,
+    --obs-mode are ignored."""
     episodes: int = 20
     """Number of episodes."""
     n_obstacles: tuple[int, ...] = (3, 4, 5, 6, 7)
@@ -554,9 +555,14 @@ def _chain_factory(config: EvalConfig):
 
 def _trained_factory(config: EvalConfig):
     """(env factory, policy factory, env id) for a trained run, built from its own config."""
+    from cfrs.experiments.distill_config import is_distill_run
     from cfrs.experiments.models import TrainedPolicy, load_model
     from cfrs.experiments.train_envs import env_kwargs, make_env
 
+    if is_distill_run(config.policy):  # a student of `cfrs distill`, in its own env
+        from cfrs.experiments.distill import distilled_factory
+
+        return distilled_factory(config.policy, config.max_steps)
     model, run_config = load_model(config.policy)
     kwargs = env_kwargs(run_config)
     if config.max_steps is not None:
@@ -675,8 +681,15 @@ def training_settings(config: EvalConfig) -> dict[str, Any]:
         runs = [config.policy]
     else:
         return {}
+    from cfrs.experiments.distill_config import is_distill_run
+
     trained = []
     for run in runs:
+        if is_distill_run(run):
+            from cfrs.experiments.distill import trained_record
+
+            trained.append(trained_record(run))
+            continue
         c = trained_config(run)
         trained.append(
             {

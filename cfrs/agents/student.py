@@ -1,0 +1,121 @@
+"""The distilled student: `RGBDExtractor` on the cameras and joints, plus an MLP actor.
+
+It reads only what an arm with cameras knows of itself (`STUDENT_KEYS`):
+
+=========  ========  ==============================================================
+key        shape     what the student does with it
+=========  ========  ==============================================================
+rgb        (3, H, W, 3)  the extractor's CNN (absent with the raycast renderer)
+depth      (3, H, W)     the extractor's CNN
+joints     (6,)          the extractor's proprioception MLP
+stage      (3,)          the extractor's proprioception MLP
+route      (7,)          `route_inputs`: the policy's own latched phase (one-hot), the
+                         fraction of its goals passed, and the vector to its active phase
+                         goal as three scalings (/ 10 cm, over its length + 5 cm, over its
+                         length + 1 cm, as the state's leg_delta / leg_dir / leg_fine)
+=========  ========  ==============================================================
+
+Nothing of the privileged state (obstacle distances, the goal pose, velocities) is read: the
+forward pass looks up these keys and no others. The head maps ``[features, route inputs]``
+through ``net_arch`` ReLU layers to six tanh outputs, the env's normalised action.
+`predict` has SB3's signature, so `cfrs.experiments.models.run_episodes` and `TrainedPolicy`
+drive a student as they drive a trained model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from torch import nn
+
+from cfrs.agents.extractors import RGBDExtractor
+
+STUDENT_KEYS: tuple[str, ...] = ("rgb", "depth", "joints", "stage", "route")
+"""The observation keys a student may read: images, joint angles, stage, own route."""
+ROUTE_INPUTS = 13
+"""Width of `route_inputs`: phase one-hot 3, goals passed 1, three scalings of the vector 9."""
+ROUTE_SCALE_M = 0.1
+"""The route vector's first scaling: metres / 10 cm."""
+
+
+def route_inputs(route: th.Tensor) -> th.Tensor:
+    """(B, 7) route observations -> (B, 13) inputs: phase one-hot and fraction passed as
+    they are, and the vector to the active goal / 10 cm, / (its length + 5 cm) and
+    / (its length + 1 cm) (direction far away, resolved in the last centimetre)."""
+    delta = route[:, 4:7]
+    length = th.linalg.vector_norm(delta, dim=1, keepdim=True)
+    return th.cat(
+        [route[:, :4], delta / ROUTE_SCALE_M, delta / (length + 0.05), delta / (length + 0.01)],
+        dim=1,
+    )
+
+
+class Student(nn.Module):
+    """RGB-D extractor + MLP head with tanh output, on the student's observation keys.
+
+    Args:
+        observation_space: the env's rgbd Dict space (keys beyond `STUDENT_KEYS` are left out).
+        action_dim: size of the action (6).
+        features_dim: output size of the RGB-D extractor.
+        net_arch: hidden layer sizes of the head.
+    """
+
+    def __init__(
+        self,
+        observation_space: gym.spaces.Dict,
+        action_dim: int = 6,
+        features_dim: int = 256,
+        net_arch: Sequence[int] = (256, 256),
+    ):
+        super().__init__()
+        if (
+            not isinstance(observation_space, gym.spaces.Dict)
+            or "depth" not in observation_space.spaces
+        ):
+            raise ValueError(f"Student needs the rgbd Dict space, got {observation_space}")
+        self.keys = tuple(k for k in STUDENT_KEYS if k in observation_space.spaces)
+        """The observation keys it reads (a subset of `STUDENT_KEYS`)."""
+        image_space = gym.spaces.Dict(
+            {k: observation_space[k] for k in self.keys if k in ("rgb", "depth", "joints", "stage")}
+        )
+        self.extractor = RGBDExtractor(image_space, features_dim=features_dim)
+        self.uses_route = "route" in self.keys
+        layers: list[nn.Module] = []
+        width = features_dim + (ROUTE_INPUTS if self.uses_route else 0)
+        for size in net_arch:
+            layers += [nn.Linear(width, size), nn.ReLU()]
+            width = size
+        layers += [nn.Linear(width, action_dim), nn.Tanh()]
+        self.head = nn.Sequential(*layers)
+
+    @property
+    def device(self) -> th.device:
+        return next(self.parameters()).device
+
+    def forward(self, obs: Mapping[str, th.Tensor]) -> th.Tensor:
+        features = self.extractor({k: obs[k] for k in self.keys if k != "route"})
+        if self.uses_route:
+            features = th.cat([features, route_inputs(obs["route"].float())], dim=1)
+        return self.head(features)
+
+    def tensors(self, obs: Mapping[str, np.ndarray], batched: bool = True) -> dict[str, th.Tensor]:
+        """The arrays of the student's keys as tensors on its device (depth as float32:
+        torch has little uint16 arithmetic); a single observation gets a batch axis."""
+        out = {}
+        for key in self.keys:
+            value = np.asarray(obs[key])
+            if value.dtype == np.uint16:
+                value = value.astype(np.float32)
+            tensor = th.as_tensor(value, device=self.device)
+            out[key] = tensor if batched else tensor.unsqueeze(0)
+        return out
+
+    def predict(self, obs: Mapping[str, Any], deterministic: bool = True):
+        """(action, None) for one observation, as SB3's ``predict`` (always deterministic)."""
+        with th.no_grad():
+            action = self(self.tensors(obs, batched=False))[0]
+        return action.cpu().numpy().astype(np.float32), None
