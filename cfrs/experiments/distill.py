@@ -137,7 +137,7 @@ def buffer_capacity(
     space: gym.spaces.Dict, ram_fraction: float, available_bytes: int | None = None
 ) -> int:
     """Samples that fit in `ram_fraction` of the available RAM, at most `MAX_BUFFER_SIZE`
-    (e.g. 61 464 B a sample at 64 x 64 with RGB: ~170 000 in 10 GB)."""
+    (61 528 B a sample at 64 x 64 with RGB: 162 000 in 10 GB)."""
     from cfrs.agents.builders import available_memory_bytes
 
     if available_bytes is None:

@@ -105,6 +105,25 @@ def test_state_vector_layout_and_info():
     assert 0.0 <= info["r_pos"] <= 1 and 0.0 <= info["r_lim"] <= 1 and 0.0 <= info["r_aff"] <= 1
 
 
+@pytest.mark.parametrize("action_mode", ["joint", "tcp_leg"])
+def test_state_observation_of_an_image_env_is_its_state_vector(action_mode):
+    """The rgbd env's `state_observation()` equals the state env's observation along the same
+    seeded trajectory (in tcp_leg's leg frame too): what a distillation teacher reads."""
+    kwargs = {"action_mode": action_mode, "phase_goals": True}
+    state_env = make(**kwargs)
+    image_env = make(obs_mode="rgbd", renderer="raycast", camera_width=8, camera_height=8, **kwargs)
+    obs, _ = state_env.reset(seed=7)
+    image_env.reset(seed=7)
+    actions = np.random.default_rng(1).uniform(-1, 1, (6, 6))
+    for action in actions:
+        np.testing.assert_array_equal(image_env.unwrapped.state_observation(), obs)
+        obs, *_ = state_env.step(action)
+        image_env.step(action)
+    np.testing.assert_array_equal(image_env.unwrapped.state_observation(), obs)
+    with pytest.raises(RuntimeError, match="reset"):
+        make().unwrapped.state_observation()
+
+
 def test_zero_action_holds_the_arm():
     env = make()
     env.reset(seed=2)
