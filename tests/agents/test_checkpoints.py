@@ -276,3 +276,21 @@ def test_replay_round_trip(tmp_path, n, kind):
     wrong = cls(11, space, action, device="cpu")
     with pytest.raises(CheckpointError, match="does not fit"):
         load_replay(wrong, tmp_path / "replay.npz")
+
+
+def test_records_round_trip_trees_and_refuse_another_format(tmp_path):
+    from cfrs.agents.checkpoints import read_record, save_record
+
+    tree = {
+        "weights": {"w": th.arange(6, dtype=th.float32).reshape(2, 3)},
+        "data": {"depth": np.arange(4, dtype=np.uint16)},
+        "steps": [1, 2],
+    }
+    save_record(tmp_path / "r.npz", "fmt-a", tree, {"note": "x"})
+    back, meta = read_record(tmp_path / "r.npz", "fmt-a")
+    assert meta == {"note": "x"} and back["steps"] == [1, 2]
+    assert th.equal(back["weights"]["w"], tree["weights"]["w"])
+    assert back["data"]["depth"].dtype == np.uint16
+    np.testing.assert_array_equal(back["data"]["depth"], [0, 1, 2, 3])
+    with pytest.raises(CheckpointError, match="fmt-b"):
+        read_record(tmp_path / "r.npz", "fmt-b")
