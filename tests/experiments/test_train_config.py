@@ -126,8 +126,17 @@ def test_leg_frame_stages_reach_the_env_and_the_run_name():
     "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
 )
 def test_shipped_configs_load(path):
-    from cfrs.configuration import load_toml
+    """Every shipped config loads as the config of its command (`cfrs distill` configs name
+    a teacher; the rest are `cfrs train` configs)."""
+    import tomllib
 
+    from cfrs.configuration import load_toml
+    from cfrs.experiments.distill_config import DistillConfig
+
+    if "teacher" in tomllib.loads(path.read_text(encoding="utf-8")):
+        config = from_dict(DistillConfig, load_toml(DistillConfig, path))
+        assert config.iterations >= 1 and config.env_id.startswith("cfrs/Textile")
+        return
     config = from_dict(TrainConfig, load_toml(TrainConfig, path))
     assert config.total_steps >= 1000 and config.env_id.startswith("cfrs/Textile")
 
