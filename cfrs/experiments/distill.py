@@ -69,7 +69,7 @@ from cfrs.experiments.distill_config import (
     teacher_env_config,
 )
 from cfrs.experiments.run_folder import KEEP_CHECKPOINTS, new_run_dir, read_jsonl
-from cfrs.experiments.stats import summarise
+from cfrs.experiments.stats import rates_line, summarise
 from cfrs.experiments.train_config import EVAL_SEED_BASE, VALIDATION_SEED_BASE, config_dict
 
 STUDENT_FORMAT = "cfrs-student-v1"
@@ -677,14 +677,7 @@ def main(config: DistillConfig, given: Sequence[str] = ()) -> int:
     print(run_dir)
     result_path = run_dir / "eval.json"
     if result_path.is_file():
-        r = json.loads(result_path.read_text())
-        lo, hi = r["success_ci95"]
-        clo, chi = r["collision_ci95"]
-        print(
-            f"success {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]  collision "
-            f"{r['collision_rate']:.3f} [{clo:.3f}, {chi:.3f}]  over {r['episodes']} episodes",
-            file=sys.stderr,
-        )
+        print(rates_line(json.loads(result_path.read_text())), file=sys.stderr)
     return 0
 
 

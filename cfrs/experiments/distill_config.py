@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from cfrs.configuration import ConfigError, from_dict, load_toml, non_finite_fields
+from cfrs.configuration import ConfigError, non_finite_fields
 from cfrs.experiments.train_config import (
     EVAL_SEED_BASE,
     TrainConfig,
@@ -332,10 +332,7 @@ def run_folder_of(path: str | Path) -> Path:
 
 def read_distill_config(run_dir: str | Path) -> DistillConfig:
     """The DistillConfig stored in a distill run folder's config.toml."""
-    path = Path(run_dir) / "config.toml"
-    if not path.is_file():
-        raise ConfigError(f"resume: {run_dir} is not a run folder (no config.toml)")
-    return from_dict(DistillConfig, load_toml(DistillConfig, path), source=str(path))
+    return read_run_config(run_dir, DistillConfig)
 
 
 RESUME_CHANGES = (

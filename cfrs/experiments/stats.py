@@ -109,3 +109,14 @@ def bootstrap_interval(
     tail = 100 * (1.0 - level) / 2
     lo, hi = np.percentile(stats, [tail, 100 - tail])
     return float(lo), float(hi)
+
+
+def rates_line(result: dict) -> str:
+    """One line of an eval.json's success and collision rates with their intervals."""
+    lo, hi = result["success_ci95"]
+    clo, chi = result["collision_ci95"]
+    return (
+        f"success {result['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]  collision "
+        f"{result['collision_rate']:.3f} [{clo:.3f}, {chi:.3f}]  over {result['episodes']} "
+        "episodes"
+    )

@@ -43,7 +43,7 @@ from cfrs.configuration import ConfigError, to_toml
 from cfrs.experiments.learning_curve import plot_learning_curve
 from cfrs.experiments.models import model_from_checkpoint, run_episodes
 from cfrs.experiments.run_folder import list_checkpoints, new_run_dir, truncate_jsonl
-from cfrs.experiments.stats import summarise
+from cfrs.experiments.stats import rates_line, summarise
 from cfrs.experiments.train_config import (
     EVAL_SEED_BASE,
     TrainConfig,
@@ -350,13 +350,7 @@ def main(config: TrainConfig, given: Sequence[str] = ()) -> int:
     result_path = run_dir / "eval.json"
     if result_path.is_file():
         r = json.loads(result_path.read_text())
-        lo, hi = r["success_ci95"]
-        clo, chi = r["collision_ci95"]
-        print(
-            f"success {r['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]  collision "
-            f"{r['collision_rate']:.3f} [{clo:.3f}, {chi:.3f}]  over {r['episodes']} episodes",
-            file=sys.stderr,
-        )
+        print(rates_line(r), file=sys.stderr)
         if config.explain:
             print(_explanation(run_dir, config, r))
     return 0

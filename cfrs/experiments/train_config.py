@@ -377,12 +377,14 @@ def agent_config(config: TrainConfig, seed: int | None = None, learning_starts: 
     return AgentConfig(**shared)
 
 
-def read_run_config(run_dir: str | Path) -> TrainConfig:
-    """The TrainConfig stored in a run folder's config.toml."""
+def read_run_config(run_dir: str | Path, cls: type | None = None) -> Any:
+    """The config (a `cls`, default TrainConfig; `cfrs distill` passes its DistillConfig)
+    stored in a run folder's config.toml."""
+    cls = cls or TrainConfig
     path = Path(run_dir) / "config.toml"
     if not path.is_file():
         raise ConfigError(f"resume: {run_dir} is not a run folder (no config.toml)")
-    return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+    return from_dict(cls, load_toml(cls, path), source=str(path))
 
 
 RESUME_CHANGES = (
