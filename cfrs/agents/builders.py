@@ -264,13 +264,26 @@ def replay_capacity(
     available_bytes: int | None = None,
 ) -> int:
     """Transitions that fit in ``ram_fraction`` of the available RAM, at most `max_size`."""
+    per = transition_bytes(observation_space, action_space)
+    return ram_capacity(per, "transition", ram_fraction, max_size, available_bytes)
+
+
+def ram_capacity(
+    per: int,
+    item: str,
+    ram_fraction: float,
+    max_size: int,
+    available_bytes: int | None = None,
+    error: type[Exception] = ValueError,
+) -> int:
+    """Items of `per` bytes that fit in ``ram_fraction`` of the available RAM, at most
+    `max_size`; `error` (naming buffer_size) when not one does."""
     if available_bytes is None:
         available_bytes = available_memory_bytes()
-    per = transition_bytes(observation_space, action_space)
     fit = int(ram_fraction * available_bytes) // per
     if fit < 1:
-        raise ValueError(
-            f"buffer_size: not one transition ({per} B) fits in {ram_fraction:.0%} of "
+        raise error(
+            f"buffer_size: not one {item} ({per} B) fits in {ram_fraction:.0%} of "
             f"{available_bytes / 1e9:.2f} GB available RAM"
         )
     return int(min(max_size, fit))

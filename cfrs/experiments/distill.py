@@ -68,7 +68,12 @@ from cfrs.experiments.distill_config import (
     student_env_kwargs,
     teacher_env_config,
 )
-from cfrs.experiments.run_folder import KEEP_CHECKPOINTS, new_run_dir, read_jsonl
+from cfrs.experiments.run_folder import (
+    KEEP_CHECKPOINTS,
+    new_run_dir,
+    read_jsonl,
+    read_or_set_aside,
+)
 from cfrs.experiments.stats import rates_line, summarise
 from cfrs.experiments.train_config import EVAL_SEED_BASE, VALIDATION_SEED_BASE, config_dict
 
@@ -138,18 +143,10 @@ def buffer_capacity(
 ) -> int:
     """Samples that fit in `ram_fraction` of the available RAM, at most `MAX_BUFFER_SIZE`
     (61 528 B a sample at 64 x 64 with RGB: 162 000 in 10 GB)."""
-    from cfrs.agents.builders import available_memory_bytes
+    from cfrs.agents.builders import ram_capacity
 
-    if available_bytes is None:
-        available_bytes = available_memory_bytes()
     per = sample_bytes(space)
-    fit = int(ram_fraction * available_bytes) // per
-    if fit < 1:
-        raise ConfigError(
-            f"buffer_size: not one sample ({per} B) fits in {ram_fraction:.0%} of "
-            f"{available_bytes / 1e9:.2f} GB available RAM"
-        )
-    return int(min(MAX_BUFFER_SIZE, fit))
+    return ram_capacity(per, "sample", ram_fraction, MAX_BUFFER_SIZE, available_bytes, ConfigError)
 
 
 class Buffer:
@@ -336,30 +333,16 @@ def read_student(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     return read_record(path, STUDENT_FORMAT)
 
 
-def _readable(path: Path):
-    """The student file at `path`, or None when it cannot be read (then moved aside as
-    ``<name>.damaged``, with a warning)."""
-    from cfrs.agents.checkpoints import CheckpointError
-
-    try:
-        return read_student(path)
-    except CheckpointError as exc:
-        damaged = path.with_name(path.name + ".damaged")
-        os.replace(path, damaged)
-        _warn(f"{exc}; moved it aside as {damaged.name}")
-        return None
-
-
 def _resume_point(run_dir: Path, iterations: int) -> tuple[int, dict[str, Any] | None]:
     """(iterations done, student tree) to continue from: student.npz when it holds
     `iterations`, else the newest readable checkpoint; (0, None) to start afresh."""
     final = run_dir / "student.npz"
     if final.is_file():
-        read = _readable(final)
+        read = read_or_set_aside(final, read_student)
         if read is not None and read[1]["iterations_done"] >= iterations:
             return read[1]["iterations_done"], read[0]
     for done, path in reversed(_numbered(run_dir / "checkpoints")):
-        read = _readable(path)
+        read = read_or_set_aside(path, read_student)
         if read is not None:
             return done, read[0]
     return 0, None
@@ -387,10 +370,6 @@ def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
 def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
     with path.open("a", encoding="utf-8") as fh:
         fh.write(json.dumps(record) + "\n")
-
-
-def _warn(message: str) -> None:
-    print(f"cfrs: warning: {message}", file=sys.stderr)
 
 
 # ---- the run ---------------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from cfrs.configuration import ConfigError, non_finite_fields
 from cfrs.experiments.train_config import (
     EVAL_SEED_BASE,
     TrainConfig,
+    apply_resume_changes,
     read_run_config,
 )
 from cfrs.experiments.train_config import learning_aids as train_learning_aids
@@ -351,17 +352,4 @@ def resume_config(run_dir: str | Path, changes: dict[str, Any] | None = None) ->
     """The run's stored config with `changes` applied where `RESUME_CHANGES` allows; any other
     change is refused by name."""
     stored = read_distill_config(run_dir)
-    changed = {
-        k: v for k, v in (changes or {}).items() if k != "resume" and v != getattr(stored, k)
-    }
-    refused = [k for k in changed if k not in RESUME_CHANGES]
-    if refused:
-        what = "; ".join(
-            f"--{k.replace('_', '-')} {changed[k]!r} (the run has {getattr(stored, k)!r})"
-            for k in refused
-        )
-        allowed = ", ".join(f"--{k.replace('_', '-')}" for k in RESUME_CHANGES)
-        raise ConfigError(
-            f"resume: {run_dir} cannot change {what}; a resume may change only {allowed}"
-        )
-    return dataclasses.replace(stored, **changed) if changed else stored
+    return apply_resume_changes(stored, dict(changes or {}), RESUME_CHANGES, run_dir)

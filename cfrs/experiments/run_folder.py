@@ -29,7 +29,10 @@ Everything that finds or names a file of a run folder is here, so the training l
 from __future__ import annotations
 
 import json
+import os
 import re
+import sys
+from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -114,3 +117,21 @@ def save_checkpoint_files(model, folder: Path, save_replay: bool, meta: dict[str
         if int(p.stem.split("_")[1]) not in kept:
             p.unlink(missing_ok=True)
     return path
+
+
+def warn(message: str) -> None:
+    print(f"cfrs: warning: {message}", file=sys.stderr)
+
+
+def read_or_set_aside(path: Path, read: Callable[[Path], Any]) -> Any:
+    """`read(path)`, or None when it raises a CheckpointError: the file is then moved aside as
+    ``<name>.damaged`` (kept for a look, out of the checkpoint list) with a warning."""
+    from cfrs.agents.checkpoints import CheckpointError
+
+    try:
+        return read(path)
+    except CheckpointError as exc:
+        damaged = path.with_name(path.name + ".damaged")
+        os.replace(path, damaged)
+        warn(f"{exc}; moved it aside as {damaged.name}")
+        return None

@@ -42,7 +42,13 @@ from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, to_toml
 from cfrs.experiments.learning_curve import plot_learning_curve
 from cfrs.experiments.models import model_from_checkpoint, run_episodes
-from cfrs.experiments.run_folder import list_checkpoints, new_run_dir, truncate_jsonl
+from cfrs.experiments.run_folder import (
+    list_checkpoints,
+    new_run_dir,
+    read_or_set_aside,
+    truncate_jsonl,
+    warn,
+)
 from cfrs.experiments.stats import rates_line, summarise
 from cfrs.experiments.train_config import (
     EVAL_SEED_BASE,
@@ -127,8 +133,10 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
         atomic_write_text(run_dir / "config.toml", to_toml(config))  # the flags it changed
     truncate_jsonl(run_dir / "metrics.jsonl", start_step)
     truncate_jsonl(run_dir / "eval_history.jsonl", start_step)
+    from cfrs.agents.checkpoints import read_checkpoint
+
     best_path = run_dir / "best.npz"
-    best = _readable(best_path) if best_path.is_file() else None
+    best = read_or_set_aside(best_path, read_checkpoint) if best_path.is_file() else None
     if best is not None and best.num_timesteps > start_step:
         # Saved past the checkpoint resumed from, whose history was just cut: the next
         # evaluation that matches the best kept score writes it anew.
@@ -156,7 +164,7 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
                     try:
                         load_replay(model.replay_buffer, replay_path)
                     except CheckpointError as exc:
-                        _warn(
+                        warn(
                             f"{exc}; resuming without the replay buffer "
                             f"({config.learning_starts} random steps before learning again)"
                         )
@@ -225,41 +233,25 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
     return run_dir
 
 
-def _warn(message: str) -> None:
-    print(f"cfrs: warning: {message}", file=sys.stderr)
-
-
-def _readable(path: Path):
-    """The checkpoint at `path`, or None when it cannot be read: it is then moved aside as
-    ``<name>.damaged`` (kept for a look, out of the checkpoint list) with a warning."""
-    from cfrs.agents.checkpoints import CheckpointError, read_checkpoint
-
-    try:
-        return read_checkpoint(path)
-    except CheckpointError as exc:
-        damaged = path.with_name(path.name + ".damaged")
-        os.replace(path, damaged)
-        _warn(f"{exc}; moved it aside as {damaged.name}")
-        return None
-
-
 def _resume_point(run_dir: Path, total_steps: int):
     """(checkpoint, replay file) a run continues from: model.zip when it holds `total_steps`,
-    else the newest readable checkpoint (an unreadable one is moved aside, see `_readable`,
-    and the older one is used); (None, None) to start afresh."""
+    else the newest readable checkpoint (an unreadable one is moved aside,
+    `run_folder.read_or_set_aside`, and the older one is used); (None, None) to start afresh."""
+    from cfrs.agents.checkpoints import read_checkpoint
+
     final = run_dir / "model.zip"
     if final.is_file():
-        checkpoint = _readable(final)
+        checkpoint = read_or_set_aside(final, read_checkpoint)
         if checkpoint is not None and checkpoint.num_timesteps >= total_steps:
             return checkpoint, None
         # total_steps was raised (or model.zip is damaged): continue from the checkpoints
     ckpt_dir = run_dir / "checkpoints"
     newest_first = list(reversed(list_checkpoints(ckpt_dir)))
     for k, (step, path) in enumerate(newest_first):
-        checkpoint = _readable(path)
+        checkpoint = read_or_set_aside(path, read_checkpoint)
         if checkpoint is not None:
             if k > 0:
-                _warn(f"{run_dir.name}: resuming from the older checkpoint {path.name}")
+                warn(f"{run_dir.name}: resuming from the older checkpoint {path.name}")
             return checkpoint, ckpt_dir / f"replay_{step:010d}.npz"
     return None, None
 

@@ -415,16 +415,25 @@ def resume_config(run_dir: str | Path, changes: dict[str, Any] | None = None) ->
         changes["exp_name"] = run_exp_name(
             dataclasses.replace(stored, exp_name=changes["exp_name"])
         )
+    return apply_resume_changes(
+        stored, changes, RESUME_CHANGES, run_dir, " (start a new run for the others)"
+    )
+
+
+def apply_resume_changes(
+    stored: Any, changes: dict[str, Any], allowed: tuple[str, ...], run_dir: Any, hint: str = ""
+) -> Any:
+    """`stored` (a run's config) with the `changes` that differ from it, each of which must be
+    in `allowed`; any other change is refused by name (`cfrs train` and `cfrs distill`)."""
     changed = {k: v for k, v in changes.items() if k != "resume" and v != getattr(stored, k)}
-    refused = [k for k in changed if k not in RESUME_CHANGES]
+    refused = [k for k in changed if k not in allowed]
     if refused:
         what = "; ".join(
             f"--{k.replace('_', '-')} {changed[k]!r} (the run has {getattr(stored, k)!r})"
             for k in refused
         )
-        allowed = ", ".join(f"--{k.replace('_', '-')}" for k in RESUME_CHANGES)
+        flags = ", ".join(f"--{k.replace('_', '-')}" for k in allowed)
         raise ConfigError(
-            f"resume: {run_dir} cannot change {what}; a resume may change only {allowed} "
-            "(start a new run for the others)"
+            f"resume: {run_dir} cannot change {what}; a resume may change only {flags}{hint}"
         )
     return dataclasses.replace(stored, **changed) if changed else stored
