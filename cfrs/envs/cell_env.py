@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -170,14 +170,17 @@ class TextileCellEnv(gym.Env):
     ## Episode end
     Terminated on success of the (last) stage, on any collision of the arm, claw or carried
     spool (self-collisions included), on a failed skill, or when the physics becomes unstable
-    (info["physics_unstable"]). Truncated after 2000 steps (`max_episode_steps`).
+    (info["physics_unstable"]). Truncated after 2000 steps (`max_episode_steps`), and when
+    a stage has run `stage_step_limits[stage]` steps without completing (info["failure"]
+    names the stage): on the full task a policy stuck in one stage then starts again from A
+    instead of spending the rest of a 700-step episode there.
 
     ## Arguments
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
-    fraction; tcp modes),
+    fraction; tcp modes), stage_step_limits (stage -> steps),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     render_mode.
 
@@ -204,6 +207,7 @@ class TextileCellEnv(gym.Env):
         max_task_tilt: float = TASK_TILT,
         leg_frame_stages: Sequence[str] = (),
         align_step_scale: float = 1.0,
+        stage_step_limits: Mapping[str, int] | None = None,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
         reward_config: RewardConfig | None = None,
@@ -242,6 +246,19 @@ class TextileCellEnv(gym.Env):
                 "leg_frame_stages: the named stages step in tcp_leg's frame and the others in "
                 f"tcp_task's, so action_mode must be 'tcp_task', got {action_mode!r}"
             )
+        stage_step_limits = dict(stage_step_limits or {})
+        stages = tasks.STAGES if segment == "full" else (segment,)
+        unknown = sorted(set(stage_step_limits) - set(stages))
+        if unknown:
+            raise ValueError(
+                f"stage_step_limits: {unknown} are not stages of segment {segment!r}; "
+                f"choose from {list(stages)}"
+            )
+        for stage, limit in stage_step_limits.items():
+            if isinstance(limit, bool) or not (isinstance(limit, int | np.integer) and limit >= 1):
+                raise ValueError(
+                    f"stage_step_limits: {stage!r} must be a positive integer, got {limit!r}"
+                )
         if not 0.0 < max_tcp_step <= 0.2:
             raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
         if not 0.0 < max_tcp_rotation <= 0.5:
@@ -281,13 +298,16 @@ class TextileCellEnv(gym.Env):
         self.leg_frame_stages = leg_frame_stages
         self.max_task_tilt = float(max_task_tilt)
         self.align_step_scale = float(align_step_scale)
+        self.stage_step_limits = {k: int(v) for k, v in stage_step_limits.items()}
+        self._stage_steps = 0
+        """Env steps taken in the current stage (reset by `_begin_stage`)."""
         self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
         """Metres (x, y, z) and radians (rotation vector) of a full TCP action (tcp mode)."""
         self.frame_skip = int(frame_skip)
         self.render_mode = render_mode
         self.reward_config = reward_config
         self.cost_params = cost_params or CostParams()
-        self.stages = tasks.STAGES if segment == "full" else (segment,)
+        self.stages = stages
         self.phase_goals = bool(phase_goals)
         if phase_route == "scripted":
             from cfrs.envs.scripted import ScriptedRoute
@@ -350,6 +370,7 @@ class TextileCellEnv(gym.Env):
 
     def _begin_stage(self) -> None:
         self.goal = tasks.goal_pose(self.layout, self.stage)
+        self._stage_steps = 0
         if self.leg_frame_stages:
             self.action_mode = "tcp_leg" if self.stage in self.leg_frame_stages else "tcp_task"
         self._target = self.sim.qpos_arm()
@@ -529,6 +550,7 @@ class TextileCellEnv(gym.Env):
         if self.layout is None:
             raise RuntimeError("call reset() before step()")
         action = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        self._stage_steps += 1
         self._target = np.clip(self._target + action * self.max_joint_step, self._low, self._high)
         status = self.sim.step(self._target, self.frame_skip)
         extra: dict[str, Any] = {}
@@ -569,9 +591,13 @@ class TextileCellEnv(gym.Env):
                 else:
                     terminated = True
                     extra["failure"] = f"{skill.__name__} failed: {result.reason}"
+        limit = self.stage_step_limits.get(self.stage)
+        truncated = not terminated and limit is not None and self._stage_steps >= limit
+        if truncated:
+            extra["failure"] = f"stage time limit: {limit} steps in the {self.stage}"
         obs, info = self._observe(parts, collision, success)
         info.update(extra)
-        return obs, float(reward), bool(terminated), False, info
+        return obs, float(reward), bool(terminated), bool(truncated), info
 
     # ---- observations ---------------------------------------------------------------------
 

@@ -22,6 +22,8 @@ EVAL_SEED_BASE = 10_000_000
 """Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""
 VALIDATION_SEED_BASE = 20_000_000
 """Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
+STAGES = ("reach", "transfer", "return")
+"""The full task's stages in order (`cfrs.envs.tasks.STAGES`, without importing MuJoCo)."""
 
 
 @dataclass(frozen=True)
@@ -124,6 +126,12 @@ class TrainConfig:
     the active leg's frame, as tcp_leg, while the others keep the world frame. For one policy
     on the full task: the transfer learns in the leg's frame, the reach in the world's
     (benchmarks/RESULTS.md)."""
+    stage_step_limits: tuple[int, ...] = ()
+    """Full task only: time limits of the reach, the transfer and the return, in env steps
+    (e.g. [200, 300, 200], the segments' own limits). An episode whose stage runs past its
+    limit is truncated, so a policy stuck in one stage restarts from A instead of spending
+    the rest of max_episode_steps there: more attempts at the leg it has not learned per
+    10k steps (benchmarks/RESULTS.md). Applies to its evaluations too."""
     phase_goals: bool = False
     """Give each segment a route of phase goals (lift-off, via points past the obstacles,
     goal; `cfrs.envs.phase_goals`) with a latched phase and a staged potential. Part of the
@@ -248,12 +256,22 @@ class TrainConfig:
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
         need("align_step_scale", 0 < self.align_step_scale <= 1, "in (0, 1]")
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
-        stages = ("reach", "transfer", "return")
-        need("leg_frame_stages", set(self.leg_frame_stages) <= set(stages), f"among {stages}")
+        need("leg_frame_stages", set(self.leg_frame_stages) <= set(STAGES), f"among {STAGES}")
         if self.leg_frame_stages and self.action_mode != "tcp_task":
             raise ConfigError(
                 "leg_frame_stages: the named stages step in tcp_leg's frame and the others in "
                 f"tcp_task's, so action_mode must be 'tcp_task', got {self.action_mode!r}"
+            )
+        if self.stage_step_limits:
+            need(
+                "stage_step_limits",
+                self.env_id == "cfrs/TextileFull-v0",
+                "unset on a segment (it has max_episode_steps); set on cfrs/TextileFull-v0",
+            )
+            need(
+                "stage_step_limits",
+                len(self.stage_step_limits) == 3 and min(self.stage_step_limits) >= 1,
+                "three positive step counts (reach, transfer, return)",
             )
         need("n_steps", self.n_steps >= 1, ">= 1")
         if self.n_steps > 1 and self.obs_mode == "rgbd":
@@ -355,6 +373,8 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append(config.action_mode.replace("_", ""))
     if config.leg_frame_stages:
         choices.append("leg" + "".join(config.leg_frame_stages))
+    if config.stage_step_limits:
+        choices.append("sl" + "-".join(map(str, config.stage_step_limits)))
     return "_".join(
         [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *choices, *learning_aids(config)]
     )

@@ -12,7 +12,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from cfrs.experiments.train_config import TrainConfig
+from cfrs.experiments.train_config import STAGES, TrainConfig
 from cfrs.fuzzy import PHASES
 
 
@@ -72,6 +72,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
         kwargs["action_mode"] = config.action_mode
     if config.leg_frame_stages:
         kwargs["leg_frame_stages"] = tuple(config.leg_frame_stages)
+    if config.stage_step_limits:
+        kwargs["stage_step_limits"] = dict(zip(STAGES, config.stage_step_limits, strict=True))
     if config.align_step_scale != 1.0:
         kwargs["align_step_scale"] = config.align_step_scale
     if config.phase_goals:

@@ -431,3 +431,46 @@ def test_leg_frame_stages_are_checked():
         make("full", action_mode="tcp_task", leg_frame_stages=("carry",))
     with pytest.raises(ValueError, match=r"leg_frame_stages.*must be 'tcp_task'"):
         make("full", action_mode="tcp_leg", leg_frame_stages=("transfer",))
+
+
+def _follow(env, seed, steps=800):
+    """Run the route follower; returns (steps per stage, last info, truncated)."""
+    obs, _ = env.reset(seed=seed)
+    follower, counts = RouteFollower(env), {}
+    for _ in range(steps):
+        stage = env.unwrapped.stage
+        obs, _, terminated, truncated, info = env.step(follower(obs))
+        counts[stage] = counts.get(stage, 0) + 1
+        if terminated or truncated:
+            return counts, info, truncated
+    raise AssertionError("the episode did not end")
+
+
+def test_stage_step_limits_truncate_the_stage_that_runs_past_its_limit():
+    """The limit counts each stage's own steps: the counter starts again at a stage switch,
+    and the episode is truncated (not terminated) where the stage's count reaches it."""
+    free = make("full", action_mode="tcp_task")
+    counts, info, truncated = _follow(free, seed=4)
+    assert info["is_success"] and not truncated
+    transfer = counts["transfer"]
+    assert counts["reach"] > 20 and transfer > 60
+
+    roomy = {"reach": counts["reach"], "transfer": transfer, "return": counts["return"]}
+    counts2, info, truncated = _follow(
+        make("full", action_mode="tcp_task", stage_step_limits=roomy), 4
+    )
+    assert info["is_success"] and not truncated and counts2 == counts  # limits met exactly
+
+    tight = {"reach": counts["reach"] + 5, "transfer": transfer - 30}
+    env = make("full", action_mode="tcp_task", stage_step_limits=tight)
+    counts3, info, truncated = _follow(env, seed=4)
+    assert truncated and not info["is_success"] and info["stage"] == "transfer"
+    assert counts3 == {"reach": counts["reach"], "transfer": transfer - 30}
+    assert info["failure"] == f"stage time limit: {transfer - 30} steps in the transfer"
+
+
+def test_stage_step_limits_are_checked():
+    with pytest.raises(ValueError, match=r"stage_step_limits: \['transfer'\] are not stages"):
+        make("reach", stage_step_limits={"transfer": 100})
+    with pytest.raises(ValueError, match=r"stage_step_limits: 'reach' must be a positive"):
+        make("full", stage_step_limits={"reach": 0})

@@ -177,3 +177,20 @@ def test_resume_config_applies_safe_changes_and_names_the_others(tmp_path):
     message = str(exc.value)
     assert "cannot change --seed 5 (the run has 1); --reward 'urs' (the run has 'cfrs')" in message
     assert "--total-steps" in message.split("may change only")[1]
+
+
+def test_stage_step_limits_reach_the_env_and_the_run_name():
+    from cfrs.experiments.train_config import default_exp_name
+    from cfrs.experiments.train_envs import env_kwargs
+
+    config = TrainConfig(env_id="cfrs/TextileFull-v0", stage_step_limits=(200, 300, 150))
+    limits = env_kwargs(config)["stage_step_limits"]
+    assert limits == {"reach": 200, "transfer": 300, "return": 150}
+    assert default_exp_name(config).endswith("_sl200-300-150")
+    assert "stage_step_limits" not in env_kwargs(TrainConfig(env_id="cfrs/TextileFull-v0"))
+    with pytest.raises(ConfigError, match="stage_step_limits: must be unset on a segment"):
+        TrainConfig(stage_step_limits=(200, 300, 150))
+    with pytest.raises(ConfigError, match="stage_step_limits: must be three positive"):
+        TrainConfig(env_id="cfrs/TextileFull-v0", stage_step_limits=(200, 0, 150))
+    with pytest.raises(ConfigError, match="stage_step_limits: must be three positive"):
+        TrainConfig(env_id="cfrs/TextileFull-v0", stage_step_limits=(200, 300))
