@@ -180,9 +180,11 @@ def test_resume_config_applies_safe_changes_and_names_the_others(tmp_path):
 
 
 def test_stage_step_limits_reach_the_env_and_the_run_name():
-    from cfrs.experiments.train_config import default_exp_name
+    from cfrs.envs.tasks import STAGES as ENV_STAGES
+    from cfrs.experiments.train_config import STAGES, default_exp_name
     from cfrs.experiments.train_envs import env_kwargs
 
+    assert STAGES == ENV_STAGES  # the config's copy, kept free of MuJoCo, is the env's order
     config = TrainConfig(env_id="cfrs/TextileFull-v0", stage_step_limits=(200, 300, 150))
     limits = env_kwargs(config)["stage_step_limits"]
     assert limits == {"reach": 200, "transfer": 300, "return": 150}
