@@ -38,6 +38,8 @@ STUDENT_KEYS: tuple[str, ...] = ("rgb", "depth", "joints", "stage", "route")
 """The observation keys a student may read: images, joint angles, stage, own route."""
 ROUTE_INPUTS = 13
 """Width of `route_inputs`: phase one-hot 3, goals passed 1, three scalings of the vector 9."""
+PHASE_INPUTS = 4
+"""Width of the route's phase part alone: phase one-hot 3, fraction of goals passed 1."""
 ROUTE_SCALE_M = 0.1
 """The route vector's first scaling: metres / 10 cm."""
 
@@ -62,6 +64,11 @@ class Student(nn.Module):
         action_dim: size of the action (6).
         features_dim: output size of the RGB-D extractor.
         net_arch: hidden layer sizes of the head.
+        route_vector: whether the head reads the route's vector to the active phase goal.
+            Without it the student knows only which phase it is in and how much of its route
+            is done, and must find where the goal is in its images: the route's goals come
+            from the cell's true geometry, and with their vector a student can follow the
+            route without looking (benchmarks/student_input_probe.py).
     """
 
     def __init__(
@@ -70,6 +77,7 @@ class Student(nn.Module):
         action_dim: int = 6,
         features_dim: int = 256,
         net_arch: Sequence[int] = (256, 256),
+        route_vector: bool = True,
     ):
         super().__init__()
         if (
@@ -84,8 +92,10 @@ class Student(nn.Module):
         )
         self.extractor = RGBDExtractor(image_space, features_dim=features_dim)
         self.uses_route = "route" in self.keys
+        self.route_vector = bool(route_vector)
+        route_width = ROUTE_INPUTS if self.route_vector else PHASE_INPUTS
         layers: list[nn.Module] = []
-        width = features_dim + (ROUTE_INPUTS if self.uses_route else 0)
+        width = features_dim + (route_width if self.uses_route else 0)
         for size in net_arch:
             layers += [nn.Linear(width, size), nn.ReLU()]
             width = size
@@ -99,7 +109,9 @@ class Student(nn.Module):
     def forward(self, obs: Mapping[str, th.Tensor]) -> th.Tensor:
         features = self.extractor({k: obs[k] for k in self.keys if k != "route"})
         if self.uses_route:
-            features = th.cat([features, route_inputs(obs["route"].float())], dim=1)
+            route = obs["route"].float()
+            inputs = route_inputs(route) if self.route_vector else route[:, :PHASE_INPUTS]
+            features = th.cat([features, inputs], dim=1)
         return self.head(features)
 
     def tensors(self, obs: Mapping[str, np.ndarray], batched: bool = True) -> dict[str, th.Tensor]:

@@ -32,6 +32,7 @@ __all__ = [
     "CameraSpec",
     "Intrinsics",
     "intrinsics",
+    "jittered_poses",
     "kinect_depth",
     "look_at_xyaxes",
     "pixel_rays",
@@ -134,3 +135,53 @@ def kinect_depth(
     out = np.array(z, dtype=np.float32, copy=True)
     out[invalid] = 0.0
     return out
+
+
+def jittered_poses(
+    rng: np.random.Generator,
+    pos: np.ndarray,
+    quat: np.ndarray,
+    shift: float,
+    angle_deg: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera poses as a mounted camera sits after a knock or a rough re-calibration.
+
+    Each camera (rows of ``pos`` (n, 3) and MuJoCo ``quat`` (n, 4), w first) moves by a
+    uniform offset in [-shift, shift] m along each world axis and turns by three uniform
+    angles in [-angle_deg, angle_deg] about its own x, y and z axes (applied in that order),
+    the "+-2 cm / +-2 deg" of a camera-pose robustness test. Returns new arrays.
+    """
+    pos = np.asarray(pos, dtype=float)
+    quat = np.asarray(quat, dtype=float)
+    n = len(pos)
+    offsets = rng.uniform(-shift, shift, (n, 3))
+    angles = np.radians(rng.uniform(-angle_deg, angle_deg, (n, 3)))
+    new_quat = np.empty_like(quat)
+    for k in range(n):
+        turn = _axis_quat(0, angles[k, 0])
+        turn = _quat_mul(turn, _axis_quat(1, angles[k, 1]))
+        turn = _quat_mul(turn, _axis_quat(2, angles[k, 2]))
+        q = _quat_mul(quat[k], turn)  # right-multiplied: about the camera's own axes
+        new_quat[k] = q / np.linalg.norm(q)
+    return pos + offsets, new_quat
+
+
+def _axis_quat(axis: int, angle: float) -> np.ndarray:
+    q = np.zeros(4)
+    q[0] = math.cos(angle / 2)
+    q[1 + axis] = math.sin(angle / 2)
+    return q
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b of (w, x, y, z) quaternions (MuJoCo's convention)."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )

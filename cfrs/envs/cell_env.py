@@ -13,6 +13,7 @@ from gymnasium import spaces
 from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
+from cfrs.envs.cameras import jittered_poses
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout, sample_layout
 from cfrs.envs.simulation import Simulation
 from cfrs.fuzzy import PHASES, PhaseSchedule
@@ -84,6 +85,32 @@ def leg_frame(direction: np.ndarray) -> np.ndarray:
     side = np.cross([0.0, 0.0, 1.0], x) if abs(x[2]) < 0.95 else np.cross(x, [1.0, 0.0, 0.0])
     y = side / np.linalg.norm(side)
     return np.column_stack([x, y, np.cross(x, y)])
+
+
+MAX_CAMERA_JITTER = (0.10, 10.0)
+"""Largest camera_jitter (m, deg): beyond it a camera no longer sees the cell it was aimed at."""
+
+
+def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
+    """`camera_jitter` as (metres, degrees), or a ValueError that names what is wrong."""
+    try:
+        shift, angle = (float(v) for v in jitter)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"camera_jitter must be two numbers (metres, degrees), got {jitter!r}"
+        ) from None
+    for name, value, top in (
+        ("shift", shift, MAX_CAMERA_JITTER[0]),
+        ("angle", angle, MAX_CAMERA_JITTER[1]),
+    ):
+        if not 0.0 <= value <= top:  # also refuses NaN
+            raise ValueError(f"camera_jitter: the {name} must be in [0, {top:g}], got {value!r}")
+    if (shift or angle) and obs_mode != "rgbd":
+        raise ValueError(
+            f"camera_jitter moves the cameras, which obs_mode {obs_mode!r} does not read: "
+            "use obs_mode 'rgbd'"
+        )
+    return shift, angle
 
 
 def state_layout() -> dict[str, slice]:
@@ -178,6 +205,8 @@ class TextileCellEnv(gym.Env):
     ## Arguments
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
+    camera_jitter ((m, deg): every reset moves each camera up to that far along each axis
+    and turns it up to that much about each of its axes; rgbd only),
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
     fraction; tcp modes), stage_step_limits (stage -> steps),
@@ -200,6 +229,7 @@ class TextileCellEnv(gym.Env):
         camera_height: int = 480,
         renderer: Literal["egl", "raycast"] = "egl",
         depth_noise: bool = False,
+        camera_jitter: tuple[float, float] = (0.0, 0.0),
         max_joint_step: float = 0.05,
         action_mode: Literal["joint", "tcp", "tcp_task", "tcp_leg"] = "joint",
         max_tcp_step: float = 0.02,
@@ -229,6 +259,7 @@ class TextileCellEnv(gym.Env):
         for name, value in (("camera_width", camera_width), ("camera_height", camera_height)):
             if not (isinstance(value, int | np.integer) and 8 <= value <= 4096):
                 raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
+        camera_jitter = check_camera_jitter(camera_jitter, obs_mode)
         if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
             raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
         if action_mode not in ACTION_MODES:
@@ -293,6 +324,8 @@ class TextileCellEnv(gym.Env):
         self.camera_width, self.camera_height = int(camera_width), int(camera_height)
         self.renderer = renderer
         self.depth_noise = depth_noise
+        self.camera_jitter = camera_jitter
+        """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
         self.leg_frame_stages = leg_frame_stages
@@ -361,6 +394,12 @@ class TextileCellEnv(gym.Env):
         if layout is None:
             layout = sample_layout(self.np_random, self.n_obstacles, CELL)
         self.layout = layout
+        if any(self.camera_jitter):  # drawn after the layout: the same seed, the same layout
+            sim = self.sim
+            poses = jittered_poses(
+                self.np_random, sim.nominal_camera_pos, sim.nominal_camera_quat, *self.camera_jitter
+            )
+            sim.set_camera_poses(*poses)
         self._stage_index = 0
         tasks.start_state(self.sim, layout, self.stage)
         self._begin_stage()

@@ -295,6 +295,9 @@ class Simulation:
         self.place_mocap = int(m.body_mocapid[m.body("place_target").id])
         self.camera_ids = tuple(m.camera(c.name).id for c in CAMERAS)
         self.camera_names = tuple(c.name for c in CAMERAS)
+        self.nominal_camera_pos = m.cam_pos[list(self.camera_ids)].copy()
+        self.nominal_camera_quat = m.cam_quat[list(self.camera_ids)].copy()
+        """The cameras' poses as built (`set_camera_poses` moves them, this does not change)."""
 
         # ---- geom sets ----------------------------------------------------------------------
         def body_geoms(names: tuple[str, ...]) -> np.ndarray:
@@ -830,6 +833,16 @@ class Simulation:
         if kinect:
             out = kinect_depth(np.where(out >= max_range, 0.0, out), rng)
         return out
+
+    def set_camera_poses(self, pos: np.ndarray | None, quat: np.ndarray | None) -> None:
+        """Mount the three cameras at ``pos`` (3, 3) and MuJoCo ``quat`` (3, 4) in the world,
+        or back at their nominal poses (None, None). Both renderers see the change from the
+        next ``mj_forward`` or step, which recomputes the cameras' world frames."""
+        ids = list(self.camera_ids)
+        if pos is None or quat is None:
+            pos, quat = self.nominal_camera_pos, self.nominal_camera_quat
+        self.model.cam_pos[ids] = pos
+        self.model.cam_quat[ids] = quat
 
     def camera_intrinsics(self, width: int, height: int) -> tuple[Intrinsics, ...]:
         """Kinect intrinsics (fx, fy, cx, cy) of every camera at this resolution."""

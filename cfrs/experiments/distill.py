@@ -281,7 +281,9 @@ def make_student(space: gym.spaces.Dict, config: DistillConfig, device: str = "c
     from cfrs.agents.student import Student
 
     th.manual_seed(config.seed)
-    student = Student(space, ACTION_DIM, config.features_dim, config.net_arch)
+    student = Student(
+        space, ACTION_DIM, config.features_dim, config.net_arch, route_vector=config.route_vector
+    )
     return student.to(device).eval()
 
 
@@ -617,14 +619,21 @@ def load_student(path: str | Path, env: gym.Env | None = None, device: str = "cp
     return student, config, meta
 
 
-def distilled_factory(policy: str, max_steps: int | None):
+def distilled_factory(
+    policy: str,
+    max_steps: int | None,
+    change_env: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+):
     """(env factory ``n_obstacles -> env``, policy factory, env id) of a distill run for
-    `cfrs eval`: the student in the env it was distilled in."""
+    `cfrs eval`: the student in the env it was distilled in, as `change_env` changes its
+    keyword arguments (the eval's camera perturbations)."""
     from cfrs.experiments.models import TrainedPolicy
     from cfrs.experiments.train_envs import make_env
 
     student, _, meta = load_student(policy)
     kwargs = dict(meta["env_kwargs"])
+    if change_env is not None:
+        kwargs = change_env(kwargs)
     if max_steps is not None:
         kwargs["max_episode_steps"] = max_steps
 

@@ -92,6 +92,11 @@ class DistillConfig:
     """Hidden layers of the student's MLP head (after the RGB-D extractor)."""
     features_dim: int = 256
     """Output size of the RGB-D feature extractor (`cfrs.agents.extractors.RGBDExtractor`)."""
+    route_vector: bool = True
+    """Whether the student reads the vector to its active phase goal (`route` input). The
+    goals are planned from the cell's true geometry, so with the vector a student can follow
+    its route without using its cameras; false: it reads only its phase and the fraction of
+    its route done, and must find the goal in its images (run name: _novec)."""
     buffer_size: int | None = None
     """Capacity of the aggregated buffer (samples; the oldest are dropped when full); unset:
     what buffer_ram_fraction of the available RAM holds, at most 1 000 000."""
@@ -294,7 +299,8 @@ def resolve(config: DistillConfig, teacher: TrainConfig) -> DistillConfig:
         phase_goals=teacher.phase_goals,
         n_obstacles=teacher.n_obstacles,
         max_episode_steps=steps,
-        exp_name=config.exp_name or f"distill_{teacher_name(config)}",
+        exp_name=config.exp_name
+        or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}",
     )
 
 

@@ -112,6 +112,14 @@ class EvalConfig:
     phase_goals: bool = False
     """Give the env's segments routes of phase goals (`cfrs.envs.phase_goals`); the route
     policy turns it on by itself."""
+    depth_noise: bool = False
+    """Kinect-like depth noise and missing pixels on every depth image
+    (`cfrs.envs.cameras.kinect_depth`), for trained runs and students too: a robustness test
+    of policies on rgbd observations."""
+    camera_jitter: tuple[float, float] = (0.0, 0.0)
+    """(m, deg): every reset moves each camera up to that far along each world axis and turns
+    it up to that much about each of its own axes, for trained runs and students too: a
+    robustness test of policies on rgbd observations (the layouts stay those of no jitter)."""
     video: Path | None = None
     """Folder (created if missing) for videos of the first video_episodes episodes; unset: no
     video. One file per episode, epKKKK_seedS_OUTCOME.FORMAT, OUTCOME being success or the
@@ -290,6 +298,23 @@ def resolve_env_id(env: str) -> str:
     raise ConfigError(f"unknown env {env!r}; one of {known}")
 
 
+def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str, Any]:
+    """`kwargs` of an env with the eval's camera perturbations (depth_noise, camera_jitter)
+    added; a ConfigError when they are asked of a policy that does not read the cameras."""
+    changes: dict[str, Any] = {}
+    if config.depth_noise:
+        changes["depth_noise"] = True
+    if any(config.camera_jitter):
+        changes["camera_jitter"] = tuple(config.camera_jitter)
+    obs_mode = kwargs.get("obs_mode", "state")
+    if changes and obs_mode != "rgbd":
+        raise ConfigError(
+            f"{' and '.join(changes)} perturb the cameras, but this policy reads obs_mode "
+            f"{obs_mode!r}: they test policies on rgbd observations"
+        )
+    return {**kwargs, **changes}
+
+
 def make_env(config: EvalConfig, n_obstacles: int) -> Any:
     """A Gymnasium env of ``config`` with ``n_obstacles`` boxes (step limit applied)."""
     import gymnasium as gym
@@ -305,7 +330,7 @@ def make_env(config: EvalConfig, n_obstacles: int) -> Any:
         kwargs["phase_goals"] = True
     if config.max_steps is not None:
         kwargs["max_episode_steps"] = config.max_steps
-    return gym.make(resolve_env_id(config.env), **kwargs)
+    return gym.make(resolve_env_id(config.env), **with_sensor_changes(kwargs, config))
 
 
 def _validate(config: EvalConfig) -> None:
@@ -344,6 +369,12 @@ def _validate(config: EvalConfig) -> None:
         raise ConfigError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
     if config.video is not None and Path(config.video).exists() and not Path(config.video).is_dir():
         raise ConfigError(f"video must be a folder, but {config.video} is a file")
+    from cfrs.envs.cell_env import check_camera_jitter
+
+    try:
+        check_camera_jitter(config.camera_jitter, "rgbd")
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
     if config.policy == "ompl":
         from cfrs.planning.ompl_planner import OmplParams
 
@@ -544,6 +575,7 @@ def _chain_factory(config: EvalConfig):
     shared["max_episode_steps"] = config.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )
+    shared = with_sensor_changes(shared, config)
     stage_models = [(model, mode) for (model, _), mode in zip(loaded, modes, strict=True)]
     models = dict(zip(segments, stage_models, strict=True))
     env_id = resolve_env_id("full")
@@ -563,9 +595,11 @@ def _trained_factory(config: EvalConfig):
     if is_distill_run(config.policy):  # a student of `cfrs distill`, in its own env
         from cfrs.experiments.distill import distilled_factory
 
-        return distilled_factory(config.policy, config.max_steps)
+        return distilled_factory(
+            config.policy, config.max_steps, lambda kwargs: with_sensor_changes(kwargs, config)
+        )
     model, run_config = load_model(config.policy)
-    kwargs = env_kwargs(run_config)
+    kwargs = with_sensor_changes(env_kwargs(run_config), config)
     if config.max_steps is not None:
         kwargs["max_episode_steps"] = config.max_steps
 

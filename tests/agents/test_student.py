@@ -85,3 +85,20 @@ def test_batched_forward_equals_single_predictions_and_is_bounded():
 def test_refuses_a_state_space():
     with pytest.raises(ValueError, match="rgbd Dict"):
         Student(spaces.Box(-1, 1, (63,), np.float32))
+
+
+def test_without_the_route_vector_the_student_reads_only_its_phase():
+    """route_vector=False: the vector to the goal (route[4:7]) no longer moves the action,
+    the latched phase and the fraction done still do; with it, the vector does."""
+    space = _space()
+    obs = _obs(space)
+    moved = {**obs, "route": obs["route"] + np.array([0, 0, 0, 0, 0.3, 0.2, -0.4], np.float32)}
+    other_phase = {**obs, "route": np.array([0, 0, 1, 0.75, 0.1, -0.2, 0.05], np.float32)}
+    th.manual_seed(0)
+    blind = Student(space, features_dim=16, net_arch=(8,), route_vector=False)
+    th.manual_seed(0)
+    seeing = Student(space, features_dim=16, net_arch=(8,))
+    assert blind.head[0].in_features == 16 + 4 and seeing.head[0].in_features == 16 + ROUTE_INPUTS
+    np.testing.assert_array_equal(blind.predict(obs)[0], blind.predict(moved)[0])
+    assert np.abs(blind.predict(obs)[0] - blind.predict(other_phase)[0]).max() > 1e-4
+    assert np.abs(seeing.predict(obs)[0] - seeing.predict(moved)[0]).max() > 1e-4

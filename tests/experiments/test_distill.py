@@ -294,6 +294,33 @@ def test_cfrs_eval_runs_a_distilled_student(tiny_run, tmp_path):
     assert config.iterations == 2 and student.keys == ("depth", "joints", "stage", "route")
 
 
+def test_cfrs_eval_perturbs_the_students_cameras_when_asked(tiny_run):
+    from cfrs.experiments import evaluate
+
+    def env_of(**changes):
+        config = evaluate.EvalConfig(policy=str(tiny_run), **changes)
+        return evaluate.factories(config)[0](3).unwrapped
+
+    plain = env_of()
+    assert plain.camera_jitter == (0.0, 0.0) and not plain.depth_noise
+    shaken = env_of(camera_jitter=(0.02, 2.0), depth_noise=True)
+    assert shaken.camera_jitter == (0.02, 2.0) and shaken.depth_noise
+    # Everything else is the env the student was distilled in.
+    assert (shaken.camera_width, shaken.obs_mode, shaken.action_mode) == (
+        plain.camera_width,
+        plain.obs_mode,
+        plain.action_mode,
+    )
+    result = evaluate.evaluate(
+        evaluate.EvalConfig(
+            policy=str(tiny_run), episodes=1, max_steps=3, n_obstacles=(3,),
+            camera_jitter=(0.02, 2.0), depth_noise=True,
+        )
+    )  # fmt: skip
+    assert result["config"]["camera_jitter"] == [0.02, 2.0]
+    assert result["config"]["depth_noise"] is True and result["records"][0]["steps"] == 3
+
+
 # ---- a trained teacher ---------------------------------------------------------------------------
 
 

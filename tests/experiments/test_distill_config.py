@@ -68,6 +68,7 @@ def test_the_route_teacher_env_is_built_from_the_fields():
     assert (teacher.phase_goals, teacher.action_mode, teacher.n_obstacles) == (True, "tcp_task", 5)
     resolved = resolve(DistillConfig(), teacher)
     assert resolved.exp_name == "distill_route" and resolved.max_episode_steps == 2000
+    assert resolve(DistillConfig(route_vector=False), teacher).exp_name == "distill_route_novec"
     kwargs = student_env_kwargs(DistillConfig(image_size=32, renderer="raycast"), teacher)
     assert kwargs["obs_mode"] == "rgbd" and kwargs["camera_width"] == kwargs["camera_height"] == 32
     assert kwargs["renderer"] == "raycast" and kwargs["phase_goals"] is True

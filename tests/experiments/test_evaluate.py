@@ -105,6 +105,10 @@ def test_random_policy_is_reproducible():
         ({"video_episodes": -1}, "video_episodes must be a non-negative integer"),
         ({"video_format": "avi"}, "video_format must be mp4 or gif"),
         ({"video_camera": "kinect_9"}, "video_camera must be one of kinect_0, kinect_1"),
+        ({"camera_jitter": (0.5, 1.0)}, "camera_jitter: the shift must be in"),
+        ({"camera_jitter": (0.02,)}, "camera_jitter must be two numbers"),
+        ({"camera_jitter": (0.02, 2.0)}, "camera_jitter perturb the cameras, but this policy"),
+        ({"depth_noise": True}, "depth_noise perturb the cameras, but this policy reads"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
