@@ -1,7 +1,9 @@
 """Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3 or SBX.
 
 State-based and image-based agents differ only in the feature extractor: ``MlpPolicy`` on the
-47-dim state vector, ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict.
+47-dim state vector, ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict (with
+``asymmetric``, the critic's extractor reads the Dict's state vector instead:
+`cfrs.agents.asymmetric`).
 
 Algorithm 1 and SB3
 -------------------
@@ -136,6 +138,9 @@ class AgentConfig:
     """One actor head (an MLP of its own) per stage, picked by the state's stage one-hot
     (sbx td3/ddpg, state observations; `cfrs.agents.actor_inputs`): one policy for the full
     task without one stage's updates overwriting another's actions."""
+    asymmetric: bool = False
+    """Critic on the state vector, actor on the images (sb3, rgbd observations that hold
+    ``critic_state``; `cfrs.agents.asymmetric`): privileged in training, a learning aid."""
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
@@ -213,6 +218,11 @@ class AgentConfig:
             )
         if self.layer_norm and self.library != "sbx":
             raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
+        if self.asymmetric and self.library == "sbx":
+            raise ConfigError(
+                "asymmetric: the state critic needs library sb3 (sbx takes state "
+                "observations only), not sbx"
+            )
         if self.demo_episodes > 0 and self.library == "sbx":
             raise ConfigError(
                 "demo_episodes: demonstrations need library sb3 (the cloning learner "
@@ -394,9 +404,16 @@ def make_agent(
         policy_kwargs.setdefault("features_extractor_class", RGBDExtractor)
         policy_kwargs.setdefault("features_extractor_kwargs", {"features_dim": config.features_dim})
         policy_kwargs.setdefault("normalize_images", False)
+    policy: str | type = policy_name(env.observation_space)
+    if config.asymmetric:
+        from cfrs.agents.asymmetric import POLICIES, check_critic_space
+
+        check_critic_space(env.observation_space)
+        policy = POLICIES[config.algorithm]
+        policy_kwargs.setdefault("share_features_extractor", False)
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["device"] = config.device
-    model = cls(policy_name(env.observation_space), env, **kwargs)
+    model = cls(policy, env, **kwargs)
     if config.demo_episodes > 0:
         model.demo_bc_weight = config.demo_bc_weight
         model.demo_bc_decay_steps = config.demo_bc_decay_steps

@@ -12,6 +12,10 @@ joints     (6,)                float32   / pi
 stage      (3,)                float32   one-hot, as is
 =========  ==================  ========  ==============================================
 
+Other keys are not read: ``route``, and ``critic_state``, the state vector that only the
+asymmetric critic reads (`cfrs.agents.asymmetric` builds the actor's extractor on the space
+without it).
+
 Each camera becomes a (4, H, W) image (RGB + its own depth channel; depth only, 1 channel,
 with the ``raycast`` renderer, which has no ``rgb``). One small CNN with **shared weights**
 encodes the three cameras (as a batch of 3 B images); its per-camera features are

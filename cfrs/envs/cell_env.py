@@ -67,6 +67,9 @@ orientation: inside the 3 deg success test, so the action space holds the orient
 shaping, and only the success bonus, which they had not yet found, depends on it."""
 DEPTH_SCALE = 1000.0
 """rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
+CRITIC_STATE_KEY = "critic_state"
+"""The rgbd observation's key for the state vector (``critic_state=True``): privileged, read
+only by an asymmetric critic in training (`cfrs.agents.asymmetric`), never by the actor."""
 
 
 def leg_frame(direction: np.ndarray) -> np.ndarray:
@@ -144,7 +147,12 @@ class TextileCellEnv(gym.Env):
     (0 = invalid; range 0.5-4.5 m), `joints` float32 (6,) rad and `stage` float32 (3,)
     one-hot, `route` float32 (7,): the latched phase one-hot, the fraction of goals passed
     and the vector to the active phase goal (what a controller knows of its own route).
-    With `renderer="raycast"` (no OpenGL) there is no `rgb`. In either mode
+    With `renderer="raycast"` (no OpenGL) there is no `rgb`. With `critic_state=True` the
+    Dict also holds `critic_state` float32 (63,): the state observation above, for an
+    asymmetric critic that trains on it while the actor acts on the images (a learning aid;
+    `cfrs.agents.asymmetric`). It is an env setting rather than a wrapper so that every env
+    built from a run's settings (training, its evaluations, `cfrs eval`) has the same space,
+    and the vector comes from the step's own measurements. In either mode
     `state_observation()` returns the state vector of the current state (a privileged
     teacher's input when an image student is distilled from it).
 
@@ -182,7 +190,7 @@ class TextileCellEnv(gym.Env):
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
     fraction; tcp modes), stage_step_limits (stage -> steps),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
-    render_mode.
+    critic_state (rgbd only), render_mode.
 
     ## Version history
     v0: first version.
@@ -214,6 +222,7 @@ class TextileCellEnv(gym.Env):
         cost_params: CostParams | None = None,
         phase_goals: bool = False,
         phase_route: pg.RouteSource = "scripted",
+        critic_state: bool = False,
         render_mode: str | None = None,
     ):
         if segment not in tasks.SEGMENTS:
@@ -282,6 +291,11 @@ class TextileCellEnv(gym.Env):
                 "phase_route must be 'scripted', a TOML path, a mapping stage -> phase goals "
                 f"or a callable, got {phase_route!r}"
             )
+        if critic_state and obs_mode != "rgbd":
+            raise ValueError(
+                "critic_state: adds the state vector to the rgbd observation; with obs_mode "
+                f"{obs_mode!r} the observation is already the state"
+            )
         if reward_config is None:
             reward_config = RewardConfig(kind=reward)
         elif reward_config.kind != reward:
@@ -292,6 +306,7 @@ class TextileCellEnv(gym.Env):
         self.n_obstacles = int(n_obstacles)
         self.camera_width, self.camera_height = int(camera_width), int(camera_height)
         self.renderer = renderer
+        self.critic_state = bool(critic_state)
         self.depth_noise = depth_noise
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
@@ -339,6 +354,8 @@ class TextileCellEnv(gym.Env):
             parts["joints"] = spaces.Box(-2 * math.pi, 2 * math.pi, (6,), np.float32)
             parts["stage"] = spaces.Box(0.0, 1.0, (3,), np.float32)
             parts["route"] = spaces.Box(-np.inf, np.inf, (7,), np.float32)
+            if self.critic_state:
+                parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
             self.observation_space = spaces.Dict(parts)
 
         self.layout: Layout | None = None
@@ -630,7 +647,10 @@ class TextileCellEnv(gym.Env):
         }
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
-        return self._images(stage_hot), info
+        obs = self._images(stage_hot)
+        if self.critic_state:
+            obs[CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
+        return obs, info
 
     def state_observation(self) -> np.ndarray:
         """The `obs_mode="state"` observation (63 floats, `STATE_FIELDS`) of the current

@@ -22,6 +22,9 @@ EVAL_SEED_BASE = 10_000_000
 """Final evaluation episode k uses seed EVAL_SEED_BASE + k (training seeds stay below)."""
 VALIDATION_SEED_BASE = 20_000_000
 """Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
+ASYMMETRIC_CRITIC = "asymcritic"
+"""The learning aid of ``asymmetric = true`` (a critic on the privileged state), as run folders
+and evaluation results name it: one token, like the others, so it can stand in a folder name."""
 STAGES = ("reach", "transfer", "return")
 """The full task's stages in order (`cfrs.envs.tasks.STAGES`, without importing MuJoCo)."""
 
@@ -165,6 +168,12 @@ class TrainConfig:
     sbx, td3/ddpg; `cfrs.agents.actor_inputs`): one policy on the full task in which the
     return's updates no longer undo the reach's actions near A. A learner setting, not a
     learning aid."""
+    asymmetric: bool = False
+    """Asymmetric actor-critic (obs_mode rgbd, library sb3; ddpg, td3 or sac): the critic
+    reads the env's state vector, the actor the cameras, joints and stage as before
+    (`cfrs.agents.asymmetric`). The critic is used only in training, so the deployed policy
+    still acts on images alone; but it learned from privileged state: a learning aid, named
+    asymcritic in the run folder and reported apart."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
@@ -294,6 +303,11 @@ class TrainConfig:
                 load_routes(self.phase_route)
             except PhaseGoalError as exc:
                 raise ConfigError(f"phase_route: {exc}") from None
+        if self.asymmetric and (self.obs_mode != "rgbd" or self.library != "sb3"):
+            raise ConfigError(
+                "asymmetric: the state critic of an image actor needs obs_mode 'rgbd' and "
+                f"library 'sb3', got obs_mode {self.obs_mode!r}, library {self.library!r}"
+            )
         if self.library == "sbx" and (self.obs_mode != "state" or self.demo_episodes > 0):
             raise ConfigError(
                 "library: sbx takes state observations and no demonstrations "
@@ -356,6 +370,8 @@ def learning_aids(config: TrainConfig) -> list[str]:
         aids.append(f"demo{config.demo_episodes}")
     if config.finisher == "servo":
         aids.append("servo")
+    if config.asymmetric:
+        aids.append(ASYMMETRIC_CRITIC)
     return aids
 
 

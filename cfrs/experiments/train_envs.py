@@ -86,6 +86,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
             camera_height=config.image_size,
             renderer=config.renderer,
         )
+        if config.asymmetric:  # the state vector for the critic (`cfrs.agents.asymmetric`)
+            kwargs["critic_state"] = True
     if config.max_episode_steps is not None:
         kwargs["max_episode_steps"] = config.max_episode_steps
     return kwargs

@@ -7,7 +7,7 @@ from gymnasium.utils.env_checker import check_env
 
 import cfrs.envs
 from cfrs.envs import ENV_IDS
-from cfrs.envs.cell_env import STATE_DIM, STATE_FIELDS, state_layout
+from cfrs.envs.cell_env import CRITIC_STATE_KEY, STATE_DIM, STATE_FIELDS, state_layout
 from cfrs.envs.simulation import StepInfo
 
 INFO_KEYS = {
@@ -122,6 +122,37 @@ def test_state_observation_of_an_image_env_is_its_state_vector(action_mode):
     np.testing.assert_array_equal(image_env.unwrapped.state_observation(), obs)
     with pytest.raises(RuntimeError, match="reset"):
         make().unwrapped.state_observation()
+
+
+@pytest.mark.parametrize("action_mode", ["joint", "tcp_leg"])
+def test_critic_state_is_the_state_observation(action_mode):
+    """``critic_state=True`` adds to the rgbd Dict the state env's observation along the same
+    seeded trajectory (what the asymmetric critic reads), and only in rgbd mode."""
+    kwargs = {"action_mode": action_mode, "phase_goals": True}
+    state_env = make(**kwargs)
+    image_env = make(
+        obs_mode="rgbd",
+        renderer="raycast",
+        camera_width=8,
+        camera_height=8,
+        critic_state=True,
+        **kwargs,
+    )
+    check_env(image_env.unwrapped, skip_render_check=True)
+    assert image_env.observation_space[CRITIC_STATE_KEY].shape == (STATE_DIM,)
+    obs, _ = state_env.reset(seed=7)
+    image_obs, _ = image_env.reset(seed=7)
+    actions = np.random.default_rng(1).uniform(-1, 1, (6, 6))
+    for action in actions:
+        np.testing.assert_array_equal(image_obs[CRITIC_STATE_KEY], obs)
+        assert image_env.observation_space.contains(image_obs)
+        obs, *_ = state_env.step(action)
+        image_obs, *_ = image_env.step(action)
+    np.testing.assert_array_equal(image_obs[CRITIC_STATE_KEY], obs)
+    plain, _ = make(obs_mode="rgbd", renderer="raycast", camera_width=8, camera_height=8).reset()
+    assert CRITIC_STATE_KEY not in plain
+    with pytest.raises(ValueError, match="critic_state"):
+        make(critic_state=True)
 
 
 def test_zero_action_holds_the_arm():

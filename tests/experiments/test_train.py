@@ -546,3 +546,47 @@ def test_the_newcomer_explanation_names_the_method_and_the_counts(tmp_path):
     assert "ep0000_seed10000000_success.mp4" in text
     aided = TrainConfig(demo_episodes=5, algorithm="td3")
     assert "learning aids demo5 (not the paper's method)" in T._explanation(tmp_path, aided, result)
+
+
+@pytest.mark.slow  # ~90 s on two loaded CPU cores: 300 rgbd steps, then two evaluations
+def test_an_asymmetric_rgbd_run_names_its_aid_and_evaluates(tmp_path):
+    """``asymmetric = true``: the run folder, eval.json and `cfrs eval` name the learning aid,
+    and the deployed actor acts on the images alone (whatever critic_state holds)."""
+    config = _tiny(
+        tmp_path,
+        obs_mode="rgbd",
+        image_size=16,
+        renderer="raycast",
+        algorithm="td3",
+        asymmetric=True,
+        batch_size=4,
+        net_arch=(32,),
+        features_dim=32,
+        buffer_size=300,
+        save_replay_buffer=False,
+        checkpoint_every=0,
+        eval_every=0,
+        final_eval_episodes=1,
+    )
+    run = T.train(config)
+    assert "__td3_cfrs_rgbd_asymcritic__3__" in run.name
+    stored = read_run_config(run)
+    assert stored.asymmetric and learning_aids(stored) == ["asymcritic"]
+    assert json.loads((run / "eval.json").read_text())["learning_aids"] == ["asymcritic"]
+
+    model, loaded = load_model(run)
+    env = make_env(loaded.env_id, env_kwargs(loaded))
+    obs, _ = env.reset(seed=EVAL_SEED_BASE)
+    env.close()
+    policy = TrainedPolicy(model)
+    blind = dict(obs, critic_state=np.zeros_like(obs["critic_state"]))
+    np.testing.assert_array_equal(policy(blind), policy(obs))
+
+    from cfrs.cli import main as cli_main
+
+    out = tmp_path / "cli_eval.json"
+    argv = ["eval", "--policy", str(run), "--episodes", "2", "--max-steps", "20"]
+    assert cli_main([*argv, "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["episodes"] == 2 and result["learning_aids"] == ["asymcritic"]
+    assert result["trained"][0]["learning_aids"] == ["asymcritic"]
