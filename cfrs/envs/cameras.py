@@ -25,6 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from cfrs.envs.kinematics import quat_from_matrix, rot_x, rot_y, rot_z
+
 __all__ = [
     "CAMERAS",
     "KINECT_FOVY",
@@ -156,21 +158,12 @@ def jittered_poses(
     n = len(pos)
     offsets = rng.uniform(-shift, shift, (n, 3))
     angles = np.radians(rng.uniform(-angle_deg, angle_deg, (n, 3)))
+    turns = rot_x(angles[:, 0]) @ rot_y(angles[:, 1]) @ rot_z(angles[:, 2])
     new_quat = np.empty_like(quat)
     for k in range(n):
-        turn = _axis_quat(0, angles[k, 0])
-        turn = _quat_mul(turn, _axis_quat(1, angles[k, 1]))
-        turn = _quat_mul(turn, _axis_quat(2, angles[k, 2]))
-        q = _quat_mul(quat[k], turn)  # right-multiplied: about the camera's own axes
+        q = _quat_mul(quat[k], quat_from_matrix(turns[k]))  # right: about the camera's axes
         new_quat[k] = q / np.linalg.norm(q)
     return pos + offsets, new_quat
-
-
-def _axis_quat(axis: int, angle: float) -> np.ndarray:
-    q = np.zeros(4)
-    q[0] = math.cos(angle / 2)
-    q[1 + axis] = math.sin(angle / 2)
-    return q
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

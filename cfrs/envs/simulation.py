@@ -834,13 +834,11 @@ class Simulation:
             out = kinect_depth(np.where(out >= max_range, 0.0, out), rng)
         return out
 
-    def set_camera_poses(self, pos: np.ndarray | None, quat: np.ndarray | None) -> None:
-        """Mount the three cameras at ``pos`` (3, 3) and MuJoCo ``quat`` (3, 4) in the world,
-        or back at their nominal poses (None, None). Both renderers see the change from the
-        next ``mj_forward`` or step, which recomputes the cameras' world frames."""
+    def set_camera_poses(self, pos: np.ndarray, quat: np.ndarray) -> None:
+        """Mount the three cameras at ``pos`` (3, 3) and MuJoCo ``quat`` (3, 4) in the world.
+        Both renderers see the change from the next ``mj_forward`` or step, which recomputes
+        the cameras' world frames."""
         ids = list(self.camera_ids)
-        if pos is None or quat is None:
-            pos, quat = self.nominal_camera_pos, self.nominal_camera_quat
         self.model.cam_pos[ids] = pos
         self.model.cam_quat[ids] = quat
 
