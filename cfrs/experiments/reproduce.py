@@ -65,6 +65,10 @@ class ReproduceConfig:
     """Run only these labels (BS1-BS3, ETE0-ETE3); empty: all."""
     arms: tuple[str, ...] = ()
     """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg); empty: all."""
+    adopt: tuple[str, ...] = ()
+    """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
+    each run is copied into the trial whose learning config it matches field for field
+    (`cfrs.experiments.adopt`); a run that matches none is listed with the difference."""
     progress_every: float = 15.0
     """Seconds between progress lines of running trials."""
 
@@ -382,6 +386,11 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     trials = selected_plan(config)
     storage = config.storage_path()
     workers = config.worker_count()
+    if config.adopt:
+        from cfrs.experiments.adopt import adopt
+
+        for line in adopt(trials, storage, config.adopt, dry_run=config.dry_run):
+            print(line)
     if config.dry_run:
         print("\n".join(dry_run_lines(trials, storage, workers)))
         return 0

@@ -305,9 +305,10 @@ def to_markdown(
         aids = _aids(t.describe()["learning_aids"])
         if r is not None:
             e = r["evaluation"]
+            status = "done (adopted)" if r.get("adopted_from") else "done"  # cfrs.experiments.adopt
             lines.append(
                 f"| `{t.trial_id}` | {t.label} | {arm_name(t.arm)} | {t.seed} | {t.scale} "
-                f"| {aids} | done | {r['training']['env_steps']} "
+                f"| {aids} | {status} | {r['training']['env_steps']} "
                 f"| {e['successes']}/{e['episodes']} | {e['collisions']}/{e['episodes']} "
                 f"| {r['attempts']} |"
             )

@@ -10,6 +10,7 @@ attempts.jsonl     one line per attempt: the env step it starts from (the last c
 progress.json      the running attempt's env steps and steps/s, rewritten every few seconds
 <run folder>/      the `cfrs train` run (config.toml, checkpoints/, metrics.jsonl, model.zip)
 eval.json          `cfrs eval` of the run on held-out layouts at 3-7 obstacles
+adopted.json       only for a run trained elsewhere and adopted (`cfrs.experiments.adopt`)
 result.json        the trial's numbers for the report; its presence marks the trial done
 failure.json       why the last attempt failed (removed when the next attempt starts)
 =================  ===========================================================================
@@ -43,7 +44,7 @@ TrainFn = Callable[..., Path]
 EvalFn = Callable[[Trial, Path], dict[str, Any]]
 """``eval_fn(trial, run folder) -> cfrs eval result``: `held_out_eval` unless a test fakes it."""
 
-RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL = (
+RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
     "result.json",
     "failure.json",
     "progress.json",
@@ -51,6 +52,7 @@ RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL = (
     "trial.json",
     ".lock",
     "eval.json",
+    "adopted.json",
 )
 PROGRESS_EVERY_S = 2.0
 """Least wall time between two writes of progress.json."""
@@ -209,6 +211,7 @@ def _result(trial: Trial, run_dir: Path, evaluation: dict[str, Any]) -> dict[str
         "training": dataclasses.asdict(training),
         "curve": training_curve(run_dir, trial.config.total_steps),
         "attempts": len(read_jsonl(run_dir.parent / ATTEMPTS)),
+        "adopted_from": (read_json(run_dir.parent / ADOPTED) or {}).get("source"),
     }
 
 
@@ -237,11 +240,17 @@ def run_trial(
             start = trained_steps(run_dir)
             with (folder / ATTEMPTS).open("a", encoding="utf-8") as fh:
                 fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
-            callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
-            config = dataclasses.replace(trial.config, out=folder)
-            if run_dir is not None:
-                config = dataclasses.replace(config, resume=run_dir)
-            run_dir = Path(train_fn(config, callbacks=callbacks))
+            complete = (
+                run_dir is not None
+                and (run_dir / "model.zip").is_file()
+                and start >= trial.config.total_steps
+            )
+            if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
+                callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
+                config = dataclasses.replace(trial.config, out=folder)
+                if run_dir is not None:
+                    config = dataclasses.replace(config, resume=run_dir)
+                run_dir = Path(train_fn(config, callbacks=callbacks))
             evaluation = (eval_fn or held_out_eval)(trial, run_dir)
             atomic_write_text(folder / EVAL, json.dumps(evaluation, indent=1) + "\n")
             result = _result(trial, run_dir, evaluation)

@@ -111,11 +111,12 @@ SCALES: dict[str, Scale] = {
         ete_recipe="ete_reach_cpu.toml",
         eval_episodes=200,
         ete_eval_episodes=50,
-        bs_steps={"reach": 20_000, "transfer": 60_000, "return": 40_000},
+        bs_steps={"reach": 15_000, "transfer": 60_000, "return": 40_000},
         ete_steps=2_000,
         changes={},
-        meaning="CPU SCALE: budgets that fit a working day on 2 cores (state runs at the "
-        "recipes' lengths, the transfer at 60 k; end-to-end runs 2 k steps at 16 x 16 "
+        meaning="CPU SCALE: budgets that fit a working day on 2 cores (the reach at 15 k and "
+        "the transfer at 60 k steps, the budgets of benchmarks/reward_ablation.py, whose runs "
+        "--adopt takes; the return at its recipe's 40 k; end-to-end runs 2 k steps at 16 x 16 "
         "pixels, far short of learning). Baseline numbers are indicative; end-to-end ones "
         "are not the paper's experiment.",
     ),
