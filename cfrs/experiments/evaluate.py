@@ -745,9 +745,19 @@ def training_settings(config: EvalConfig) -> dict[str, Any]:
     }
 
 
+RUN_DECIDES = ("env", "reward", "obs_mode", "phase_goals")
+"""EvalConfig fields a trained run or chain takes from its own config.toml (its env is
+rebuilt as trained): null in the result's config block, whose `trained` block has the run's."""
+
+
 def _config_dict(config: EvalConfig) -> dict[str, Any]:
+    """The eval settings as JSON values; those a trained policy ignores are null."""
+    ignored = RUN_DECIDES if is_trained(config.policy) or is_chain(config.policy) else ()
     out = {}
     for f in dataclasses.fields(config):
+        if f.name in ignored:
+            out[f.name] = None
+            continue
         value = getattr(config, f.name)
         out[f.name] = (
             str(value)

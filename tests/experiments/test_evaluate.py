@@ -239,6 +239,7 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
         runs.append(str(train(config)))
     result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
+    assert result["config"]["env"] is None and result["config"]["seed"] == 5  # runs decide env
     assert all(r["steps"] <= 60 for r in result["records"])  # the three limits summed
     # The stage's policy sees its own frame: after a switch the env speaks tcp_leg.
     env = gym.make("cfrs/TextileFull-v0", phase_goals=True, action_mode="tcp_task")

@@ -239,6 +239,9 @@ def test_state_train_kill_resume_eval(tmp_path):
     assert result["learning_aids"] == [] and result["finisher"] == "none"  # how it trained
     (trained,) = result["trained"]
     assert [trained[k] for k in ("algorithm", "reward", "obs_mode")] == ["ddpg", "cfrs", "state"]
+    # the run's own env and reward, not the eval command's defaults (reach, cfrs, state)
+    assert [result["config"][k] for k in ("env", "reward", "obs_mode", "phase_goals")] == [None] * 4
+    assert result["config"]["max_steps"] == 20
     assert [r["seed"] for r in result["records"]] == [10_000_000, 10_000_001]
     assert all(r["steps"] <= 20 for r in result["records"])
     # a second resume of a finished run re-does nothing but the report
