@@ -118,10 +118,11 @@ def _no_match(run_dir: Path, config: TrainConfig, candidates: list[Trial]) -> st
 
 def adopt(
     trials: list[Trial], storage: Path, patterns: tuple[str, ...], dry_run: bool = False
-) -> list[str]:
+) -> tuple[list[str], set[str]]:
     """Copy each finished run that `patterns` name into the trial it matches (`dry_run`: only
-    say which); returns one line per run: adopted (as which trial), or why not."""
-    lines = []
+    say which). Returns one line per run (adopted as which trial, or why not) and the ids of
+    the trials adopted (or, in a dry run, that would be)."""
+    lines, adopted = [], set()
     by_key: dict[tuple[str, str, int], list[Trial]] = {}
     for t in trials:
         by_key.setdefault((t.config.env_id, t.obs_mode, t.seed), []).append(t)
@@ -149,6 +150,7 @@ def adopt(
                 lines.append(f"not adopted {run_dir.name}: {name} has a run already")
             elif dry_run:
                 lines.append(f"would adopt {run_dir.name} as {name}")
+                adopted.add(match.trial_id)
             else:
                 _copy_run(run_dir, folder, Path(storage) / f".adopting-{match.trial_id}")
                 record = {
@@ -159,4 +161,5 @@ def adopt(
                 text = json.dumps(record, indent=1, default=str) + "\n"
                 atomic_write_text(folder / runner.ADOPTED, text)
                 lines.append(f"adopted {run_dir.name} as {name}")
-    return lines
+                adopted.add(match.trial_id)
+    return lines, adopted

@@ -118,14 +118,18 @@ def _duration(seconds: float) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
-def dry_run_lines(trials: list[Trial], storage: Path, workers: int) -> list[str]:
-    """The plan as lines: per trial its state and estimate, then the totals."""
+def dry_run_lines(
+    trials: list[Trial], storage: Path, workers: int, adoptable: frozenset[str] = frozenset()
+) -> list[str]:
+    """The plan as lines: per trial its state and estimate (of the `adoptable` ids: the
+    evaluation alone), then the totals."""
     lines = []
     left = []
     for t in trials:
         folder = runner.trial_folder(storage, t)
-        state = runner.trial_state(folder)
+        state = "adoptable" if t.trial_id in adoptable else runner.trial_state(folder)
         done = runner.trained_steps(runner.find_run(folder)) if state == "partial" else 0
+        done = t.config.total_steps if state == "adoptable" else done
         estimate = 0.0 if state == "done" else estimate_seconds(t, done)
         left.append(estimate)
         what = f"{state} at step {done}" if state == "partial" else state
@@ -386,13 +390,14 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     trials = selected_plan(config)
     storage = config.storage_path()
     workers = config.worker_count()
+    adoptable: set[str] = set()
     if config.adopt:
         from cfrs.experiments.adopt import adopt
 
-        for line in adopt(trials, storage, config.adopt, dry_run=config.dry_run):
-            print(line)
+        lines, adoptable = adopt(trials, storage, config.adopt, dry_run=config.dry_run)
+        print("\n".join(lines))
     if config.dry_run:
-        print("\n".join(dry_run_lines(trials, storage, workers)))
+        print("\n".join(dry_run_lines(trials, storage, workers, frozenset(adoptable))))
         return 0
     started = time.monotonic()
     names = {t.folder_name for t in trials}

@@ -73,9 +73,10 @@ def test_a_matching_finished_run_is_adopted_evaluated_and_never_trained(tmp_path
     other = runner.trial_folder(cfg.storage_path(), cfrs_pg)
     assert len((other / "calls.jsonl").read_text().splitlines()) == 1  # trained as usual
 
-    assert A.adopt(R.selected_plan(cfg), cfg.storage_path(), cfg.adopt) == [
-        f"not adopted {run.name}: BS1 urs seed 0 [{urs.trial_id}] has a run already"
-    ]
+    assert A.adopt(R.selected_plan(cfg), cfg.storage_path(), cfg.adopt) == (
+        [f"not adopted {run.name}: BS1 urs seed 0 [{urs.trial_id}] has a run already"],
+        set(),
+    )
 
 
 @pytest.mark.parametrize(
@@ -90,7 +91,8 @@ def test_a_run_that_learned_differently_is_refused_with_the_difference(tmp_path,
     cfg = plan_config(tmp_path)
     urs, _ = R.selected_plan(cfg)
     run = hand_run(tmp_path / "hand", urs, **changes)
-    (line,) = A.adopt(R.selected_plan(cfg), cfg.storage_path(), (str(run),))
+    (line,), adopted = A.adopt(R.selected_plan(cfg), cfg.storage_path(), (str(run),))
+    assert adopted == set()
     assert line.startswith(f"not adopted {run.name}: nearest trial BS1 urs differs in ")
     assert named in line
     assert not runner.trial_folder(cfg.storage_path(), urs).exists()
@@ -101,16 +103,21 @@ def test_unfinished_unmatched_and_dry_run_adopt_nothing(tmp_path):
     urs, _ = R.selected_plan(cfg)
     trials, storage = R.selected_plan(cfg), cfg.storage_path()
     half = hand_run(tmp_path / "half", urs, steps=100)
-    assert A.adopt(trials, storage, (str(half),)) == [
-        f"not adopted {half.name}: not finished (100 of 200 steps)"
-    ]
+    assert A.adopt(trials, storage, (str(half),)) == (
+        [f"not adopted {half.name}: not finished (100 of 200 steps)"],
+        set(),
+    )
     other_seed = hand_run(tmp_path / "seed", urs, seed=7)
-    (line,) = A.adopt(trials, storage, (str(other_seed),))
+    (line,), _ = A.adopt(trials, storage, (str(other_seed),))
     assert "no trial of this plan trains cfrs/TextileReach-v0 (state) with seed 7" in line
     run = hand_run(tmp_path / "hand", urs)
-    assert A.adopt(trials, storage, (str(run),), dry_run=True) == [
-        f"would adopt {run.name} as BS1 urs seed 0 [{urs.trial_id}]"
-    ]
+    assert A.adopt(trials, storage, (str(run),), dry_run=True) == (
+        [f"would adopt {run.name} as BS1 urs seed 0 [{urs.trial_id}]"],
+        {urs.trial_id},
+    )
     assert runner.trial_state(runner.trial_folder(storage, urs)) == "new"
+    lines = R.dry_run_lines(trials, storage, 2, frozenset({urs.trial_id}))
+    assert "adoptable" in lines[0] and "200 steps" in lines[0] and lines[1].count("new") == 1
+    assert lines[-1].startswith("2 trials, 2 to run:")  # the adopted one still evaluates
     with pytest.raises(ConfigError, match=r"adopt: .*names no run folder"):
         A.adopt(trials, storage, (str(tmp_path / "typo*"),))
