@@ -202,6 +202,8 @@ def aggregate(args) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from cfrs.experiments.stats import wilson_interval
+
     root = args.out / args.algo
     rewards, seeds = args.rewards.split(","), [int(s) for s in args.seeds.split(",")]
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
@@ -231,7 +233,15 @@ def aggregate(args) -> None:
             if f is not None and (f / "eval.json").is_file()
         ]
         training = [read_jsonl(f / "metrics.jsonl") for f in folders if f is not None]
+        held_out = {
+            k: sum(int(r[k]) for r in finals) for k in ("successes", "collisions", "episodes")
+        }
         summary[reward] = {
+            "final_eval_pooled": {
+                **held_out,
+                "success_ci95": wilson_interval(held_out["successes"], held_out["episodes"]),
+                "collision_ci95": wilson_interval(held_out["collisions"], held_out["episodes"]),
+            },
             "training_episodes": training_stats(training, int(steps[-1])),
             "final_eval_episodes": [r["episodes"] for r in finals],
             "final_eval_success_per_seed": [r["success_rate"] for r in finals],
@@ -277,6 +287,16 @@ def aggregate(args) -> None:
             f"| {reward.upper()} | {s['seeds']} | {s['final_steps']} | {s['final_success']:.2f} "
             f"| {s['final_collision']:.2f} | {per_seed} | {per_seed_c} "
             f"| {s['steps_to_80pct_mean_curve'] or 'not reached'} |"
+        )
+    print()
+    print("| reward | held out, pooled over seeds: success [95 % Wilson] | collisions |")
+    print("|---|---|---|")
+    for reward, s in summary.items():
+        p = s["final_eval_pooled"]
+        lo, hi = p["success_ci95"]
+        print(
+            f"| {reward.upper()} | {p['successes']}/{p['episodes']} [{lo:.3f}, {hi:.3f}] "
+            f"| {p['collisions']}/{p['episodes']} |"
         )
     print()
     print(
