@@ -186,8 +186,9 @@ class TextileCellEnv(gym.Env):
     ## Phase goals
     `phase_goals=True` gives each segment a route of phase goals (`cfrs.envs.phase_goals`):
     a lift-off point (start), via points past the obstacles (avoid) and the goal (align),
-    from `phase_route` ("scripted": the scripted planner's plan; a mapping stage -> goals;
-    or a callable env -> goals). The active goal latches forward within its tolerance
+    from `phase_route` ("scripted": the scripted planner's plan, with obs_mode "rgbd" planned
+    without the box obstacles, which an image policy must see for itself; a mapping stage ->
+    goals; or a callable env -> goals). The active goal latches forward within its tolerance
     (info["route_index"], info["route_phase"]); the reward's potential is staged
     (`cfrs.rewards.systems`). Success is still the segment goal's 10 mm / 3 deg.
 
@@ -360,7 +361,9 @@ class TextileCellEnv(gym.Env):
         if phase_route == "scripted":
             from cfrs.envs.scripted import ScriptedRoute
 
-            phase_route = ScriptedRoute()
+            # An image policy knows its route, not the obstacles it must see: planned from the
+            # fixtures and the goals alone (the same route in this cell, RESULTS.md issue 13).
+            phase_route = ScriptedRoute(sees_obstacles=obs_mode == "state")
         self._route_source = phase_route
         self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
         """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
@@ -457,7 +460,9 @@ class TextileCellEnv(gym.Env):
             route = source[self.stage]
         else:
             raise pg.PhaseGoalError(f"phase_route has no phase goals for stage {self.stage!r}")
-        return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(self.layout, p))
+        # checked in the scene it was planned in (a route blind to the obstacles may cross one)
+        planned_in = getattr(source, "planning_layout", lambda layout: layout)(self.layout)
+        return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(planned_in, p))
 
     def _support_of_goal(self) -> tuple[str, ...]:
         """What the segment's goal is meant to touch, left out of d_min on the last leg.

@@ -63,7 +63,7 @@ Version history
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -607,17 +607,35 @@ class ScriptedRoute(PlannedRoute):
     points past the beam, the carried spool's drop), so the route's legs inherit its
     clearance. Only the route reaches the policy (as its phase and the vector to the active
     goal); the plan's joint path does not. Holds its own scratch simulation.
+
+    ``sees_obstacles=False`` plans in the cell without its box obstacles: from the fixtures
+    (beam, table, platform) and the goals alone, so the route tells a policy nothing about
+    where the obstacles are. The RGB-D env uses it (an image policy must see the obstacles
+    itself); in this cell it gives the very same route (benchmarks/RESULTS.md, issue 13).
     """
 
-    def __init__(self, params: ScriptedParams | None = None, tolerance: float | None = None):
+    def __init__(
+        self,
+        params: ScriptedParams | None = None,
+        tolerance: float | None = None,
+        sees_obstacles: bool = True,
+    ):
         super().__init__(tolerance)
         self.params = params or ScriptedParams()
+        self.sees_obstacles = bool(sees_obstacles)
         self._checker: SceneChecker | None = None
+
+    def planning_layout(self, layout: Layout) -> Layout:
+        """The layout the route is planned (and checked) in."""
+        if self.sees_obstacles:
+            return layout
+        return replace(layout, obstacles=np.zeros((0, 3)))
 
     def plan_path(self, e: Any) -> tuple[np.ndarray, np.ndarray]:
         if self._checker is None:
             self._checker = SceneChecker(e.sim)
-        plan = plan_stage(e.sim, e.layout, e.goal, e.max_joint_step, self._checker, self.params)
+        layout = self.planning_layout(e.layout)
+        plan = plan_stage(e.sim, layout, e.goal, e.max_joint_step, self._checker, self.params)
         return plan.path, plan.goal.pos
 
 
