@@ -5,7 +5,8 @@ This plans every segment's route twice on held-out layouts (seeds 10 000 000 + k
 obstacles): with the box obstacles (the state env's route) and without them (the RGB-D env's,
 `ScriptedRoute(sees_obstacles=False)`), and reports how far apart the two routes' goals are.
 
-    .venv/bin/python benchmarks/route_obstacle_probe.py --layouts 100 --json benchmarks/route_obstacle_probe.json
+    .venv/bin/python benchmarks/route_obstacle_probe.py --layouts 100 \
+        --json benchmarks/route_obstacle_probe.json
 """
 
 from __future__ import annotations
@@ -19,11 +20,11 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium as gym  # noqa: E402
-import numpy as np  # noqa: E402
+import gymnasium as gym
+import numpy as np
 
-import cfrs.envs  # noqa: E402, F401  (registers the ids)
-from cfrs.envs.scripted import ScriptedRoute  # noqa: E402
+import cfrs.envs  # noqa: F401  (registers the ids)
+from cfrs.envs.scripted import ScriptedRoute
 
 SEGMENTS = ("reach", "transfer", "return")
 
@@ -79,7 +80,8 @@ def main() -> None:
             f"fallbacks {r['planning_fallbacks']} ({r['wall_s']:.0f} s)"
         )
     if args.json is not None:
-        machine = f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+        cores = os.cpu_count()
+        machine = f"{platform.machine()}, {cores} cores, Python {platform.python_version()}"
         args.json.write_text(json.dumps({"machine": machine, "rows": rows}, indent=1) + "\n")
 
 
