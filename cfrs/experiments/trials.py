@@ -76,6 +76,9 @@ class Scale:
     """Fields set on every trial (tiny networks and buffers for smoke)."""
     meaning: str
     """What the numbers of this scale mean, printed at the top of the report."""
+    ete_arms: tuple[str, ...] = ARMS
+    """Reward arms of the end-to-end trials (all six unless a scale's image budget is too
+    small for an ablation to mean anything)."""
 
 
 SCALES: dict[str, Scale] = {
@@ -111,14 +114,15 @@ SCALES: dict[str, Scale] = {
         ete_recipe="ete_reach_cpu.toml",
         eval_episodes=200,
         ete_eval_episodes=50,
-        bs_steps={"reach": 15_000, "transfer": 60_000, "return": 40_000},
+        bs_steps=None,
         ete_steps=2_000,
         changes={},
-        meaning="CPU SCALE: budgets that fit a working day on 2 cores (the reach at 15 k and "
-        "the transfer at 60 k steps, the budgets of benchmarks/reward_ablation.py, whose runs "
-        "--adopt takes; the return at its recipe's 40 k; end-to-end runs 2 k steps at 16 x 16 "
-        "pixels, far short of learning). Baseline numbers are indicative; end-to-end ones "
-        "are not the paper's experiment.",
+        ete_arms=("cfrs", "cfrs_pg"),
+        meaning="CPU SCALE: budgets that fit a working day on 2 cores. The baselines are the "
+        "shipped recipes at their own budgets (reach 20 k, transfer 100 k, return 40 k env "
+        "steps), 3 seeds, 200 held-out episodes each: indicative numbers. End-to-end runs "
+        "are 2 k steps at 16 x 16 pixels, far short of learning, for the paper's reward and "
+        "ours only (CFRS, CFRS+pg): they show the pipeline, not the paper's experiment.",
     ),
     "paper": Scale(
         name="paper",
@@ -238,8 +242,9 @@ def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
             steps = s.ete_steps or ete.total_steps
             seeds, episodes = s.ete_seeds, s.ete_eval_episodes
         changes = {k: v for k, v in s.changes.items() if obs_mode == "rgbd" or k != "image_size"}
+        arms = ARMS if obs_mode == "state" else s.ete_arms
         for seed in seeds:
-            for arm in ARMS:
+            for arm in arms:
                 config = arm_config(
                     base,
                     arm,

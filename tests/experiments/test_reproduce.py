@@ -114,9 +114,9 @@ def test_dry_run_lists_every_trial_with_state_and_estimate(tmp_path, capsys):
     rc = cli_main(["reproduce", "--scale", "cpu", "--dry-run", "--workers", "2",
                    "--configs", str(CONFIGS), "--out", str(cfg.out)])  # fmt: skip
     lines = capsys.readouterr().out.splitlines()
-    assert rc == 0 and len(lines) == 78 + 1
+    assert rc == 0 and len(lines) == 62 + 1
     assert all(" est. " in line for line in lines[:-1])
-    assert lines[-1].startswith("78 trials, 78 to run:") and "on 2 workers" in lines[-1]
+    assert lines[-1].startswith("62 trials, 62 to run:") and "on 2 workers" in lines[-1]
     assert not (
         cfg.out
         / "trials"

@@ -18,14 +18,17 @@ def test_the_id_is_a_hash_of_canonical_json():
 
 
 @pytest.mark.parametrize(
-    ("scale", "count"), [("smoke", 7 * 6 * 1), ("cpu", 3 * 6 * 3 + 4 * 6 * 1), ("paper", 7 * 6 * 5)]
+    ("scale", "count"), [("smoke", 7 * 6 * 1), ("cpu", 3 * 6 * 3 + 4 * 2 * 1), ("paper", 7 * 6 * 5)]
 )
 def test_every_scale_crosses_labels_arms_and_seeds_with_unique_stable_ids(scale, count):
     first, again = T.plan(scale, CONFIGS), T.plan(scale, CONFIGS)
     assert len(first) == count
     assert [t.trial_id for t in first] == [t.trial_id for t in again]
     assert len({t.trial_id for t in first}) == count
-    assert {(t.label, t.arm) for t in first} == {(lab, a) for lab in T.LABELS for a in T.ARMS}
+    ete_arms = T.SCALES[scale].ete_arms
+    assert {(t.label, t.arm) for t in first} == {
+        (lab, a) for lab in T.LABELS for a in (T.ARMS if lab.startswith("BS") else ete_arms)
+    }
     for t in first:
         assert t.config.obs_mode == t.obs_mode
         assert t.config.env_id == T.SEGMENT_ENVS[t.segment]
@@ -42,8 +45,9 @@ def test_arms_differ_only_in_reward_and_phase_goals():
         for t in group:
             diff = {k for k, v in T.config_dict(t.config).items() if base[k] != v}
             assert diff <= {"reward", "phase_goals", "exp_name"}
+        arms = T.ARMS if group[0].obs_mode == "state" else T.SCALES["cpu"].ete_arms
         assert {(t.config.reward, t.config.phase_goals) for t in group} == {
-            (r, pg) for r in ("urs", "ufrs", "cfrs") for pg in (False, True)
+            (a.partition("_")[0], a.endswith("_pg")) for a in arms
         }
     with pytest.raises(ConfigError):
         T.arm_config(group[0].config, "cfrs_x")
@@ -57,6 +61,14 @@ def test_baselines_use_the_shipped_state_recipes():
     ete0 = plan[("ETE0", "cfrs")].config
     assert (ete0.obs_mode, ete0.algorithm, ete0.image_size) == ("rgbd", "ddpg", 84)
     assert ete0.max_episode_steps is None  # Table 5's 2000
+
+
+def test_the_cpu_scale_trains_the_shipped_recipes_at_their_own_budgets():
+    recipes = {s: T._recipe(CONFIGS, f"cfrs_{s}.toml") for s in ("reach", "transfer", "return")}
+    for t in T.plan("cpu", CONFIGS):
+        if t.obs_mode == "state":
+            assert t.config.total_steps == recipes[t.segment].total_steps
+    assert recipes["transfer"].total_steps == 100_000  # where CFRS+pg converges (55-80 k)
 
 
 def test_changing_a_config_field_changes_only_the_trials_it_shapes(tmp_path):
