@@ -56,6 +56,9 @@ class ReproduceConfig:
     """Trials run at once by the local process pool; 0: the number of CPU cores."""
     dry_run: bool = False
     """List the trials with their state and estimated times, and stop."""
+    report_only: bool = False
+    """Train nothing: write the report from the trials done so far (an interim report of a
+    sweep still under way; the missing trials show as not run)."""
     ray: str | None = None
     """Run the trials as Ray tasks: auto (the cluster this machine belongs to) or a Ray
     address; unset: the local process pool. Needs `pip install cfrs[ray]`."""
@@ -409,7 +412,8 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
         {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in trials
     ]
     atomic_write_text(config.out / "plan.json", json.dumps(plan_record, indent=1) + "\n")
-    sweep(config, trials, train_fn, eval_fn, backend)
+    if not config.report_only:
+        sweep(config, trials, train_fn, eval_fn, backend)
     results, failures = collect(trials, storage)
     path = write_report(config.out, trials, results, failures, time.monotonic() - started)
     print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")

@@ -49,6 +49,20 @@ def test_a_sweep_trains_each_trial_once_and_a_rerun_skips_them(tmp_path, capsys)
     assert (cfg.out / "report.md").read_text().split("Wall time")[0] == report.split("Wall time")[0]
 
 
+def test_report_only_writes_an_interim_report_and_trains_nothing(tmp_path, capsys):
+    assert R.run(config(tmp_path, labels=("BS1",)), fakes.train, fakes.evaluate,
+                 R.InProcessBackend(2)) == 0  # fmt: skip
+    capsys.readouterr()
+    cfg = config(tmp_path, report_only=True)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    out = capsys.readouterr().out
+    assert "queued" not in out and "wrote" in out and "2/4 trials done" in out
+    counts = {t.label: len(calls(runner.trial_folder(cfg.storage_path(), t)))
+              for t in R.selected_plan(cfg)}  # fmt: skip
+    assert counts == {"BS1": 1, "BS3": 0}
+    assert "4 planned, 2 done, 0 failed" in (cfg.out / "report.md").read_text()
+
+
 def test_a_failed_trial_is_reported_and_stops_no_other(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv(fakes.FAIL_LABEL_ENV, "BS3")  # inherited by the spawned workers
     cfg = config(tmp_path)
