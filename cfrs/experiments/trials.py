@@ -6,10 +6,11 @@ evaluation settings), so the same plan finds the same folders again and a change
 makes a new trial beside the old one instead of overwriting it.
 
 The plan crosses the paper's labels (BS1-BS3 on the state, ETE0-ETE3 on RGB-D; BS0 is
-derived, never run) with the reward arms (URS, UFRS, CFRS, each with and without phase goals)
-and the seeds of the scale. Recipes come from the shipped configs: ``cfrs_{segment}.toml``
-for the baselines, ``ete_reach.toml`` (paper) or ``ete_reach_cpu.toml`` (smoke, cpu) with
-the segment's env for the end-to-end runs; the arm changes only reward and phase_goals.
+derived, never run) with the reward arms (URS, UFRS, CFRS, each with and without phase goals;
+the end-to-end labels only the scale's ``ete_arms``) and the seeds of the scale. Recipes come
+from the shipped configs: ``cfrs_{segment}.toml`` for the baselines, ``ete_reach.toml``
+(paper) or ``ete_reach_cpu.toml`` (smoke, cpu) with the segment's env for the end-to-end
+runs; the arm changes only reward and phase_goals.
 
 Pure planning: nothing here imports torch, JAX or MuJoCo, so ``--dry-run`` is instant.
 """
