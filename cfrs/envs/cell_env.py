@@ -218,7 +218,8 @@ class TextileCellEnv(gym.Env):
     and turns it up to that much about each of its axes; rgbd only),
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
-    fraction; tcp modes), stage_step_limits (stage -> steps),
+    fraction; tcp modes), align_step_clamp (tcp_task / tcp_leg: an align-phase step never
+    passes the goal, `_clamp_at_goal`), stage_step_limits (stage -> steps),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     critic_state (rgbd only), render_mode.
 
@@ -246,6 +247,7 @@ class TextileCellEnv(gym.Env):
         max_task_tilt: float = TASK_TILT,
         leg_frame_stages: Sequence[str] = (),
         align_step_scale: float = 1.0,
+        align_step_clamp: bool = False,
         stage_step_limits: Mapping[str, int] | None = None,
         frame_skip: int = 10,
         physics_dt: float = 0.004,
@@ -306,6 +308,10 @@ class TextileCellEnv(gym.Env):
             raise ValueError(f"max_tcp_rotation must be in (0, 0.5] rad, got {max_tcp_rotation}")
         if not 0.0 < align_step_scale <= 1.0:
             raise ValueError(f"align_step_scale must be in (0, 1], got {align_step_scale}")
+        if align_step_clamp and action_mode not in TCP_STEP_MODES:
+            raise ValueError(
+                f"align_step_clamp needs action_mode in {list(TCP_STEP_MODES)}, got {action_mode!r}"
+            )
         if not 0.0 < max_task_tilt <= 0.5:
             raise ValueError(f"max_task_tilt must be in (0, 0.5] rad, got {max_task_tilt}")
         if not 0.0 < max_joint_step <= 0.5:
@@ -347,6 +353,7 @@ class TextileCellEnv(gym.Env):
         self.leg_frame_stages = leg_frame_stages
         self.max_task_tilt = float(max_task_tilt)
         self.align_step_scale = float(align_step_scale)
+        self.align_step_clamp = bool(align_step_clamp)
         self.stage_step_limits = {k: int(v) for k, v in stage_step_limits.items()}
         self._stage_steps = 0
         """Env steps taken in the current stage (reset by `_begin_stage`)."""
@@ -541,6 +548,8 @@ class TextileCellEnv(gym.Env):
         elif self.action_mode in TCP_STEP_MODES:
             if self.action_mode == "tcp_leg":
                 action = np.concatenate([self.active_leg_frame @ action[:3], action[3:]])
+            if self.align_step_clamp and self.tracker.phase == "align":
+                action = self._clamp_at_goal(action)
             action = self._joint_action_of_twist(self._twist_of_task_action(action))
         return self.step_joints(action)
 
@@ -576,6 +585,25 @@ class TextileCellEnv(gym.Env):
             step = self.active_leg_frame.T @ step
         step = step / max(1.0, float(np.max(np.abs(step))))
         return np.concatenate([step, np.zeros(3)]).astype(np.float32)
+
+    def _clamp_at_goal(self, action: np.ndarray) -> np.ndarray:
+        """A world-frame tcp_task action whose TCP step is shortened, direction kept, to end
+        no farther than the goal: a full step then lands on it instead of passing it.
+
+        Why: a deterministic actor near the goal dithers 1.5-3 cm off it in steps of 1-2 cm
+        (benchmarks/RESULTS.md, the reach's fall after success); landing inside the 10 mm
+        ball needs a step of the right length as well as the right direction. With the
+        clamp, pointing at the goal is enough. It is a reparametrisation of the policy, not
+        a controller: the goal vector is in the observation, so some unclamped policy acts
+        the same; the step's direction is still the actor's alone.
+        """
+        step = action[:3] * self.twist_scale[:3]
+        length = float(np.linalg.norm(step))
+        commanded, _ = kin.forward(self._target)
+        room = float(np.linalg.norm(np.asarray(self.goal.pos) - commanded))
+        if length <= room:
+            return action
+        return np.concatenate([action[:3] * (room / length), action[3:]])
 
     def _twist_of_task_action(self, action: np.ndarray) -> np.ndarray:
         """tcp_task: the normalised twist of a (translation step, tilt) action.

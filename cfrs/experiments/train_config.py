@@ -144,6 +144,10 @@ class TrainConfig:
     """TCP step in the align phase (the last leg, within ~10 cm of the goal) as a fraction of
     the full step (tcp and tcp_task actions): a finer step there lets a deterministic policy
     settle inside the 10 mm success radius (benchmarks/RESULTS.md)."""
+    align_step_clamp: bool = False
+    """In the align phase a TCP step never passes the goal (tcp_task and tcp_leg actions):
+    it is shortened, direction kept, to end on the goal at the farthest
+    (`TextileCellEnv._clamp_at_goal`). A choice of action space, not a learning aid."""
     phase_route: Path | None = None
     """A TOML file of your own phase goals per stage (`cfrs.envs.phase_goals.load_routes`);
     unset: the scripted planner's route. Only with phase_goals."""
@@ -264,6 +268,11 @@ class TrainConfig:
         need("eval_episodes", self.eval_episodes >= 0, ">= 0")
         need("final_eval_episodes", self.final_eval_episodes >= 0, ">= 0")
         need("align_step_scale", 0 < self.align_step_scale <= 1, "in (0, 1]")
+        if self.align_step_clamp and self.action_mode not in ("tcp_task", "tcp_leg"):
+            raise ConfigError(
+                "align_step_clamp: shortens a TCP step, so action_mode must be 'tcp_task' or "
+                f"'tcp_leg', got {self.action_mode!r}"
+            )
         need("scripted_starts", 0.0 <= self.scripted_starts <= 1.0, "in [0, 1]")
         need("leg_frame_stages", set(self.leg_frame_stages) <= set(STAGES), f"among {STAGES}")
         if self.leg_frame_stages and self.action_mode != "tcp_task":
@@ -387,6 +396,8 @@ def default_exp_name(config: TrainConfig) -> str:
     choices = ["pg"] if config.phase_goals else []
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
+    if config.align_step_clamp:
+        choices.append("clamp")
     if config.leg_frame_stages:
         choices.append("leg" + "".join(config.leg_frame_stages))
     if config.stage_step_limits:

@@ -76,6 +76,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
         kwargs["stage_step_limits"] = dict(zip(STAGES, config.stage_step_limits, strict=True))
     if config.align_step_scale != 1.0:
         kwargs["align_step_scale"] = config.align_step_scale
+    if config.align_step_clamp:
+        kwargs["align_step_clamp"] = True
     if config.phase_goals:
         kwargs["phase_goals"] = True
         if config.phase_route is not None:

@@ -42,6 +42,11 @@ IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
 """TrainConfig fields that say where a run is written and how it talks, not what it learns:
 left out of the trial id."""
 
+NEUTRAL_ADDITIONS: dict[str, Any] = {"align_step_clamp": False}
+"""TrainConfig fields added after trials were first hashed, each with the value that trains
+exactly as before the field existed: at that value a field is left out of the trial id, so a
+new option does not orphan the trials of a sweep under way; any other value is hashed."""
+
 
 def arm_config(recipe: TrainConfig, arm: str, **changes: Any) -> TrainConfig:
     """`recipe` as reward arm `arm` (``urs``, ``cfrs_pg``, ...): only reward and phase_goals
@@ -170,7 +175,12 @@ class Trial:
 
     def spec(self) -> dict[str, Any]:
         """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
-        train = {k: v for k, v in config_dict(self.config).items() if k not in IGNORED_FIELDS}
+        train = {
+            k: v
+            for k, v in config_dict(self.config).items()
+            if k not in IGNORED_FIELDS
+            and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
+        }
         return {
             "train": train,
             "eval": {

@@ -306,6 +306,53 @@ def test_the_align_step_scale_shrinks_the_tcp_step_on_the_align_leg_only():
         make("reach", align_step_scale=1.5)
 
 
+def _to_15_mm_from_the_goal_then_one_full_step(clamp):
+    """Follow the route to the align leg, stop 15 mm short of the goal, then step at the
+    goal with a full-length action: (commanded TCP's distance to the goal after it, info)."""
+    from cfrs.envs import kinematics as kin
+
+    env = make("reach", action_mode="tcp_task", align_step_clamp=clamp)
+    env.reset(seed=2)
+    u = env.unwrapped
+    follower = RouteFollower(env)
+    while u.tracker.phase != "align":
+        env.step(follower())
+
+    def to_goal():
+        return u.goal.pos - kin.forward(u._target)[0]
+
+    for _ in range(20):
+        d = to_goal()
+        if np.linalg.norm(d) < 0.0151:
+            break
+        step = d * (1 - 0.015 / np.linalg.norm(d)) / u.twist_scale[:3]
+        env.step(u.task_action(step))
+    assert np.linalg.norm(to_goal()) == pytest.approx(0.015, abs=5e-4)
+    d = to_goal()
+    _, _, _, _, info = env.step(np.concatenate([d / np.max(np.abs(d)), np.zeros(3)]))
+    return float(np.linalg.norm(to_goal())), info
+
+
+def test_the_align_step_clamp_ends_a_full_step_on_the_goal_instead_of_past_it():
+    clamped, info = _to_15_mm_from_the_goal_then_one_full_step(True)
+    assert clamped < 0.001 and info["is_success"]
+    unclamped, info = _to_15_mm_from_the_goal_then_one_full_step(False)
+    assert unclamped > 0.004  # a 2-3.5 cm step from 15 mm: 5-20 mm past the goal
+
+
+def test_the_align_step_clamp_leaves_the_other_legs_alone():
+    targets = []
+    for clamp in (False, True):
+        env = make("reach", action_mode="tcp_task", align_step_clamp=clamp)
+        env.reset(seed=3)
+        assert env.unwrapped.tracker.phase != "align"
+        env.step(np.array([1, -1, 1, 0, 0, 0], np.float32))
+        targets.append(env.unwrapped._target.copy())
+    np.testing.assert_array_equal(targets[0], targets[1])
+    with pytest.raises(ValueError, match="align_step_clamp"):
+        make("reach", action_mode="joint", align_step_clamp=True)
+
+
 def test_a_long_last_leg_gets_an_align_leg_of_align_distance():
     down = np.linspace([0.5, 0, 1.2], [0.5, 0, 0.7], 51)
     over = np.linspace([0, 0, 1.2], [0.5, 0, 1.2], 26)

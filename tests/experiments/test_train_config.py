@@ -122,6 +122,18 @@ def test_leg_frame_stages_reach_the_env_and_the_run_name():
         TrainConfig(leg_frame_stages=("transfer",))
 
 
+def test_align_step_clamp_reaches_the_env_and_the_run_name():
+    from cfrs.experiments.train_config import default_exp_name
+    from cfrs.experiments.train_envs import env_kwargs
+
+    config = TrainConfig(action_mode="tcp_task", phase_goals=True, align_step_clamp=True)
+    assert env_kwargs(config)["align_step_clamp"] is True
+    assert default_exp_name(config).endswith("_pg_tcptask_clamp")
+    assert "align_step_clamp" not in env_kwargs(TrainConfig(action_mode="tcp_task"))
+    with pytest.raises(ConfigError, match=r"align_step_clamp: .* got 'joint'"):
+        TrainConfig(align_step_clamp=True)
+
+
 @pytest.mark.parametrize(
     "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
 )

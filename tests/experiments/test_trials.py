@@ -91,6 +91,14 @@ def test_where_a_run_is_written_is_not_part_of_the_id():
     assert len({t.trial_id, seeded.trial_id, fewer.trial_id}) == 3
 
 
+def test_a_field_added_later_hashes_only_when_it_changes_what_is_trained():
+    t = T.plan("smoke", CONFIGS)[0]
+    assert "align_step_clamp" not in t.spec()["train"]  # at its neutral value: ids as before
+    clamped = dataclasses.replace(t, config=dataclasses.replace(t.config, align_step_clamp=True))
+    assert clamped.spec()["train"]["align_step_clamp"] is True
+    assert clamped.trial_id != t.trial_id
+
+
 def test_estimates_fit_the_scales_promises():
     smoke = [T.estimate_seconds(t) for t in T.plan("smoke", CONFIGS)]
     cpu = [T.estimate_seconds(t) for t in T.plan("cpu", CONFIGS)]
