@@ -62,8 +62,10 @@ tcp_leg: tcp_task with the step in the active leg's frame (`leg_frame`)."""
 TCP_STEP_MODES: tuple[str, ...] = ("tcp_task", "tcp_leg")
 """The modes whose action is a TCP step and a tilt: one action space in two frames."""
 TASK_TILT = 0.04
-"""Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands away from the goal
-orientation: inside the 3 deg success test, so the action space holds the orientation. With
+"""Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands about each axis away
+from the goal orientation. The bound is per component, so a corner of the action cube tilts by
+sqrt(3) x 2.3 = 3.97 deg, past the 3 deg success test; learned policies held 2.0-2.5 deg
+(RESULTS.md item 34), and a ball bound would change every trained policy's dynamics. With
 0.25 rad learners drove the tilt to its bound (benchmarks/RESULTS.md): a tilt costs little
 shaping, and only the success bonus, which they had not yet found, depends on it."""
 DEPTH_SCALE = 1000.0
