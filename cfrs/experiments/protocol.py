@@ -51,6 +51,18 @@ PAPER_TABLE6 = {
     "end-to-end": {3: 0.940, 4: 0.931, 5: 0.924, 6: 0.901, 7: 0.876},
 }
 """Table 6: success rate by obstacle count."""
+PAPER_TABLE5 = {
+    "algorithm": "ddpg",
+    "total_steps": 400_000,
+    "max_episode_steps": 2000,
+    "learning_rate": 0.003,
+    "gamma": 0.99,
+    "tau": 0.005,
+    "batch_size": 64,
+    "noise": "ou",
+    "epsilon": 0.9,
+}
+"""Table 5's learner, as TrainConfig fields (OU noise with mu 0, theta 0.2)."""
 RESUME_SLACK_S = 1.0
 """Clock slack (s, plus 1 %) allowed between metrics.jsonl's episode span and model.zip's
 training time before a run counts as resumed."""

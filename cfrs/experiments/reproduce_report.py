@@ -23,6 +23,7 @@ import numpy as np
 from cfrs.atomic import atomic_savefig, atomic_write_text
 from cfrs.experiments.protocol import (
     PAPER_ETE0,
+    PAPER_TABLE5,
     PAPER_TABLE6,
     Entry,
     Training,
@@ -66,6 +67,21 @@ def _over_seeds(values: list[float | None]) -> dict[str, Any] | None:
     if not values or any(v is None for v in values):
         return None
     return {"iqm": iqm(values), "ci95": list(bootstrap_interval(values)), "seeds": len(values)}
+
+
+def recipe_rows(plan: list[Trial]) -> list[dict[str, Any]]:
+    """Per label, where its learner departs from Table 5: {field: [ours, Table 5's]}. The arms
+    of a label differ only in reward and phase goals (`trials.arm_config`), so its first trial
+    speaks for all; a reader comparing with the paper sees every changed value."""
+    rows = []
+    for label in ROW_ORDER:
+        first = next((t for t in plan if t.label == label), None)
+        if first is None:
+            continue
+        ours = dataclasses.asdict(first.config)
+        differs = {k: [ours[k], paper] for k, paper in PAPER_TABLE5.items() if ours[k] != paper}
+        rows.append({"label": label, "segment": first.segment, "differs": differs})
+    return rows
 
 
 def figure9_rows(plan: list[Trial], results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -179,6 +195,13 @@ def _seeds_cell(stat: dict[str, Any] | None, percent: bool = True) -> str:
     return f"{_pct(stat['iqm'])}{_ci(stat['ci95'])}"
 
 
+def _value(v: Any) -> str:
+    """A config value as the report prints it: 400000 as 400 k, the rest as written."""
+    if isinstance(v, int) and not isinstance(v, bool) and v >= 10_000 and v % 1000 == 0:
+        return f"{v // 1000} k"
+    return "none" if v is None else str(v)
+
+
 def _aids(aids: list[str] | None) -> str:
     return "unknown" if aids is None else (" ".join(aids) if aids else "none")
 
@@ -188,13 +211,33 @@ def _runs_cell(runs: list[dict[str, Any]], key: str) -> str:
     return "; ".join(_pct(r[f"{key}_rate"]) + _ci(r.get(f"{key}_ci95")) for r in runs)
 
 
+def _recipe_lines(plan: list[Trial]) -> list[str]:
+    lines = [
+        "## The learners against Table 5",
+        "",
+        "Table 5's DDPG: "
+        + ", ".join(f"{k} {_value(v)}" for k, v in PAPER_TABLE5.items())
+        + ". Where each label's recipe departs from it (the shipped configs say why):",
+        "",
+        "| run | segment | ours (Table 5's) |",
+        "|---|---|---|",
+    ]
+    for row in recipe_rows(plan):
+        changed = "; ".join(
+            f"{k} {_value(ours)} ({_value(paper)})" for k, (ours, paper) in row["differs"].items()
+        )
+        lines.append(f"| {row['label']} | {row['segment']} | {changed or 'as Table 5'} |")
+    return [*lines, ""]
+
+
 def to_markdown(
     plan: list[Trial],
     results: dict[str, dict[str, Any]],
     failures: dict[str, str],
     elapsed_s: float | None = None,
 ) -> str:
-    """The report: header, Figure 9, Table 6, Figs. 10-11, the trials and what failed."""
+    """The report: header, the learners against Table 5, Figure 9, Table 6, Figs. 10-11, the
+    trials and what failed."""
     scale = SCALES[plan[0].scale] if plan else None
     done = sum(t.trial_id in results for t in plan)
     failed = [t for t in plan if t.trial_id not in results and t.trial_id in failures]
@@ -212,6 +255,7 @@ def to_markdown(
         "Phase goals (arms `+ phase goals`) are part of the reward, not an aid. The paper's "
         f"numbers belong to the {arm_name(PAPER_ARM)} arm and sit beside it.",
         "",
+        *_recipe_lines(plan),
         "## Figure 9: baseline (state) vs end-to-end (RGB-D)",
         "",
         "Per seed: rate [95 % Wilson interval] on held-out layouts at 3-7 obstacles. Over seeds: "

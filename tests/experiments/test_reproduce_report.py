@@ -2,12 +2,14 @@
 numbers checked by hand (Wilson intervals, BS0 derived per seed, IQM over seeds, Table 6
 pooling), and its atomic writing."""
 
+import dataclasses
 from pathlib import Path
 
 import pytest
 
 from cfrs.experiments import reproduce_report as RR
 from cfrs.experiments import trials as T
+from cfrs.experiments.protocol import PAPER_TABLE5
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
@@ -130,3 +132,21 @@ def test_write_report_is_atomic_and_complete(tmp_path):
     numbers = __import__("json").loads((tmp_path / "results.json").read_text())
     assert numbers["trials"][t.trial_id]["successes"] == 1
     assert numbers["trials"][pick(plan, "BS2", "cfrs").trial_id] is None
+
+
+def test_the_report_names_every_departure_from_table5(cpu_plan):
+    rows = {r["label"]: r["differs"] for r in RR.recipe_rows(cpu_plan)}
+    assert list(rows) == ["BS1", "BS2", "BS3", "ETE1", "ETE2", "ETE3", "ETE0"]
+    # the reach and the transfer learn at gamma 0.95 (RESULTS.md items 36, 38), the return at 0.99
+    assert rows["BS1"]["gamma"] == [0.95, 0.99] and rows["BS2"]["gamma"] == [0.95, 0.99]
+    assert "gamma" not in rows["BS3"]
+    assert rows["BS2"]["total_steps"] == [100_000, 400_000]
+    assert rows["BS1"]["algorithm"] == ["td3", "ddpg"]
+    md = RR.to_markdown(cpu_plan, {}, {})
+    assert "| BS2 | transfer | algorithm td3 (ddpg); total_steps 100 k (400 k);" in md
+    assert md.index("## The learners against Table 5") < md.index("## Figure 9")
+    # a recipe set to Table 5's values departs in nothing
+    bs3 = pick(cpu_plan, "BS3", "cfrs")
+    as_paper = T.Trial("BS3", "cfrs", "cpu", dataclasses.replace(bs3.config, **PAPER_TABLE5), 10)
+    assert RR.recipe_rows([as_paper]) == [{"label": "BS3", "segment": "return", "differs": {}}]
+    assert "| BS3 | return | as Table 5 |" in RR.to_markdown([as_paper], {}, {})
