@@ -273,9 +273,10 @@ def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
 
 # ---- time estimates -------------------------------------------------------------------------
 
-TRAIN_RATE = {"state": 60.0, "rgbd16": 7.0, "rgbd": 2.5}
+TRAIN_RATE = {"state": 60.0, "rgbd16": 35.0, "rgbd": 2.5}
 """Env steps/s of one training process on a shared 2-core CPU (benchmarks/RESULTS.md: SBX TD3
-47-136 steps/s on the state; RGB-D 7 steps/s at 16 x 16 pixels, 2.9 at 64 x 64)."""
+47-136 steps/s on the state; SB3 TD3 on RGB-D 39-49 steps/s at 16 x 16 pixels in the cpu
+sweep's end-to-end trials, beside one state run; 2.9 at 64 x 64)."""
 ENV_RATE = {"state": 800.0, "rgbd16": 80.0, "rgbd": 30.0}
 """Env steps/s before learning_starts (uniform random actions, no gradient steps)."""
 EVAL_RATE = {"state": 500.0, "rgbd16": 60.0, "rgbd": 25.0}
