@@ -137,9 +137,9 @@ def test_write_report_is_atomic_and_complete(tmp_path):
 def test_the_report_names_every_departure_from_table5(cpu_plan):
     rows = {r["label"]: r["differs"] for r in RR.recipe_rows(cpu_plan)}
     assert list(rows) == ["BS1", "BS2", "BS3", "ETE1", "ETE2", "ETE3", "ETE0"]
-    # the reach and the transfer learn at gamma 0.95 (RESULTS.md items 36, 38), the return at 0.99
-    assert rows["BS1"]["gamma"] == [0.95, 0.99] and rows["BS2"]["gamma"] == [0.95, 0.99]
-    assert "gamma" not in rows["BS3"]
+    # the segments learn at gamma 0.95 (RESULTS.md items 36, 38, 39), the RGB-D recipe at 0.99
+    assert all(rows[label]["gamma"] == [0.95, 0.99] for label in ("BS1", "BS2", "BS3"))
+    assert not any("gamma" in rows[label] for label in ("ETE1", "ETE2", "ETE3", "ETE0"))
     assert rows["BS2"]["total_steps"] == [100_000, 400_000]
     assert rows["BS1"]["algorithm"] == ["td3", "ddpg"]
     md = RR.to_markdown(cpu_plan, {}, {})
