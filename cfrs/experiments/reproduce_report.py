@@ -78,7 +78,7 @@ def recipe_rows(plan: list[Trial]) -> list[dict[str, Any]]:
         first = next((t for t in plan if t.label == label), None)
         if first is None:
             continue
-        ours = dataclasses.asdict(first.config)
+        ours = {k: getattr(first.config, k) for k in PAPER_TABLE5}
         differs = {k: [ours[k], paper] for k, paper in PAPER_TABLE5.items() if ours[k] != paper}
         rows.append({"label": label, "segment": first.segment, "differs": differs})
     return rows

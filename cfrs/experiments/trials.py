@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
-from cfrs.experiments.protocol import LABELS  # label -> (segment, observations)
+from cfrs.experiments.protocol import LABELS, PAPER_TABLE5  # LABELS: label -> (segment, obs)
 from cfrs.experiments.train_config import TrainConfig, config_dict, learning_aids
 
 ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
@@ -137,8 +137,8 @@ SCALES: dict[str, Scale] = {
         ete_recipe="ete_reach.toml",
         eval_episodes=2000,
         ete_eval_episodes=2000,
-        bs_steps={s: 400_000 for s in ("reach", "transfer", "return")},
-        ete_steps=400_000,
+        bs_steps={s: PAPER_TABLE5["total_steps"] for s in ("reach", "transfer", "return")},
+        ete_steps=PAPER_TABLE5["total_steps"],
         changes={},
         meaning="PAPER SCALE: Table 5's budget (400 k env steps per run), 5 seeds, 2000 "
         "held-out episodes per run as in Section 5.1.",
