@@ -415,7 +415,9 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     if not config.report_only:
         sweep(config, trials, train_fn, eval_fn, backend)
     results, failures = collect(trials, storage)
-    path = write_report(config.out, trials, results, failures, time.monotonic() - started)
+    # A report regenerated from stored trials timed nothing; say nothing rather than "0 s".
+    elapsed_s = None if config.report_only else time.monotonic() - started
+    path = write_report(config.out, trials, results, failures, elapsed_s)
     print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")
     return 1 if failures else 0
 

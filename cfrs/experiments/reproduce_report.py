@@ -249,7 +249,7 @@ def to_markdown(
         "",
         f"Trials: {len(plan)} planned, {done} done, {len(failed)} failed, "
         f"{len(missing)} not run."
-        + ("" if elapsed_s is None else f" Wall time of this sweep: {elapsed_s:.0f} s."),
+        + ("" if elapsed_s is None else f" Wall time of this invocation: {elapsed_s:.0f} s."),
         "",
         "Every row names its scale and its learning aids (`none`: pure RL, the paper's method). "
         "Phase goals (arms `+ phase goals`) are part of the reward, not an aid. The paper's "

@@ -60,7 +60,9 @@ def test_report_only_writes_an_interim_report_and_trains_nothing(tmp_path, capsy
     counts = {t.label: len(calls(runner.trial_folder(cfg.storage_path(), t)))
               for t in R.selected_plan(cfg)}  # fmt: skip
     assert counts == {"BS1": 1, "BS3": 0}
-    assert "4 planned, 2 done, 0 failed" in (cfg.out / "report.md").read_text()
+    interim = (cfg.out / "report.md").read_text()
+    assert "4 planned, 2 done, 0 failed" in interim
+    assert "Wall time" not in interim  # a report-only run timed no training
 
 
 def test_a_failed_trial_is_reported_and_stops_no_other(tmp_path, capsys, monkeypatch):
