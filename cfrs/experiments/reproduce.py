@@ -386,6 +386,20 @@ def collect(trials: list[Trial], storage: Path) -> tuple[dict[str, Any], dict[st
     return results, failures
 
 
+def partial_steps(trials: list[Trial], storage: Path) -> dict[str, int]:
+    """Env steps trained so far (the step a restart resumes from) of each unfinished trial
+    with a checkpoint: an interim report says how far a trial got, not just "not run"."""
+    steps = {}
+    for t in trials:
+        folder = runner.trial_folder(storage, t)
+        if runner.trial_state(folder) != "partial":
+            continue
+        trained = runner.trained_steps(runner.find_run(folder))
+        if trained > 0:
+            steps[t.trial_id] = trained
+    return steps
+
+
 def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed."""
     from cfrs.experiments.reproduce_report import write_report
@@ -417,7 +431,8 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     results, failures = collect(trials, storage)
     # A report regenerated from stored trials timed nothing; say nothing rather than "0 s".
     elapsed_s = None if config.report_only else time.monotonic() - started
-    path = write_report(config.out, trials, results, failures, elapsed_s)
+    partial = partial_steps(trials, storage)
+    path = write_report(config.out, trials, results, failures, elapsed_s, partial)
     print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")
     return 1 if failures else 0
 

@@ -235,20 +235,24 @@ def to_markdown(
     results: dict[str, dict[str, Any]],
     failures: dict[str, str],
     elapsed_s: float | None = None,
+    partial: dict[str, int] | None = None,
 ) -> str:
     """The report: header, the learners against Table 5, Figure 9, Table 6, Figs. 10-11, the
-    trials and what failed."""
+    trials and what failed. `partial`: env steps trained so far of unfinished trials."""
+    partial = partial or {}
     scale = SCALES[plan[0].scale] if plan else None
     done = sum(t.trial_id in results for t in plan)
     failed = [t for t in plan if t.trial_id not in results and t.trial_id in failures]
     missing = [t for t in plan if t.trial_id not in results and t.trial_id not in failures]
+    started = sum(t.trial_id in partial for t in missing)
     lines = [
         "# `cfrs reproduce`: Zhao et al. 2024, Section 5",
         "",
         f"Scale **{scale.name if scale else '?'}**. {scale.meaning if scale else ''}",
         "",
         f"Trials: {len(plan)} planned, {done} done, {len(failed)} failed, "
-        f"{len(missing)} not run."
+        f"{len(missing)} not run"
+        + (f" ({started} of them partial)." if started else ".")
         + ("" if elapsed_s is None else f" Wall time of this invocation: {elapsed_s:.0f} s."),
         "",
         "Every row names its scale and its learning aids (`none`: pure RL, the paper's method). "
@@ -357,7 +361,12 @@ def to_markdown(
                 f"| {r['attempts']} |"
             )
         else:
-            status = "failed" if t.trial_id in failures else "not run"
+            if t.trial_id in failures:
+                status = "failed"
+            elif t.trial_id in partial:
+                status = f"partial (step {partial[t.trial_id]} of {t.config.total_steps})"
+            else:
+                status = "not run"
             lines.append(
                 f"| `{t.trial_id}` | {t.label} | {arm_name(t.arm)} | {t.seed} | {t.scale} "
                 f"| {aids} | {status} | – | – | – | – |"
@@ -500,6 +509,7 @@ def write_report(
     results: dict[str, dict[str, Any]],
     failures: dict[str, str],
     elapsed_s: float | None = None,
+    partial: dict[str, int] | None = None,
 ) -> Path:
     """report.md, results.json and the four figures into `out`; returns report.md's path."""
     out = Path(out)
@@ -512,5 +522,5 @@ def write_report(
     numbers = {"scale": scale, "trials": trial_numbers(plan, results), "failures": failures}
     atomic_write_text(out / "results.json", json.dumps(numbers, indent=1) + "\n")
     path = out / "report.md"
-    atomic_write_text(path, to_markdown(plan, results, failures, elapsed_s))
+    atomic_write_text(path, to_markdown(plan, results, failures, elapsed_s, partial))
     return path

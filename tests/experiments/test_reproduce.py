@@ -110,6 +110,25 @@ def test_a_partial_trial_resumes_its_own_run_folder(tmp_path):
     }  # fmt: skip
 
 
+def test_an_interim_report_says_how_far_a_partial_trial_got(tmp_path, capsys):
+    cfg = config(tmp_path, labels=("BS1",), report_only=True)
+    urs, cfrs = R.selected_plan(cfg)
+    folder = runner.trial_folder(cfg.storage_path(), cfrs)
+    folder.mkdir(parents=True)
+    run = fakes.train(cfrs.config.__class__(**{**cfrs.config.__dict__, "out": folder}))
+    (run / "checkpoints").mkdir()
+    for step in (5000, 15000):  # the newest checkpoint is where a restart resumes
+        (run / "checkpoints" / f"step_{step:010d}.npz").write_bytes(b"")
+    assert R.partial_steps([urs, cfrs], cfg.storage_path()) == {cfrs.trial_id: 15000}
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    report = (cfg.out / "report.md").read_text()
+    assert "2 planned, 0 done, 0 failed, 2 not run (1 of them partial)." in report
+    row = next(x for x in report.splitlines() if x.startswith(f"| `{cfrs.trial_id}`"))
+    assert f"| partial (step 15000 of {cfrs.config.total_steps}) |" in row
+    row = next(x for x in report.splitlines() if x.startswith(f"| `{urs.trial_id}`"))
+    assert "| not run |" in row
+
+
 def test_a_locked_trial_is_left_to_its_holder(tmp_path):
     cfg = config(tmp_path, labels=("BS1",), arms=("cfrs",))
     (trial,) = R.selected_plan(cfg)
