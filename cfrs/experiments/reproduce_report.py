@@ -380,6 +380,12 @@ def to_markdown(
 # ---- figures --------------------------------------------------------------------------------
 
 
+def arm_color(arm: str) -> str:
+    """One colour per reward arm in every figure: a panel showing only some arms (the
+    end-to-end labels train two) must not give them the colours of others."""
+    return f"C{ARMS.index(arm) % 10}"
+
+
 def _plt():
     import matplotlib
 
@@ -413,7 +419,9 @@ def plot_figure9(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
                 err.append([stat["iqm"] - stat["ci95"][0], stat["ci95"][1] - stat["iqm"]])
             if xs:
                 yerr = np.array(err).T
-                ax.bar(xs, ys, width, yerr=yerr, capsize=2, label=arm_name(arm))
+                ax.bar(
+                    xs, ys, width, yerr=yerr, capsize=2, label=arm_name(arm), color=arm_color(arm)
+                )
         if key != "training_time_s" and "ETE0" in labels:
             paper = PAPER_ETE0[f"{key}_rate"]
             ax.plot([labels.index("ETE0")], [paper], "k*", ms=12, label="paper ETE0")
@@ -439,7 +447,7 @@ def plot_table6(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
             ci = np.array([row["cells"][str(n)]["success_ci95"] for n in ns]).reshape(-1, 2)
             ax.errorbar(
                 ns, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], capsize=3, marker="o",
-                label=arm_name(row["arm"]),
+                label=arm_name(row["arm"]), color=arm_color(row["arm"]),
             )  # fmt: skip
         paper = PAPER_TABLE6[kind]
         ax.plot(list(paper), list(paper.values()), "k--", marker="s", label="paper (CFRS)")
@@ -471,9 +479,10 @@ def plot_curves(data: dict[str, Any], key: str, path: Path, title: str) -> None:
                     by_step.setdefault(point["step"], []).append(point[key])
             steps = sorted(by_step)
             values = [np.array(by_step[s]) for s in steps]
-            ax.plot(steps, [v.mean() for v in values], label=arm_name(arm))
+            color = arm_color(arm)
+            ax.plot(steps, [v.mean() for v in values], label=arm_name(arm), color=color)
             lo, hi = [v.min() for v in values], [v.max() for v in values]
-            ax.fill_between(steps, lo, hi, alpha=0.2)
+            ax.fill_between(steps, lo, hi, alpha=0.2, color=color)
         ax.set_title(label)
         ax.set_xlabel("env steps")
     axes[0][0].set_ylabel(key)

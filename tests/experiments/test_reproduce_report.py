@@ -150,3 +150,19 @@ def test_the_report_names_every_departure_from_table5(cpu_plan):
     as_paper = T.Trial("BS3", "cfrs", "cpu", dataclasses.replace(bs3.config, **PAPER_TABLE5), 10)
     assert RR.recipe_rows([as_paper]) == [{"label": "BS3", "segment": "return", "differs": {}}]
     assert "| BS3 | return | as Table 5 |" in RR.to_markdown([as_paper], {}, {})
+
+
+def test_an_arm_keeps_its_colour_in_panels_that_show_only_some_arms(monkeypatch, tmp_path):
+    """The end-to-end labels train CFRS and CFRS + phase goals only; matplotlib's colour cycle
+    would draw them in URS's and UFRS's colours, against the legend of the baseline panels."""
+    figures = {}
+    monkeypatch.setattr(RR, "atomic_savefig", lambda fig, path, **kw: figures.update({path: fig}))
+    point = [{"step": 100, "return": 1.0, "collision": 0.0}]
+    data = {"BS1": {arm: [point] for arm in T.ARMS}, "ETE1": {"cfrs": [point], "cfrs_pg": [point]}}
+    RR.plot_curves(data, "return", tmp_path / "f.png", "t")
+    bs1, ete1 = figures[tmp_path / "f.png"].axes
+    colour = {line.get_label(): line.get_color() for line in bs1.get_lines()}
+    assert len(set(colour.values())) == len(T.ARMS)
+    assert {line.get_label(): line.get_color() for line in ete1.get_lines()} == {
+        RR.arm_name(a): colour[RR.arm_name(a)] for a in ("cfrs", "cfrs_pg")
+    }
