@@ -110,7 +110,7 @@ def test_a_partial_trial_resumes_its_own_run_folder(tmp_path):
     }  # fmt: skip
 
 
-def test_an_interim_report_says_how_far_a_partial_trial_got(tmp_path, capsys):
+def test_an_interim_report_says_how_far_a_partial_trial_got(tmp_path):
     cfg = config(tmp_path, labels=("BS1",), report_only=True)
     urs, cfrs = R.selected_plan(cfg)
     folder = runner.trial_folder(cfg.storage_path(), cfrs)
