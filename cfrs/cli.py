@@ -46,6 +46,12 @@ def _render(args: argparse.Namespace) -> int:
     return render.main(config)
 
 
+def _scene(args: argparse.Namespace) -> int:
+    from cfrs.experiments import scene
+
+    return scene.main(build(scene.SceneConfig, args))
+
+
 def _train(args: argparse.Namespace) -> int:
     from cfrs.experiments import train
     from cfrs.experiments.train_config import TrainConfig
@@ -102,6 +108,7 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
     from cfrs.experiments.protocol import ProtocolConfig
     from cfrs.experiments.render import RenderConfig
     from cfrs.experiments.reproduce import ReproduceConfig
+    from cfrs.experiments.scene import SceneConfig
     from cfrs.experiments.surfaces import SurfacesConfig
     from cfrs.experiments.train_config import TrainConfig
     from cfrs.experiments.trajectory import ExportConfig, ReplayConfig
@@ -138,6 +145,11 @@ def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int
             "write the cameras' RGB and depth images and a video of a seeded scene",
             RenderConfig,
             _render,
+        ),
+        "scene": (
+            "write a seeded layout (spool, C, start, every obstacle) as a scene file for --scene",
+            SceneConfig,
+            _scene,
         ),
         "surfaces": (
             "render control surfaces and membership functions (Figs. 5-7)",
@@ -205,7 +217,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 def user_errors() -> tuple[type[Exception], ...]:
     """The project's error types for input a user can fix, reported in one line:
     `UsageError` (config values and files, `ConfigError`, `CheckpointError`), a rule-base
-    file's `RuleBaseError` and a phase-route file's `PhaseGoalError`. Every other exception
+    file's `RuleBaseError`, a phase-route file's `PhaseGoalError` and a scene file's
+    `SceneError`. Every other exception
     is a bug and keeps its traceback."""
     from cfrs.fuzzy import RuleBaseError
 
@@ -213,6 +226,9 @@ def user_errors() -> tuple[type[Exception], ...]:
     phase_goals = sys.modules.get("cfrs.envs.phase_goals")  # not imported: not raised
     if phase_goals is not None:
         types.append(phase_goals.PhaseGoalError)
+    scene_file = sys.modules.get("cfrs.envs.scene_file")
+    if scene_file is not None:
+        types.append(scene_file.SceneError)
     return tuple(types)
 
 

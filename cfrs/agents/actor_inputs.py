@@ -38,19 +38,21 @@ from sbx.td3.policies import TD3Policy
 from cfrs.configuration import ConfigError
 
 
-def kept_indices(hidden: tuple[str, ...]) -> tuple[int, ...]:
-    """Indices of the state vector the actor reads: all but the `hidden` fields (names of
-    `cfrs.envs.cell_env.STATE_FIELDS`); a name that is not a field is a `ConfigError`."""
+def kept_indices(hidden: tuple[str, ...], dim: int | None = None) -> tuple[int, ...]:
+    """Indices of the state vector (of length ``dim``, default the state with
+    ``obstacles="nearest"``) the actor reads: all but the `hidden` fields (names of
+    `cfrs.envs.cell_env.state_fields`); a name that is not a field is a `ConfigError`."""
     from cfrs.envs.cell_env import STATE_DIM, state_layout
 
-    layout = state_layout()
+    dim = STATE_DIM if dim is None else int(dim)
+    layout = state_layout("all" if dim > STATE_DIM else "nearest")
     unknown = [name for name in hidden if name not in layout]
     if unknown:
         raise ConfigError(
             f"actor_hidden_fields: {unknown} are not state fields; choose from {list(layout)}"
         )
-    drop = {i for name in hidden for i in range(STATE_DIM)[layout[name]]}
-    return tuple(i for i in range(STATE_DIM) if i not in drop)
+    drop = {i for name in hidden for i in range(dim)[layout[name]]}
+    return tuple(i for i in range(dim) if i not in drop)
 
 
 class PartialInputTD3Policy(TD3Policy):

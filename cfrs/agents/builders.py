@@ -1,7 +1,8 @@
 """Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3 or SBX.
 
 State-based and image-based agents differ only in the feature extractor: ``MlpPolicy`` on the
-47-dim state vector, ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict (with
+63-dim state vector (153 with obstacles = "all", optionally through an obstacle-set encoder,
+`cfrs.agents.set_encoder`), ``MultiInputPolicy`` with `RGBDExtractor` on the rgbd Dict (with
 ``asymmetric``, the critic's extractor reads the Dict's state vector instead:
 `cfrs.agents.asymmetric`).
 
@@ -138,6 +139,10 @@ class AgentConfig:
     """One actor head (an MLP of its own) per stage, picked by the state's stage one-hot
     (sbx td3/ddpg, state observations; `cfrs.agents.actor_inputs`): one policy for the full
     task without one stage's updates overwriting another's actions."""
+    set_encoder: Literal["none", "deepsets", "attention", "flat"] = "none"
+    """Encoder of the obstacle set (``obstacles = "all"``; library sb3,
+    `cfrs.agents.set_encoder`): deepsets or attention (invariant to the obstacles' order),
+    flat (an MLP over the sorted, padded list); none: the MLP reads the whole state."""
     asymmetric: bool = False
     """Critic on the state vector, actor on the images (sb3, rgbd observations that hold
     ``critic_state``; `cfrs.agents.asymmetric`): privileged in training, a learning aid."""
@@ -216,6 +221,12 @@ class AgentConfig:
                 "actor_hidden_fields and actor_squash_penalty: choose one (the penalty "
                 "reads the whole state's actor)"
             )
+        if self.set_encoder not in ("none", "deepsets", "attention", "flat"):
+            raise ConfigError(
+                f"set_encoder: one of none, deepsets, attention, flat, got {self.set_encoder!r}"
+            )
+        if self.set_encoder != "none" and self.library != "sb3":
+            raise ConfigError("set_encoder: the obstacle-set encoders are torch: library sb3")
         if self.layer_norm and self.library != "sbx":
             raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
         if self.asymmetric and self.library == "sbx":
@@ -344,7 +355,8 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
         from cfrs.agents.actor_inputs import PartialInputTD3Policy, kept_indices
 
         policy = PartialInputTD3Policy
-        policy_kwargs["actor_keep"] = kept_indices(tuple(config.actor_hidden_fields))
+        dim = int(env.observation_space.shape[0])
+        policy_kwargs["actor_keep"] = kept_indices(tuple(config.actor_hidden_fields), dim)
         if config.actor_stage_heads:
             from cfrs.envs.cell_env import STATE_DIM, state_layout
 
@@ -404,6 +416,19 @@ def make_agent(
         policy_kwargs.setdefault("features_extractor_class", RGBDExtractor)
         policy_kwargs.setdefault("features_extractor_kwargs", {"features_dim": config.features_dim})
         policy_kwargs.setdefault("normalize_images", False)
+    if config.set_encoder != "none":
+        from cfrs.agents.set_encoder import set_encoder_policy_kwargs
+        from cfrs.envs.cell_env import state_layout
+
+        layout = state_layout("all")
+        if env.observation_space.shape != (layout["obstacle_set"].stop,):
+            raise ValueError(
+                "set_encoder: encodes the obstacle set of the state (obstacles 'all'); this "
+                f"env's observation has none ({env.observation_space})"
+            )
+        start = layout["obstacle_set"].start
+        for key, value in set_encoder_policy_kwargs(start, config.set_encoder).items():
+            policy_kwargs.setdefault(key, value)
     policy: str | type = policy_name(env.observation_space)
     if config.asymmetric:
         from cfrs.agents.asymmetric import POLICIES, check_critic_space

@@ -19,20 +19,29 @@ _SEGMENT_OF_ID = {
     "cfrs/TextileTransfer-v0": "transfer",
     "cfrs/TextileReturn-v0": "return",
 }
-ENV_IDS: tuple[str, ...] = tuple(_SEGMENT_OF_ID)
-"""Every registered env id: the full task (segment 0) and segments 1-3."""
+_CLUTTERED_ID = {
+    "cfrs/ClutteredFull-v0": "full",
+    "cfrs/ClutteredReach-v0": "reach",
+    "cfrs/ClutteredTransfer-v0": "transfer",
+    "cfrs/ClutteredReturn-v0": "return",
+}
+ENV_IDS: tuple[str, ...] = (*_SEGMENT_OF_ID, *_CLUTTERED_ID)
+"""Every registered env id: the full task (segment 0) and segments 1-3, in the paper's cell
+(``Textile*``) and in the cluttered cell (``Cluttered*``: ``cell="cluttered"``)."""
 
 
 def register_envs() -> None:
     """Register the ids (idempotent)."""
-    for env_id, segment in _SEGMENT_OF_ID.items():
+    ids = [(i, {"segment": s}) for i, s in _SEGMENT_OF_ID.items()]
+    ids += [(i, {"segment": s, "cell": "cluttered"}) for i, s in _CLUTTERED_ID.items()]
+    for env_id, kwargs in ids:
         if env_id in gymnasium.registry:
             continue
         gymnasium.register(
             id=env_id,
             entry_point="cfrs.envs.cell_env:TextileCellEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
-            kwargs={"segment": segment},
+            kwargs=kwargs,
         )
 
 

@@ -13,8 +13,9 @@ from gymnasium import spaces
 from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
+from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.cameras import jittered_poses
-from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout, sample_layout
+from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout, obstacle_boxes, sample_layout
 from cfrs.envs.simulation import Simulation
 from cfrs.fuzzy import PHASES, PhaseSchedule
 from cfrs.rewards import (
@@ -51,16 +52,26 @@ STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
     ("rot_error", 3, "rotation vector of goal_rot tcp_rot^T (rad, world frame)"),
 )
 STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
+"""Length of the state with ``obstacles="nearest"`` (the default)."""
+OBSTACLE_VIEWS: tuple[str, ...] = ("nearest", "all")
+"""nearest: d_min and nearest_dir only (the paper's localized state); all: also every
+movable obstacle as a padded, masked set (`OBSTACLE_SET_FIELD`)."""
+OBSTACLE_FEATURES = 9
+"""Numbers per obstacle in the set: mask, centre - TCP (3, m), half extents (3, m),
+cos 2 yaw, sin 2 yaw (a box is the same turned by pi)."""
+OBSTACLE_SET_FIELD = (
+    "obstacle_set",
+    MAX_OBSTACLES * OBSTACLE_FEATURES,
+    "every obstacle, nearest first: mask, centre - tcp_pos (m), half extents (m), "
+    "cos 2 yaw, sin 2 yaw; padded with zero rows",
+)
+CELL_NAMES: tuple[str, ...] = tuple(CELLS)
+"""paper: the paper's cell, boxes below every path; cluttered: stacks in the way
+(`cfrs.envs.clutter`)."""
 SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
-ACTION_MODES: tuple[str, ...] = ("joint", "tcp", "tcp_task", "tcp_leg")
-"""joint: joint-target deltas (the paper's); tcp: a TCP twist; tcp_task: a TCP step and a
-bounded tool tilt about the goal orientation (`TextileCellEnv._twist_of_task_action`);
-tcp_leg: tcp_task with the step in the active leg's frame (`leg_frame`)."""
-TCP_STEP_MODES: tuple[str, ...] = ("tcp_task", "tcp_leg")
-"""The modes whose action is a TCP step and a tilt: one action space in two frames."""
 TASK_TILT = 0.04
 """Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands about each axis away
 from the goal orientation. The bound is per component, so a corner of the action cube tilts by
@@ -118,10 +129,22 @@ def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
     return shift, angle
 
 
-def state_layout() -> dict[str, slice]:
+_LAYOUT_CACHE: dict[tuple, tuple[Layout, dict]] = {}
+"""Cluttered layouts by (cell, n_obstacles, seed), with the generator state after the draw."""
+_LAYOUT_CACHE_SIZE = 4096
+
+
+def state_fields(obstacles: str = "nearest") -> tuple[tuple[str, int, str], ...]:
+    """The state vector's fields (name, length, meaning) for an obstacle view."""
+    if obstacles not in OBSTACLE_VIEWS:
+        raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
+    return STATE_FIELDS + ((OBSTACLE_SET_FIELD,) if obstacles == "all" else ())
+
+
+def state_layout(obstacles: str = "nearest") -> dict[str, slice]:
     """Index range of every named part of the state vector."""
     out, start = {}, 0
-    for name, n, _ in STATE_FIELDS:
+    for name, n, _ in state_fields(obstacles):
         out[name] = slice(start, start + n)
         start += n
     return out
@@ -185,14 +208,38 @@ class TextileCellEnv(gym.Env):
     `state_observation()` returns the state vector of the current state (a privileged
     teacher's input when an image student is distilled from it).
 
+    With `obstacles="all"` (state only) the vector ends with `obstacle_set` (90): every
+    movable obstacle as a row of 9, nearest first (distance from the TCP to its box): mask,
+    centre - TCP (m, in the action's frame like nearest_dir), half extents (m), cos and sin
+    of twice its yaw; padded to 10 rows of zeros (`OBSTACLE_FEATURES`, `state_fields`).
+    `obstacles="nearest"` (the default) is the paper's "localized state": d_min and
+    nearest_dir only. An rgbd observation never holds obstacle poses.
+
+    ## The cells
+    `cell="paper"`: the paper's cell, boxes of one layer on the table, below every path the
+    beam forces (in it, routes planned with and without them are the same). `cell="cluttered"`
+    (ids `cfrs/Cluttered*-v0`, `cfrs.envs.clutter`): stacks of 1-4 boxes and creel posts on
+    the table and on a larger platform, some of them placed on the blind route of a segment,
+    every layout checked feasible for every segment; the spool, C and A as in the paper cell.
+
     ## Phase goals
     `phase_goals=True` gives each segment a route of phase goals (`cfrs.envs.phase_goals`):
-    a lift-off point (start), via points past the obstacles (avoid) and the goal (align),
-    from `phase_route` ("scripted": the scripted planner's plan, with obs_mode "rgbd" planned
-    without the box obstacles, which an image policy must see for itself; a mapping stage ->
-    goals; or a callable env -> goals). The active goal latches forward within its tolerance
-    (info["route_index"], info["route_phase"]); the reward's potential is staged
-    (`cfrs.rewards.systems`). Success is still the segment goal's 10 mm / 3 deg.
+    a lift-off point (start), via points past the beam (avoid) and the goal (align), from
+    `phase_route` ("scripted": the scripted planner's plan in the cell without its movable
+    obstacles, from what a controller knows without sensing: A, the beam and the fixtures,
+    B and C; a mapping stage -> goals; or a callable env -> goals). `planned_route=True`
+    plans it around the obstacles too: a learning aid, named as such in run folders and
+    results. The active goal latches forward within its tolerance (info["route_index"],
+    info["route_phase"]); the reward's potential is staged (`cfrs.rewards.systems`). Success
+    is still the segment goal's 10 mm / 3 deg.
+
+    Off the leg: the route may run through an obstacle, so a policy must leave it and come
+    back. Nothing in the reward ties the TCP to the straight leg: the potential depends only
+    on the distance to the active goal (and the CFRS blend on d_min), so a detour costs the
+    potential it gives up while moving sideways or away (repaid when it comes back: potential
+    shaping never changes which policy is best) and a collision ends the episode with the
+    collision penalty. The latch advances only within the goal's tolerance, so a detour that
+    passes a goal must still come within it.
 
     ## Rewards
     `reward="urs"` (Eq. 2), `"ufrs"` (one rule base) or `"cfrs"` (the cascade), from
@@ -223,7 +270,10 @@ class TextileCellEnv(gym.Env):
     fraction; tcp modes), align_step_clamp (tcp_task / tcp_leg: an align-phase step never
     passes the goal, `_clamp_at_goal`), stage_step_limits (stage -> steps),
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
-    critic_state (rgbd only), render_mode.
+    critic_state (rgbd only), render_mode, cell ("paper" or "cluttered"), obstacles
+    ("nearest" or "all", state only), planned_route (a learning aid: the route sees the
+    movable obstacles), scene (a `Layout` or a scene file, `cfrs.envs.scene_file`: every
+    reset uses it; n_obstacles is then the scene's).
 
     ## Version history
     v0: first version.
@@ -259,6 +309,10 @@ class TextileCellEnv(gym.Env):
         phase_route: pg.RouteSource = "scripted",
         critic_state: bool = False,
         render_mode: str | None = None,
+        cell: Literal["paper", "cluttered"] = "paper",
+        obstacles: Literal["nearest", "all"] = "nearest",
+        planned_route: bool = False,
+        scene: Any = None,
     ):
         if segment not in tasks.SEGMENTS:
             raise ValueError(f"unknown segment {segment!r}; one of {list(tasks.SEGMENTS)}")
@@ -336,12 +390,43 @@ class TextileCellEnv(gym.Env):
                 "critic_state: adds the state vector to the rgbd observation; with obs_mode "
                 f"{obs_mode!r} the observation is already the state"
             )
+        if cell not in CELLS:
+            raise ValueError(f"cell must be one of {list(CELLS)}, got {cell!r}")
+        if scene is not None and not isinstance(scene, Layout):
+            from cfrs.envs.scene_file import load_scene
+
+            scene = load_scene(scene)
+        if scene is not None:
+            if scene.spec.name != cell:
+                raise ValueError(
+                    f"scene is a layout of the {scene.spec.name!r} cell, the env's cell is "
+                    f"{cell!r}: pass cell={scene.spec.name!r}"
+                )
+            n_obstacles = scene.n_obstacles
+        if obstacles not in OBSTACLE_VIEWS:
+            raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
+        if obstacles == "all" and obs_mode != "state":
+            raise ValueError(
+                "obstacles='all' puts the obstacles' poses in the state; an rgbd observation "
+                "never holds them (the policy must see them): use obstacles='nearest'"
+            )
+        if not isinstance(planned_route, bool | np.bool_):
+            raise ValueError(f"planned_route must be True or False, got {planned_route!r}")
         if reward_config is None:
             reward_config = RewardConfig(kind=reward)
         elif reward_config.kind != reward:
             raise ValueError(f"reward={reward!r} but reward_config.kind={reward_config.kind!r}")
 
         self.segment = segment
+        self.cell = cell
+        self.cell_spec = CELLS[cell]
+        self.obstacles = obstacles
+        self.planned_route = bool(planned_route)
+        """The route is planned around the movable obstacles: a learning aid (the default
+        route knows only the fixtures, A, B and C)."""
+        self._sampler = None
+        self.scene: Layout | None = scene
+        """A fixed layout (`scene_file`) every reset uses instead of drawing one."""
         self.obs_mode = obs_mode
         self.n_obstacles = int(n_obstacles)
         self.camera_width, self.camera_height = int(camera_width), int(camera_height)
@@ -370,9 +455,11 @@ class TextileCellEnv(gym.Env):
         if phase_route == "scripted":
             from cfrs.envs.scripted import ScriptedRoute
 
-            # An image policy knows its route, not the obstacles it must see: planned from the
-            # fixtures and the goals alone (the same route in this cell, RESULTS.md issue 13).
-            phase_route = ScriptedRoute(sees_obstacles=obs_mode == "state")
+            # A policy knows its route, not the obstacles it must sense: planned from the
+            # fixtures and the goals alone, unless planned_route (an aid) says otherwise.
+            phase_route = ScriptedRoute(sees_obstacles=self.planned_route)
+        elif self.planned_route:
+            raise ValueError("planned_route applies to the scripted route (phase_route 'scripted')")
         self._route_source = phase_route
         self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
         """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
@@ -380,7 +467,7 @@ class TextileCellEnv(gym.Env):
         self._leg_frames: list[np.ndarray] = []
         self._align_scale = np.array([self.align_step_scale] * 3 + [1.0] * 3)
 
-        self.sim = Simulation(CELL)
+        self.sim = Simulation(self.cell_spec)
         self.sim.model.opt.timestep = physics_dt
         self.costs = CostModel(self.cost_params, tasks.SAFE_LOW, tasks.SAFE_HIGH)
         self.rewards = RewardSystem(reward_config)
@@ -388,8 +475,9 @@ class TextileCellEnv(gym.Env):
         self._low, self._high = self.sim.joint_low.copy(), self.sim.joint_high.copy()
 
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.state_dim = sum(n for _, n, _ in state_fields(obstacles))
         if obs_mode == "state":
-            self.observation_space = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
+            self.observation_space = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
         else:
             h, w = self.camera_height, self.camera_width
             parts: dict[str, spaces.Space] = {}
@@ -400,7 +488,7 @@ class TextileCellEnv(gym.Env):
             parts["stage"] = spaces.Box(0.0, 1.0, (3,), np.float32)
             parts["route"] = spaces.Box(-np.inf, np.inf, (7,), np.float32)
             if self.critic_state:
-                parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
+                parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
             self.observation_space = spaces.Dict(parts)
 
         self.layout: Layout | None = None
@@ -421,7 +509,12 @@ class TextileCellEnv(gym.Env):
         options = options or {}
         layout = options.get("layout")
         if layout is None:
-            layout = sample_layout(self.np_random, self.n_obstacles, CELL)
+            layout = self.scene if self.scene is not None else self._sample_layout(seed)
+        elif layout.spec.name != self.cell_spec.name:
+            raise ValueError(
+                f"options['layout'] is a layout of the {layout.spec.name!r} cell; this env is "
+                f"the {self.cell_spec.name!r} cell"
+            )
         self.layout = layout
         if any(self.camera_jitter):  # drawn after the layout: the same seed, the same layout
             sim = self.sim
@@ -435,6 +528,33 @@ class TextileCellEnv(gym.Env):
         obs, info = self._observe(reward_terms={}, collision=False, success=False)
         info["layout_seed"] = seed
         return obs, info
+
+    def _sample_layout(self, seed: int | None = None) -> Layout:
+        """A layout of this env's cell from its generator: the paper cell's sampler, or the
+        cluttered cell's feasibility-checked one (built on first use: it holds a scratch
+        simulation).
+
+        A cluttered layout drawn for an explicit seed is cached with the generator's state
+        after the draw (`_LAYOUT_CACHE`): the validation and evaluation seeds come back
+        every few thousand steps, and the feasibility check costs ~0.3 s. Restoring the
+        state makes a cached reset exactly the reset it replaces."""
+        if self.cell == "paper":
+            return sample_layout(self.np_random, self.n_obstacles, self.cell_spec)
+        key = (self.cell, self.n_obstacles, seed)
+        if seed is not None and key in _LAYOUT_CACHE:
+            layout, state = _LAYOUT_CACHE[key]
+            self.np_random.bit_generator.state = state
+            return layout
+        if self._sampler is None:
+            from cfrs.envs.clutter import ClutterSampler
+
+            self._sampler = ClutterSampler(self.cell_spec)
+        layout = self._sampler.sample(self.np_random, self.n_obstacles)
+        if seed is not None:
+            if len(_LAYOUT_CACHE) >= _LAYOUT_CACHE_SIZE:
+                _LAYOUT_CACHE.pop(next(iter(_LAYOUT_CACHE)))
+            _LAYOUT_CACHE[key] = (layout, self.np_random.bit_generator.state)
+        return layout
 
     def _begin_stage(self) -> None:
         self.goal = tasks.goal_pose(self.layout, self.stage)
@@ -727,7 +847,7 @@ class TextileCellEnv(gym.Env):
         return obs, info
 
     def state_observation(self) -> np.ndarray:
-        """The `obs_mode="state"` observation (63 floats, `STATE_FIELDS`) of the current
+        """The `obs_mode="state"` observation (`state_fields(obstacles)`) of the current
         state, whatever `obs_mode` is: what a privileged teacher trained on the state reads
         while an image student acts (`cfrs.experiments.distill`). In the frame of the
         current `action_mode`, as the state observation itself."""
@@ -757,8 +877,30 @@ class TextileCellEnv(gym.Env):
                 [float(self.sim.spool_attached), self.rewards.progress(t)],
                 self._route_features(),
                 kin.rotation_log(goal.rot @ last["rot"].T),
+                *([self._obstacle_set()] if self.obstacles == "all" else []),
             ]
         ).astype(np.float32)
+
+    def _obstacle_set(self) -> np.ndarray:
+        """Every obstacle as a row of `OBSTACLE_FEATURES`, nearest (to its box) first, padded
+        to `MAX_OBSTACLES` rows of zeros; the centre in the action's frame (as nearest_dir),
+        extents and yaw in the world."""
+        out = np.zeros((MAX_OBSTACLES, OBSTACLE_FEATURES))
+        n = self.layout.n_obstacles
+        if n:
+            centres, half, yaw = obstacle_boxes(self.layout)
+            rel = centres - self._last["pos"]
+            c, sn = np.cos(yaw), np.sin(yaw)
+            local = np.stack([c * rel[:, 0] + sn * rel[:, 1], -sn * rel[:, 0] + c * rel[:, 1]], -1)
+            gap = np.maximum(np.abs(np.column_stack([local, rel[:, 2]])) - half, 0.0)
+            order = np.argsort(np.linalg.norm(gap, axis=1), kind="stable")
+            frame = self.active_leg_frame if self.action_mode == "tcp_leg" else np.eye(3)
+            out[:n, 0] = 1.0
+            out[:n, 1:4] = rel[order] @ frame
+            out[:n, 4:7] = half[order]
+            out[:n, 7] = np.cos(2 * yaw[order])
+            out[:n, 8] = np.sin(2 * yaw[order])
+        return out.ravel()
 
     def _route_features(self) -> np.ndarray:
         """Latched phase one-hot, fraction of goals passed, vector to the active goal (m)

@@ -73,6 +73,8 @@ __all__ = [
     "BEAM",
     "BEAM_POSTS",
     "CELL",
+    "CELLS",
+    "CLUTTERED",
     "MAX_OBSTACLES",
     "OBSTACLE_SIZE",
     "PLATFORM",
@@ -86,7 +88,9 @@ __all__ = [
     "Layout",
     "Pose",
     "Rect",
+    "obstacle_boxes",
     "obstacle_corners",
+    "points_in_obstacles",
     "rectangles_overlap",
     "sample_layout",
 ]
@@ -225,6 +229,9 @@ class CellSpec:
     before the layout counts as impossible."""
     packed_yaw_jitter: float = 0.1
     """Half-width of the uniform yaw jitter of packed boxes (rad)."""
+    name: str = "paper"
+    """Which cell this is: "paper" (the boxes lie below every path) or "cluttered"
+    (`cfrs.envs.clutter`: stacks that stand in the way)."""
 
     @property
     def table_z(self) -> float:
@@ -239,6 +246,12 @@ class CellSpec:
 
 #: The cell as built in ``assets/cell.xml``.
 CELL = CellSpec()
+#: The cluttered cell (`cfrs.envs.clutter`): the same fixtures and regions, with the
+#: placement platform grown towards the arm and along x so that stacks fit beside C and
+#: under the paths to and from it (`Simulation` resizes the platform geom to it).
+CLUTTERED = CellSpec(name="cluttered", platform=Box((-0.20, 0.30, 0.0), (0.75, 0.95, 0.60)))
+#: The cells by name (`TextileCellEnv(cell=...)`).
+CELLS: dict[str, CellSpec] = {"paper": CELL, "cluttered": CLUTTERED}
 
 
 class Pose(NamedTuple):
@@ -268,13 +281,46 @@ class Layout:
     start_tcp: np.ndarray
     """Start TCP position near A, shape (3,)."""
     obstacles: np.ndarray
-    """Box obstacle poses on the table, rows (x, y, yaw), shape (n_obstacles, 3)."""
+    """Box obstacle poses, rows (x, y, yaw) of the footprint's centre, shape (n_obstacles, 3)."""
     spec: CellSpec = CELL
     """The cell these positions belong to."""
+    obstacle_sizes: np.ndarray | None = None
+    """Full extents (length, width, height) of each obstacle, shape (n_obstacles, 3); None:
+    every one is the paper's box (`CellSpec.obstacle_size`). A stack of k boxes is one box k
+    times as high."""
+    obstacle_bottoms: np.ndarray | None = None
+    """Height of each obstacle's underside (what it stands on), shape (n_obstacles,); None:
+    the table top."""
+
+    def __post_init__(self) -> None:
+        n = self.n_obstacles
+        sizes, bottoms = self.obstacle_sizes, self.obstacle_bottoms
+        if sizes is None:
+            sizes = np.tile(self.spec.obstacle_size, (n, 1))
+        if bottoms is None:
+            bottoms = np.full(n, self.spec.table_z)
+        object.__setattr__(self, "obstacle_sizes", _frozen(np.reshape(sizes, (-1, 3))))
+        object.__setattr__(self, "obstacle_bottoms", _frozen(np.ravel(bottoms)))
+        if self.obstacle_sizes.shape != (n, 3) or self.obstacle_bottoms.shape != (n,):
+            raise ValueError(
+                f"a layout of {n} obstacles needs sizes of shape ({n}, 3) and bottoms of shape "
+                f"({n},), got {self.obstacle_sizes.shape} and {self.obstacle_bottoms.shape}"
+            )
 
     @property
     def n_obstacles(self) -> int:
         return int(self.obstacles.shape[0])
+
+    def without_obstacles(self) -> Layout:
+        """The same targets and start with no obstacles: what a controller knows of the
+        scene without sensing (the fixtures, A, B and C)."""
+        empty = np.zeros((0, 3))
+        return Layout(self.spool_xy, self.place_xy, self.start_tcp, _frozen(empty), self.spec)
+
+    def obstacle_centers(self) -> np.ndarray:
+        """World centre of each obstacle box, shape (n_obstacles, 3)."""
+        z = self.obstacle_bottoms + 0.5 * self.obstacle_sizes[:, 2]
+        return np.column_stack([self.obstacles[:, :2], z])
 
     @property
     def spool_center(self) -> np.ndarray:
@@ -303,6 +349,27 @@ class Layout:
         s = self.spec
         z = s.platform_z + s.place_clearance + s.spool_height - s.grasp_depth
         return Pose(np.array([*self.place_xy, z]), TOOL_DOWN.copy())
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def obstacle_boxes(layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(centres (n, 3), half extents (n, 3), yaws (n,)) of the layout's obstacle boxes: the
+    geometry the MJCF is given at reset, for the observation and for point tests."""
+    return layout.obstacle_centers(), 0.5 * layout.obstacle_sizes, layout.obstacles[:, 2].copy()
+
+
+def points_in_obstacles(layout: Layout, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Mask (k, n) of which points (k, 3) lie inside which obstacle box grown by ``margin``."""
+    centres, half, yaw = obstacle_boxes(layout)
+    d = np.asarray(points, dtype=float)[:, None, :] - centres[None]
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
+    return np.all(np.abs(local) < half[None] + margin, axis=-1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -401,12 +468,6 @@ def _place_obstacles(
         best = ok[np.argmin(cand[ok, :2] @ corner)] if packed else ok[0]
         placed = np.vstack([placed, cand[best]])
     return placed
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.setflags(write=False)
-    return a
 
 
 def sample_layout(rng: np.random.Generator, n_obstacles: int, spec: CellSpec = CELL) -> Layout:

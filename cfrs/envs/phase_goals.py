@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cfrs.envs.layout import Box, Layout
+from cfrs.envs.layout import Box, Layout, points_in_obstacles
 
 PHASES: tuple[str, ...] = ("start", "avoid", "align")
 DEFAULT_TOLERANCE = 0.03
@@ -86,19 +86,14 @@ def _inside_box(p: np.ndarray, box: Box, margin: float) -> bool:
 
 def point_is_free(layout: Layout, p: np.ndarray, margin: float = 0.01) -> bool:
     """Whether TCP point `p` lies outside every solid of the cell (grown by `margin`): the
-    beam and its posts, the table top, the platform and the box obstacles on the table."""
+    beam and its posts, the table top, the platform and the obstacle boxes (stacks too)."""
     s = layout.spec
     p = np.asarray(p, dtype=float)
     for box in (s.beam, *s.beam_posts, s.table_top, s.platform):
         if _inside_box(p, box, margin):
             return False
-    half = 0.5 * np.asarray(s.obstacle_size)
-    for x, y, yaw in layout.obstacles:
-        c, sn = math.cos(yaw), math.sin(yaw)
-        dx, dy = p[0] - x, p[1] - y
-        local = np.array([c * dx + sn * dy, -sn * dx + c * dy])
-        if np.all(np.abs(local) < half[:2] + margin) and p[2] < s.table_z + 2 * half[2] + margin:
-            return False
+    if layout.n_obstacles and points_in_obstacles(layout, p[None], margin)[0].any():
+        return False
     return True
 
 

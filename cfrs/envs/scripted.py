@@ -63,14 +63,14 @@ Version history
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from cfrs.envs import kinematics as kin
 from cfrs.envs import planner, tasks
-from cfrs.envs.cell_env import TCP_STEP_MODES
+from cfrs.envs.action_modes import TCP_STEP_MODES
 from cfrs.envs.layout import Layout, Pose
 from cfrs.envs.simulation import Simulation
 
@@ -629,7 +629,7 @@ class ScriptedRoute(PlannedRoute):
         """The layout the route is planned (and checked) in."""
         if self.sees_obstacles:
             return layout
-        return replace(layout, obstacles=np.zeros((0, 3)))
+        return layout.without_obstacles()
 
     def plan_path(self, e: Any) -> tuple[np.ndarray, np.ndarray]:
         if self._checker is None:

@@ -270,6 +270,7 @@ class Simulation:
             self.model = mujoco.MjModel.from_xml_path(str(path))
         self.data = mujoco.MjData(self.model)
         m = self.model
+        self._apply_spec()
 
         # ---- joints, actuators, sites -------------------------------------------------------
         jids = [m.joint(n).id for n in JOINT_NAMES]
@@ -448,11 +449,11 @@ class Simulation:
         d.ctrl[self.claw_actuator] = claw
         d.qpos[self.spool_qpos_adr : self.spool_qpos_adr + 7] = [*layout.spool_center, 1, 0, 0, 0]
         obs = layout.obstacles
-        z = s.table_z + 0.5 * s.obstacle_size[2]
+        self._size_obstacles(layout.obstacle_sizes)
         pos = _PARK.copy()
         quat = np.tile([1.0, 0.0, 0.0, 0.0], (MAX_OBSTACLES, 1))
         if n:
-            pos[:n] = np.column_stack([obs[:, :2], np.full(n, z)])
+            pos[:n] = layout.obstacle_centers()
             quat[:n] = np.column_stack(
                 [np.cos(obs[:, 2] / 2), np.zeros(n), np.zeros(n), np.sin(obs[:, 2] / 2)]
             )
@@ -469,6 +470,30 @@ class Simulation:
             result = self.attach_spool()
             if not result.ok:
                 raise RuntimeError(f"could not attach the spool at reset: {result.reason}")
+
+    def _size_obstacles(self, sizes: np.ndarray) -> None:
+        """Give the first obstacle geoms the layout's full extents (the rest the paper's box):
+        the geom size, its bounding sphere and box (MuJoCo's broad phase) and the bounding
+        box of the distance pruning."""
+        m = self.model
+        half = np.tile(0.5 * np.asarray(self.spec.obstacle_size, dtype=float), (MAX_OBSTACLES, 1))
+        half[: len(sizes)] = 0.5 * np.asarray(sizes, dtype=float)
+        g = self.obstacle_geoms
+        m.geom_size[g] = half
+        m.geom_rbound[g] = np.linalg.norm(half, axis=1)
+        m.geom_aabb[g, 3:] = half
+        self._obb_half[g] = half
+
+    def _apply_spec(self) -> None:
+        """Build the spec's platform (the MJCF has the paper cell's): the cluttered cell's
+        is larger (`layout.CLUTTERED`)."""
+        m, box = self.model, self.spec.platform
+        g = m.geom("platform").id
+        half = 0.5 * (np.asarray(box.hi) - np.asarray(box.lo))
+        m.geom_size[g] = half
+        m.geom_pos[g] = 0.5 * (np.asarray(box.hi) + np.asarray(box.lo))
+        m.geom_rbound[g] = float(np.linalg.norm(half))
+        m.geom_aabb[g, 3:] = half
 
     def set_spool_pose(self, pos: np.ndarray, rot: np.ndarray | None = None) -> None:
         """Teleport the (free) spool: centre ``pos``, rotation ``rot`` (default upright), at

@@ -134,6 +134,13 @@ class EvalConfig:
     frames are kept in memory: keep episodes short with max_steps)."""
     video_camera: CameraChoice = "kinect_0"
     """Camera of the videos (640 x 480 pixels), or all three side by side."""
+    cell: Literal["paper", "cluttered"] | None = None
+    """The work cell: paper or cluttered (stacks in the way, `cfrs.envs.clutter`); unset: the
+    env id's own, or for a trained run the cell it was trained in. A run trained in one cell
+    can be judged in the other."""
+    scene: Path | None = None
+    """A scene file (`cfrs scene`, `cfrs.envs.scene_file`): every episode runs on that
+    layout (its cell and obstacles; n_obstacles is then the scene's)."""
     planner: str = "rrtconnect"
     """OMPL planner of the ompl policy: rrtconnect, rrtstar, bitstar or prm."""
     planning_time: float = 1.0
@@ -291,28 +298,62 @@ def resolve_env_id(env: str) -> str:
 
     if env in ENV_IDS:
         return env
-    by_segment = {segment: env_id for env_id, segment in env_segments().items()}
+    by_segment: dict[str, str] = {}
+    for env_id, segment in env_segments().items():  # the paper cell's ids come first
+        by_segment.setdefault(segment, env_id)
     if env in by_segment:
         return by_segment[env]
     known = f"{', '.join(ENV_IDS)} or {', '.join(by_segment)}"
     raise ConfigError(f"unknown env {env!r}; one of {known}")
 
 
+def in_cell(env_id: str, cell: str | None) -> str:
+    """The id of ``env_id``'s segment in ``cell`` (None: ``env_id`` itself)."""
+    if cell is None:
+        return env_id
+    prefix = "cfrs/Cluttered" if cell == "cluttered" else "cfrs/Textile"
+    name = env_id.removeprefix("cfrs/Textile").removeprefix("cfrs/Cluttered")
+    return prefix + name
+
+
+def eval_cell(config: EvalConfig) -> str | None:
+    """The cell the eval asks for: the scene's, else --cell (None: the env's own)."""
+    if config.scene is not None:
+        from cfrs.envs.scene_file import load_scene
+
+        return load_scene(config.scene, check_path=False).spec.name
+    return config.cell
+
+
 def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str, Any]:
-    """`kwargs` of an env with the eval's camera perturbations (depth_noise, camera_jitter)
-    added; a ConfigError when they are asked of a policy that does not read the cameras."""
+    """`kwargs` of an env with the eval's changes to it: the cell and the scene, and the
+    camera perturbations (depth_noise, camera_jitter); a ConfigError when those are asked of
+    a policy that does not read the cameras."""
     changes: dict[str, Any] = {}
+    if config.cell is not None:
+        changes["cell"] = config.cell
+    if config.scene is not None:
+        from cfrs.envs.scene_file import load_scene
+
+        scene = load_scene(config.scene)
+        changes["scene"] = scene
+        changes["cell"] = scene.spec.name
+        if config.cell not in (None, scene.spec.name):
+            raise ConfigError(
+                f"scene {config.scene} is a {scene.spec.name} scene, --cell {config.cell}"
+            )
+    sensors: dict[str, Any] = {}
     if config.depth_noise:
-        changes["depth_noise"] = True
+        sensors["depth_noise"] = True
     if any(config.camera_jitter):
-        changes["camera_jitter"] = tuple(config.camera_jitter)
+        sensors["camera_jitter"] = tuple(config.camera_jitter)
     obs_mode = kwargs.get("obs_mode", "state")
-    if changes and obs_mode != "rgbd":
+    if sensors and obs_mode != "rgbd":
         raise ConfigError(
-            f"{' and '.join(changes)} perturb the cameras, but this policy reads obs_mode "
+            f"{' and '.join(sensors)} perturb the cameras, but this policy reads obs_mode "
             f"{obs_mode!r}: they test policies on rgbd observations"
         )
-    return {**kwargs, **changes}
+    return {**kwargs, **changes, **sensors}
 
 
 def make_env(config: EvalConfig, n_obstacles: int) -> Any:
@@ -330,7 +371,8 @@ def make_env(config: EvalConfig, n_obstacles: int) -> Any:
         kwargs["phase_goals"] = True
     if config.max_steps is not None:
         kwargs["max_episode_steps"] = config.max_steps
-    return gym.make(resolve_env_id(config.env), **with_sensor_changes(kwargs, config))
+    env_id = in_cell(resolve_env_id(config.env), eval_cell(config))
+    return gym.make(env_id, **with_sensor_changes(kwargs, config))
 
 
 def _validate(config: EvalConfig) -> None:
@@ -606,7 +648,8 @@ def _trained_factory(config: EvalConfig):
     def env_factory(n: int) -> Any:
         return make_env(run_config.env_id, {**kwargs, "n_obstacles": n}, run_config.finisher)
 
-    return env_factory, (lambda env, seed: TrainedPolicy(model)), run_config.env_id
+    env_id = in_cell(run_config.env_id, eval_cell(config))
+    return env_factory, (lambda env, seed: TrainedPolicy(model)), env_id
 
 
 def factories(config: EvalConfig):
@@ -625,7 +668,7 @@ def factories(config: EvalConfig):
             return ompl_policy(env, config.planner, config.planning_time)
         return make_policy(config.policy, env, seed)
 
-    return env_factory, policy_factory, resolve_env_id(config.env)
+    return env_factory, policy_factory, in_cell(resolve_env_id(config.env), eval_cell(config))
 
 
 def first_layout_seed(config: EvalConfig) -> int:

@@ -48,6 +48,10 @@ class RenderConfig:
     """Seed of the scene (`env.reset(seed=...)`): spool, placement, start and obstacles."""
     n_obstacles: int = 5
     """Boxes on the table (0-10; the paper uses 3-7)."""
+    cell: Literal["paper", "cluttered"] = "paper"
+    """The work cell: paper or cluttered (stacks in the way, `cfrs.envs.clutter`)."""
+    scene: Path | None = None
+    """A scene file (`cfrs scene`) to render instead of a seeded layout (its cell)."""
     width: int = 640
     """Image width in pixels (the Kinect's is 640), for the images and the video."""
     height: int = 480
@@ -329,9 +333,16 @@ def main(config: RenderConfig) -> int:
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.toml", to_toml(config))
+    scene = None
+    if config.scene is not None:
+        from cfrs.envs.scene_file import load_scene
+
+        scene = load_scene(config.scene)
     env = gym.make(
         env_id(config.segment),
         n_obstacles=config.n_obstacles,
+        cell=scene.spec.name if scene is not None else config.cell,
+        scene=scene,
         camera_width=config.width,
         camera_height=config.height,
         max_episode_steps=config.max_steps,

@@ -23,6 +23,8 @@ EVAL_SEED_BASE = 10_000_000
 VALIDATION_SEED_BASE = 20_000_000
 """Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
 ASYMMETRIC_CRITIC = "asymcritic"
+PLANNED_ROUTE = "plannedroute"
+"""The learning aid of a phase-goal route planned around the movable obstacles."""
 """The learning aid of ``asymmetric = true`` (a critic on the privileged state), as run folders
 and evaluation results name it: one token, like the others, so it can stand in a folder name."""
 STAGES = ("reach", "transfer", "return")
@@ -54,6 +56,15 @@ class TrainConfig:
     """Parallel training envs; > 1 runs them in subprocesses (SubprocVecEnv, forkserver)."""
     n_obstacles: int = 3
     """Boxes on the table (the paper uses 3-7)."""
+    cell: Literal["paper", "cluttered"] | None = None
+    """The work cell: paper (boxes below every path) or cluttered (stacks in the way,
+    `cfrs.envs.clutter`); unset: the env id's own (cfrs/Cluttered*-v0 ids are cluttered)."""
+    obstacles: Literal["nearest", "all"] = "nearest"
+    """What the state observation holds of the obstacles: nearest (d_min and its direction,
+    the paper's localized state) or all (every obstacle as a padded, masked set)."""
+    planned_route: bool = False
+    """Plan the phase-goal route around the movable obstacles (a learning aid, named
+    _plannedroute): the default route knows only A, the fixtures, B and C."""
     image_size: int = 64
     """Camera width = height in pixels for obs_mode rgbd (the Kinect's 640 x 480 is too big)."""
     renderer: Literal["egl", "raycast"] = "egl"
@@ -172,6 +183,10 @@ class TrainConfig:
     sbx, td3/ddpg; `cfrs.agents.actor_inputs`): one policy on the full task in which the
     return's updates no longer undo the reach's actions near A. A learner setting, not a
     learning aid."""
+    set_encoder: Literal["none", "deepsets", "attention", "flat"] = "none"
+    """Encoder of the obstacle set (obstacles = "all", library sb3; `cfrs.agents.set_encoder`):
+    deepsets or attention (invariant to the obstacles' order), flat (an MLP over the sorted,
+    padded list); none: the MLP reads the whole state."""
     asymmetric: bool = False
     """Asymmetric actor-critic (obs_mode rgbd, library sb3; ddpg, td3 or sac): the critic
     reads the env's state vector, the actor the cameras, joints and stage as before
@@ -242,6 +257,31 @@ class TrainConfig:
         need("seed", 0 <= self.seed < EVAL_SEED_BASE - 1000, "in [0, 9 999 000)")
         need("n_envs", 1 <= self.n_envs <= 256, "in 1..256")
         need("n_obstacles", 0 <= self.n_obstacles <= 10, "in 0..10")
+        need("cell", self.cell in (None, "paper", "cluttered"), "paper, cluttered or unset")
+        need(
+            "cell",
+            not (self.cell == "paper" and self.env_id.startswith("cfrs/Cluttered")),
+            f"cluttered or unset with env_id {self.env_id}",
+        )
+        need("obstacles", self.obstacles in ("nearest", "all"), "nearest or all")
+        need(
+            "set_encoder",
+            self.set_encoder in ("none", "deepsets", "attention", "flat"),
+            "one of none, deepsets, attention, flat",
+        )
+        need(
+            "set_encoder",
+            self.set_encoder == "none" or (self.library == "sb3" and self.obstacles == "all"),
+            "none unless library is sb3 and obstacles is all (it encodes the obstacle set)",
+        )
+        need(
+            "obstacles",
+            self.obstacles == "nearest" or self.obs_mode == "state",
+            "nearest with obs_mode rgbd (an image observation never holds obstacle poses)",
+        )
+        need(
+            "planned_route", not self.planned_route or self.phase_goals, "false without phase_goals"
+        )
         need("image_size", 8 <= self.image_size <= 4096, "in 8..4096")
         need(
             "max_episode_steps",
@@ -381,6 +421,8 @@ def learning_aids(config: TrainConfig) -> list[str]:
         aids.append("servo")
     if config.asymmetric:
         aids.append(ASYMMETRIC_CRITIC)
+    if config.planned_route:
+        aids.append(PLANNED_ROUTE)
     return aids
 
 
@@ -394,6 +436,8 @@ def run_exp_name(config: TrainConfig) -> str:
 
 def default_exp_name(config: TrainConfig) -> str:
     choices = ["pg"] if config.phase_goals else []
+    if config.obstacles == "all":
+        choices.append("obsall")
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
     if config.align_step_clamp:

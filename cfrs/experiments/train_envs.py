@@ -68,6 +68,13 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
         "reward": config.reward,
         "n_obstacles": config.n_obstacles,
     }
+    cell = config.cell or ("cluttered" if config.env_id.startswith("cfrs/Cluttered") else None)
+    if cell is not None:  # explicit, so a chain built on the full task's id keeps the cell
+        kwargs["cell"] = cell
+    if config.obstacles != "nearest":
+        kwargs["obstacles"] = config.obstacles
+    if config.planned_route:
+        kwargs["planned_route"] = True
     if config.action_mode != "joint":
         kwargs["action_mode"] = config.action_mode
     if config.leg_frame_stages:

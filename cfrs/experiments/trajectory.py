@@ -116,6 +116,10 @@ class ExportConfig:
     10000000."""
     n_obstacles: int = 5
     """Box obstacles of the scene (0-10)."""
+    cell: Literal["paper", "cluttered"] | None = None
+    """The work cell (paper or cluttered); unset: the env id's, or the run's."""
+    scene: Path | None = None
+    """A scene file (`cfrs scene`): the episode runs on that layout."""
     format: Literal["csv", "json", "urscript"] = "json"
     """File format: csv, json (both replayable) or urscript (a UR controller program)."""
     out: Path = Path("runs/export/trajectory.json")
@@ -172,7 +176,7 @@ class Trajectory:
         return np.stack([self.column(prefix + j) for j in JOINTS], axis=1)
 
 
-def versions() -> dict[str, Any]:
+def versions(spec: Any = None) -> dict[str, Any]:
     import mujoco
 
     try:
@@ -183,16 +187,32 @@ def versions() -> dict[str, Any]:
         "cfrs": cfrs_version,
         "mujoco": mujoco.__version__,
         "layout_version": LAYOUT_VERSION,
-        "cell": cell_digest(),
+        "cell": cell_digest(spec),
     }
 
 
-def cell_digest() -> str:
-    """A short digest of the cell's dimensions (`layout.CELL`): a layout is rebuilt only in
-    the cell it was sampled in."""
+def cell_digest(spec: Any = None) -> str:
+    """A short digest of a cell's dimensions (default `layout.CELL`): a layout is rebuilt
+    only in the cell it was sampled in. The paper cell's digest is unchanged by the cluttered
+    cell (its spec's ``name`` is left out), so older files still replay."""
     from cfrs.envs.layout import CELL
 
-    return hashlib.sha256(repr(dataclasses.asdict(CELL)).encode()).hexdigest()[:16]
+    fields = dataclasses.asdict(spec or CELL)
+    fields.pop("name", None)
+    return hashlib.sha256(repr(fields).encode()).hexdigest()[:16]
+
+
+def cell_of(name: str) -> Any:
+    from cfrs.envs.layout import CELLS
+
+    return CELLS[name]
+
+
+def cell_of_digest(digest: str) -> Any:
+    """The `CellSpec` whose digest is ``digest``, or None."""
+    from cfrs.envs.layout import CELLS
+
+    return next((s for s in CELLS.values() if cell_digest(s) == digest), None)
 
 
 def layout_dict(layout: Any) -> dict[str, Any]:
@@ -201,12 +221,18 @@ def layout_dict(layout: Any) -> dict[str, Any]:
         "place_xy": layout.place_xy.tolist(),
         "start_tcp": layout.start_tcp.tolist(),
         "obstacles": layout.obstacles.tolist(),
+        "obstacle_sizes": layout.obstacle_sizes.tolist(),
+        "obstacle_bottoms": layout.obstacle_bottoms.tolist(),
     }
 
 
-def layout_from_dict(data: Any, source: str) -> Any:
-    """The `Layout` of a file's layout record, or `TrajectoryError` saying why not."""
-    from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout
+def layout_from_dict(data: Any, source: str, spec: Any = None) -> Any:
+    """The `Layout` of a file's layout record in cell ``spec`` (default the paper's), or
+    `TrajectoryError` saying why not."""
+    from cfrs.envs.layout import CELL as PAPER
+    from cfrs.envs.layout import MAX_OBSTACLES, Layout
+
+    CELL = spec or PAPER
 
     where = f"{source}: layout cannot be rebuilt"
     if not isinstance(data, dict):
@@ -232,7 +258,17 @@ def layout_from_dict(data: Any, source: str) -> Any:
         raise TrajectoryError(f"{where}: place_xy {arrays['place_xy'].tolist()} is off Region 2")
     for a in (*arrays.values(), obstacles):
         a.setflags(write=False)
-    return Layout(arrays["spool_xy"], arrays["place_xy"], arrays["start_tcp"], obstacles, CELL)
+    n = len(obstacles)
+    try:  # absent in files of the paper cell written before the cluttered cell
+        sizes = np.asarray(data.get("obstacle_sizes", CELL.obstacle_size * n), float).reshape(n, 3)
+        bottoms = np.asarray(data.get("obstacle_bottoms", [CELL.table_z] * n), float).reshape(n)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{where}: obstacle_sizes / obstacle_bottoms do not fit") from None
+    if not (np.isfinite(sizes).all() and np.isfinite(bottoms).all() and (sizes > 0).all()):
+        raise TrajectoryError(f"{where}: obstacle sizes must be positive finite numbers")
+    return Layout(
+        arrays["spool_xy"], arrays["place_xy"], arrays["start_tcp"], obstacles, CELL, sizes, bottoms
+    )
 
 
 # ---- recording ------------------------------------------------------------------------------
@@ -309,6 +345,8 @@ def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
         max_steps=config.max_steps,
         planner=config.planner,
         planning_time=config.planning_time,
+        cell=config.cell,
+        scene=config.scene,
     )
     ev._validate(eval_config)
     env_factory, policy_factory, env_id = ev.factories(eval_config)
@@ -340,7 +378,7 @@ def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
         data = np.array(recorder.rows)
         outcome = "success" if record.success else (record.failure or "unfinished")
         meta = {
-            **versions(),
+            **versions(env.unwrapped.layout.spec),
             "env_id": env_id,
             "segment": cell.segment,
             "policy": config.policy if not ev.is_trained(config.policy) else "trained run",
@@ -514,10 +552,12 @@ def read_trajectory(path: str | Path) -> Trajectory:
     for key in ("frame_skip", "physics_dt", "cell", "segment"):
         if key not in meta:
             raise TrajectoryError(f"{source}: meta lacks {key!r}")
-    if meta["cell"] != cell_digest():
+    spec = cell_of_digest(meta["cell"])
+    if spec is None:
         raise TrajectoryError(
             f"{source}: layout cannot be rebuilt: recorded in cell {meta['cell']}, this cfrs "
-            f"has cell {cell_digest()} (different dimensions)"
+            f"has cells {cell_digest()} (paper) and {cell_digest(cell_of('cluttered'))} "
+            "(cluttered) (different dimensions)"
         )
     units = meta.get("units", {})
     for column, unit in COLUMNS:
@@ -527,7 +567,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
             )
     if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
         raise TrajectoryError(f"{source}: events must be a list of records")
-    layout_obj = layout_from_dict(layout, source)
+    layout_obj = layout_from_dict(layout, source, spec)
     return Trajectory(meta, layout_obj, data, stages, tuple(events))
 
 
@@ -567,11 +607,10 @@ def replay(traj: Trajectory, video: Path | None = None, camera: str = "kinect_0"
     from cfrs.envs import kinematics as kin
     from cfrs.envs import tasks
     from cfrs.envs.cell_env import SUCCESS_ANGLE_DEG, SUCCESS_DISTANCE
-    from cfrs.envs.layout import CELL
     from cfrs.envs.simulation import Simulation
 
     meta = traj.meta
-    sim = Simulation(CELL)
+    sim = Simulation(traj.layout.spec)
     sim.model.opt.timestep = float(meta["physics_dt"])
     frame_skip = int(meta["frame_skip"])
     tasks.start_state(sim, traj.layout, traj.stages[0])

@@ -42,7 +42,13 @@ IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
 """TrainConfig fields that say where a run is written and how it talks, not what it learns:
 left out of the trial id."""
 
-NEUTRAL_ADDITIONS: dict[str, Any] = {"align_step_clamp": False}
+NEUTRAL_ADDITIONS: dict[str, Any] = {
+    "align_step_clamp": False,
+    "cell": None,
+    "obstacles": "nearest",
+    "planned_route": False,
+    "set_encoder": "none",
+}
 """TrainConfig fields added after trials were first hashed, each with the value that trains
 exactly as before the field existed: at that value a field is left out of the trial id, so a
 new option does not orphan the trials of a sweep under way; any other value is hashed."""

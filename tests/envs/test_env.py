@@ -53,7 +53,10 @@ def test_check_env_rgbd(env_id, renderer):
 
 def test_registry_lists_every_id():
     assert set(ENV_IDS) <= set(gym.registry)
-    assert len(ENV_IDS) == 4
+    assert len(ENV_IDS) == 8  # four segments in each of the two cells
+    cells = {gym.spec(i).kwargs.get("cell", "paper") for i in ENV_IDS}
+    assert cells == {"paper", "cluttered"}
+    assert all(gym.spec(i).kwargs.get("cell") == "cluttered" for i in ENV_IDS if "Cluttered" in i)
     cfrs.envs.register_envs()  # idempotent
 
 

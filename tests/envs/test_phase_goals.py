@@ -382,12 +382,13 @@ def test_a_failed_plan_falls_back_to_the_straight_route(monkeypatch):
 
 
 @pytest.mark.parametrize("segment", ["reach", "transfer"])
-def test_the_rgbd_route_is_planned_without_the_obstacles_and_is_the_same_in_this_cell(
+def test_the_route_is_planned_without_the_obstacles_and_is_the_same_in_this_cell(
     segment, monkeypatch
 ):
-    """An image policy reads its route, never the obstacles' true poses: the RGB-D env plans
-    in the cell without them. The obstacles (0.12 m boxes on the table) never change the
-    scripted plan here, so the route is the state env's (300 layouts in RESULTS.md)."""
+    """A policy reads its route, never the obstacles' true poses: every observation mode
+    plans in the cell without them; planned_route (a learning aid) plans around them. The
+    paper cell's obstacles (0.12 m boxes on the table) never change the scripted plan, so
+    the three routes agree here (300 layouts in RESULTS.md)."""
     from cfrs.envs import scripted
 
     planned_with = []
@@ -398,17 +399,22 @@ def test_the_rgbd_route_is_planned_without_the_obstacles_and_is_the_same_in_this
         lambda sim, layout, *a: planned_with.append(layout.n_obstacles) or plan(sim, layout, *a),
     )
     state = make(segment, n_obstacles=7).unwrapped
+    aided = make(segment, n_obstacles=7, planned_route=True).unwrapped
     rgbd = make(segment, n_obstacles=7, obs_mode="rgbd", renderer="raycast",
                 camera_width=16, camera_height=16).unwrapped  # fmt: skip
-    assert state._route_source.sees_obstacles and not rgbd._route_source.sees_obstacles
+    assert not state._route_source.sees_obstacles and not rgbd._route_source.sees_obstacles
+    assert aided._route_source.sees_obstacles
     for seed in (10_000_000, 10_000_001):
-        state.reset(seed=seed)
-        rgbd.reset(seed=seed)
+        for env in (state, aided, rgbd):
+            env.reset(seed=seed)
         assert rgbd.layout.n_obstacles == 7  # the scene keeps its obstacles
-        for a, b in zip(state.tracker.route, rgbd.tracker.route, strict=True):
-            assert a.phase == b.phase and a.tolerance == b.tolerance
+        for a, b, c in zip(
+            state.tracker.route, aided.tracker.route, rgbd.tracker.route, strict=True
+        ):
+            assert a.phase == b.phase == c.phase and a.tolerance == b.tolerance
             np.testing.assert_allclose(a.pos, b.pos, atol=1e-9)
-    assert planned_with == [7, 0, 7, 0]
+            np.testing.assert_allclose(a.pos, c.pos, atol=1e-9)
+    assert planned_with == [0, 7, 0, 0, 7, 0]
 
 
 # ---- tcp_leg: the step in the active leg's frame --------------------------------------------
