@@ -52,6 +52,7 @@ from cfrs.envs.layout import (
     _frozen,
     _rect_point_distance,
     obstacle_corners,
+    rectangles_overlap,
 )
 from cfrs.envs.scripted import PlanningError, SceneChecker, plan_stage
 from cfrs.envs.simulation import Simulation
@@ -89,25 +90,6 @@ class ClutterParams:
     """Least transit clearance of the feasibility plans (0: collision-free is enough)."""
 
 
-def _overlap(a: np.ndarray, ha: np.ndarray, b: np.ndarray, hb: np.ndarray, gap: float):
-    """Separating-axis test of rectangles a (..., 3) and b (..., 3) with their own half
-    extents ha, hb (..., 2): True where they come closer than ``gap`` (conservatively)."""
-
-    def axes(yaw):
-        c, s = np.cos(yaw), np.sin(yaw)
-        return np.stack([np.stack([c, s], -1), np.stack([-s, c], -1)], -2)
-
-    ax_a, ax_b = axes(a[..., 2]), axes(b[..., 2])
-    ax_a, ax_b = np.broadcast_arrays(ax_a, ax_b)
-    ha, hb = np.broadcast_arrays(ha, hb)
-    allax = np.concatenate([ax_a, ax_b], axis=-2)  # (..., 4, 2)
-    d = b[..., None, :2] - a[..., None, :2]
-    dist = np.abs(np.sum(allax * d, -1))
-    r_a = np.einsum("...kj,...j->...k", np.abs(allax @ np.swapaxes(ax_a, -1, -2)), ha)
-    r_b = np.einsum("...kj,...j->...k", np.abs(allax @ np.swapaxes(ax_b, -1, -2)), hb)
-    return ~np.any(dist - r_a - r_b >= gap, axis=-1)
-
-
 def _rects_ok(
     cand: np.ndarray,
     half: np.ndarray,
@@ -127,8 +109,8 @@ def _rects_ok(
     for centre, radius in keepouts:
         ok &= _rect_point_distance(cand, np.asarray(half), centre) >= radius
     if len(placed):
-        clash = _overlap(
-            cand[:, None], half, placed[None], placed_half[None], spec.obstacle_clearance
+        clash = rectangles_overlap(
+            cand[:, None], placed[None], half, spec.obstacle_clearance, placed_half[None]
         )
         ok &= ~np.any(clash, axis=1)
     return ok

@@ -392,21 +392,27 @@ def obstacle_corners(poses: np.ndarray, half: tuple[float, float]) -> np.ndarray
 
 
 def rectangles_overlap(
-    a: np.ndarray, b: np.ndarray, half: tuple[float, float], gap: float = 0.0
+    a: np.ndarray,
+    b: np.ndarray,
+    half: tuple[float, float] | np.ndarray,
+    gap: float = 0.0,
+    half_b: tuple[float, float] | np.ndarray | None = None,
 ) -> np.ndarray:
     """Whether rectangles ``a`` and ``b`` (rows (x, y, yaw), broadcast against each other)
     come closer than ``gap``: True unless some separating axis (an edge normal of either,
     the separating-axis theorem) shows a gap of at least ``gap`` between their projections.
-    A True for ``gap > 0`` is conservative: two rectangles nearly ``gap`` apart corner to
-    corner can count as too close."""
+    ``half`` are the half extents of ``a`` (shape (2,) or broadcast with its rows), ``half_b``
+    those of ``b`` (default: ``half``). A True for ``gap > 0`` is conservative: two
+    rectangles nearly ``gap`` apart corner to corner can count as too close."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    ax_a, ax_b = _axes(a[..., 2]), _axes(b[..., 2])
-    axes = np.concatenate(np.broadcast_arrays(ax_a, ax_b), axis=-2)  # (..., 4, 2)
-    h = np.asarray(half, dtype=float)
+    ax_a, ax_b = np.broadcast_arrays(_axes(a[..., 2]), _axes(b[..., 2]))
+    axes = np.concatenate([ax_a, ax_b], axis=-2)  # (..., 4, 2)
+    h_a = np.asarray(half, dtype=float)
+    h_b = h_a if half_b is None else np.asarray(half_b, dtype=float)
     d = b[..., None, :2] - a[..., None, :2]
     dist = np.abs(np.sum(axes * d, -1))
-    r_a = np.abs(axes @ np.swapaxes(ax_a, -1, -2)) @ h
-    r_b = np.abs(axes @ np.swapaxes(ax_b, -1, -2)) @ h
+    r_a = np.einsum("...kj,...j->...k", np.abs(axes @ np.swapaxes(ax_a, -1, -2)), h_a)
+    r_b = np.einsum("...kj,...j->...k", np.abs(axes @ np.swapaxes(ax_b, -1, -2)), h_b)
     return ~np.any(dist - r_a - r_b >= gap, axis=-1)
 
 

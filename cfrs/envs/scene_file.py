@@ -30,7 +30,14 @@ from pathlib import Path
 import numpy as np
 
 from cfrs.atomic import atomic_open
-from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout, _frozen, _rect_point_distance
+from cfrs.envs.layout import (
+    CELLS,
+    MAX_OBSTACLES,
+    Layout,
+    _frozen,
+    _rect_point_distance,
+    rectangles_overlap,
+)
 
 __all__ = ["SceneError", "load_scene", "scene_text", "write_scene"]
 
@@ -172,10 +179,8 @@ def _check_solids(item: str, pose, size, bottom: float, spec, spool: np.ndarray)
 
 
 def _overlaps_rect(pose, half, centre, rect_half) -> bool:
-    from cfrs.envs.clutter import _overlap
-
     other = np.array([*centre, 0.0])
-    return bool(_overlap(np.asarray(pose), np.asarray(half), other, np.asarray(rect_half), 0.0))
+    return bool(rectangles_overlap(np.asarray(pose), other, half, 0.0, rect_half))
 
 
 def _check_arm(where: str, layout: Layout, check_path: bool) -> None:

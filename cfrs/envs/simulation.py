@@ -482,7 +482,20 @@ class Simulation:
         m.geom_size[g] = half
         m.geom_rbound[g] = np.linalg.norm(half, axis=1)
         m.geom_aabb[g, 3:] = half
+        self._sync_bvh(g)
         self._obb_half[g] = half
+
+    def _sync_bvh(self, geoms: np.ndarray) -> None:
+        """Copy resized geoms' bounding boxes into their bodies' bounding-volume hierarchy:
+        MuJoCo's collision phase prunes by it, and a stale one (the size compiled from the
+        MJCF) silently drops the contacts of the part that grew (a carried spool sank 3 cm
+        into a resized post with no contact)."""
+        m = self.model
+        for g in np.atleast_1d(geoms):
+            body = m.geom_bodyid[g]
+            if m.body_bvhnum[body] != 1:
+                raise RuntimeError(f"geom {m.geom(g).name}: resizable geoms need a body of their own")
+            m.bvh_aabb[m.body_bvhadr[body]] = m.geom_aabb[g]
 
     def _apply_spec(self) -> None:
         """Build the spec's platform (the MJCF has the paper cell's): the cluttered cell's
@@ -494,6 +507,7 @@ class Simulation:
         m.geom_pos[g] = 0.5 * (np.asarray(box.hi) + np.asarray(box.lo))
         m.geom_rbound[g] = float(np.linalg.norm(half))
         m.geom_aabb[g, 3:] = half
+        self._sync_bvh(np.array([g]))
 
     def set_spool_pose(self, pos: np.ndarray, rot: np.ndarray | None = None) -> None:
         """Teleport the (free) spool: centre ``pos``, rotation ``rot`` (default upright), at

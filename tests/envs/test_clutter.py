@@ -233,3 +233,35 @@ def test_a_cached_reset_is_the_reset_it_replaces():
     assert env.np_random.random() == after_first
     np.testing.assert_array_equal(first, again)
     env.close()
+
+
+def test_contacts_reach_the_whole_of_a_resized_obstacle():
+    # The MJCF's boxes are 0.12 m high; a stack of four is the same geom grown at reset.
+    # A spool placed in its top layer, 0.4 m above the compiled box, must touch it (a stale
+    # bounding-volume hierarchy drops such contacts).
+    import mujoco
+
+    sim = Simulation(CLUTTERED)
+    base = ClutterSampler(CLUTTERED).sample(np.random.default_rng(0), 0)
+    from dataclasses import replace
+
+    stack = replace(
+        base,
+        obstacles=np.array([[0.6, -0.9, 0.0]]),
+        obstacle_sizes=np.array([[0.32, 0.22, 0.48]]),
+        obstacle_bottoms=np.array([CLUTTERED.table_z]),
+    )
+    sim.reset(stack)
+    sim.set_spool_pose(np.array([0.6, -0.9, CLUTTERED.table_z + 0.48 + 0.05]))
+    m, d = sim.model, sim.data
+    box, hull = int(sim.obstacle_geoms[0]), m.geom("spool_hull").id
+    pairs = {frozenset((int(c.geom1), int(c.geom2))) for c in d.contact[: d.ncon]}
+    assert frozenset((box, hull)) in pairs
+    # and the platform, grown at construction, touches where the MJCF's did not reach
+    sim.set_spool_pose(np.array([0.65, 0.9, CLUTTERED.platform_z + 0.05]))
+    plat = m.geom("platform").id
+    pairs = {frozenset((int(c.geom1), int(c.geom2))) for c in d.contact[: d.ncon]}
+    assert frozenset((plat, hull)) in pairs or any(
+        plat in p and m.geom(int(next(iter(p - {plat})))).name.startswith("spool") for p in pairs
+    )
+    assert mujoco.mj_geomDistance(m, d, plat, hull, 0.5, None) < 0
