@@ -79,9 +79,10 @@ def main() -> None:
         "cluttered_all": make("cluttered", "all", 7),
     }
     steps = step_rate(variants, args.steps, args.blocks)
+    # the paper cell's sampler gives up on some seeds at 10 boxes (its packing jams)
+    counts = {"paper": (3, 5, 7), "cluttered": (3, 5, 7, 10)}
     resets = {
-        cell: {str(n): reset_rate(cell, n, args.resets) for n in (3, 5, 7, 10)}
-        for cell in ("paper", "cluttered")
+        cell: {str(n): reset_rate(cell, n, args.resets) for n in counts[cell]} for cell in counts
     }
     result = {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, {platform.python_version()}",

@@ -494,7 +494,9 @@ class Simulation:
         for g in np.atleast_1d(geoms):
             body = m.geom_bodyid[g]
             if m.body_bvhnum[body] != 1:
-                raise RuntimeError(f"geom {m.geom(g).name}: resizable geoms need a body of their own")
+                raise RuntimeError(
+                    f"geom {m.geom(g).name}: resizable geoms need a body of their own"
+                )
             m.bvh_aabb[m.body_bvhadr[body]] = m.geom_aabb[g]
 
     def _apply_spec(self) -> None:

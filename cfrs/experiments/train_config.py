@@ -438,6 +438,8 @@ def default_exp_name(config: TrainConfig) -> str:
     choices = ["pg"] if config.phase_goals else []
     if config.obstacles == "all":
         choices.append("obsall")
+    if config.set_encoder != "none":
+        choices.append(config.set_encoder)
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
     if config.align_step_clamp:
