@@ -489,10 +489,11 @@ def run_episode(
         else:
             failure = "ended without success"
     pairs = ";".join(f"{a}-{b}" for a, b in info.get("collision_pairs", ()))
+    layout = getattr(env.unwrapped, "layout", None)  # a scene fixes its own count
     return EpisodeRecord(
         episode=episode,
         seed=seed,
-        n_obstacles=n_obstacles,
+        n_obstacles=layout.n_obstacles if layout is not None else n_obstacles,
         success=success,
         collision=collision,
         steps=steps,

@@ -118,3 +118,10 @@ def test_a_set_encoder_learner_on_the_cluttered_state():
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (6,) and np.isfinite(action).all()
     env.close()
+
+
+def test_eval_records_the_scene_s_obstacle_count(scene, tmp_path):
+    out = tmp_path / "eval.json"
+    main(["eval", "--policy", "route", "--scene", str(scene), "--episodes", "1",
+          "--n-obstacles", "3", "--json", str(out)])  # fmt: skip
+    assert json.loads(out.read_text())["records"][0]["n_obstacles"] == 6
