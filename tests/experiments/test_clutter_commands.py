@@ -125,3 +125,13 @@ def test_eval_records_the_scene_s_obstacle_count(scene, tmp_path):
     main(["eval", "--policy", "route", "--scene", str(scene), "--episodes", "1",
           "--n-obstacles", "3", "--json", str(out)])  # fmt: skip
     assert json.loads(out.read_text())["records"][0]["n_obstacles"] == 6
+
+
+def test_a_paper_id_trained_in_the_cluttered_cell_names_its_folder_so(tmp_path):
+    from dataclasses import replace
+
+    from cfrs.experiments.run_folder import new_run_dir
+
+    config = TrainConfig(env_id="cfrs/TextileReach-v0", cell="cluttered", out=tmp_path)
+    run = new_run_dir(replace(config, exp_name=run_exp_name(config)))
+    assert run.name.startswith("ClutteredReach-v0__")
