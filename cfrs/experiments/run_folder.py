@@ -48,7 +48,7 @@ def new_run_dir(config: TrainConfig) -> Path:
     """A new, empty run folder for `config` (resolved: its exp_name is set); "-2", "-3", ...
     are appended where another run started in the same second."""
     env_short = config.env_id.split("/")[-1]
-    if config.cell == "cluttered":  # a Textile* id trained in the cluttered cell says so
+    if getattr(config, "cell", None) == "cluttered":  # a Textile* id trained in clutter says so
         env_short = env_short.replace("Textile", "Cluttered", 1)
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     base = f"{env_short}__{config.exp_name}__{config.seed}__{stamp}"
