@@ -65,9 +65,6 @@ OBSTACLE_SET_FIELD = (
     "every obstacle, nearest first: mask, centre - tcp_pos (m), half extents (m), "
     "cos 2 yaw, sin 2 yaw; padded with zero rows",
 )
-CELL_NAMES: tuple[str, ...] = tuple(CELLS)
-"""paper: the paper's cell, boxes below every path; cluttered: stacks in the way
-(`cfrs.envs.clutter`)."""
 SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0

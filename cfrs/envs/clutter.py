@@ -51,6 +51,7 @@ from cfrs.envs.layout import (
     Rect,
     _frozen,
     _rect_point_distance,
+    draw_targets,
     obstacle_corners,
     rectangles_overlap,
 )
@@ -61,7 +62,7 @@ __all__ = ["ClutterParams", "ClutterSampler", "LayoutRejected", "check_feasible"
 
 
 class LayoutRejected(ValueError):
-    """A layout is infeasible: ``reason`` names the segment and what fails."""
+    """A layout is infeasible; the message names the segment and what fails."""
 
 
 @dataclass(frozen=True)
@@ -139,20 +140,20 @@ class ClutterSampler:
 
     # ---- the blind routes ---------------------------------------------------------------
 
-    def blind_rows(self, layout: Layout) -> dict[str, np.ndarray]:
-        """Per stage, rows (x, y, lowest z) of the plan made without obstacles: the TCP's
-        horizontal position and the lowest point of what the arm carries there."""
+    def blind_plans(self, layout: Layout) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per stage, the plan made without obstacles: (rows (x, y, lowest z), joint path).
+        A row is the TCP's horizontal position and the lowest point of what the arm carries
+        there; the path is what the feasibility check tries first."""
         empty = layout.without_obstacles()
-        rows = {}
+        plans = {}
         for stage in tasks.STAGES:
             tasks.start_state(self.sim, empty, stage)
             goal = tasks.goal_pose(empty, stage)
             plan = plan_stage(self.sim, empty, goal, 0.05, self.checker)
             drop = self.checker.carried_drop()
             tcp = np.array([kin.forward(q)[0] for q in plan.path])
-            rows[stage] = np.column_stack([tcp[:, :2], tcp[:, 2] - drop])
-            self.blind_paths[stage] = plan.path
-        return rows
+            plans[stage] = (np.column_stack([tcp[:, :2], tcp[:, 2] - drop]), plan.path)
+        return plans
 
     # ---- drawing ------------------------------------------------------------------------
 
@@ -164,11 +165,10 @@ class ClutterSampler:
             return [(spool_xy, s.spool_keepout), pedestal]
         return [(place_xy, s.spool_keepout), pedestal]
 
-    def _support_of(self, xy: np.ndarray) -> int | None:
-        for k, (_, rect, _) in enumerate(self._supports):
-            if rect.contains(xy):
-                return k
-        return None
+    def _support_of(self, xy: np.ndarray) -> np.ndarray:
+        """Index of the support under each point (k, 2): the first that contains it, or -1."""
+        inside = np.stack([rect.contains(xy) for _, rect, _ in self._supports], axis=-1)
+        return np.where(inside.any(-1), np.argmax(inside, axis=-1), -1)
 
     def _draw_obstacle(
         self,
@@ -206,19 +206,19 @@ class ClutterSampler:
                 [c * local[:, 0] - sn * local[:, 1], sn * local[:, 0] + c * local[:, 1]]
             )
             centres = pick[:, :2] - offset
-            support = np.array([self._support_of(xy) for xy in pick[:, :2]], dtype=object)
-            heights = np.zeros(k)
-            for i in np.flatnonzero(support != None):  # noqa: E711 (object array)
-                need = pick[i, 2] + p.block_margin - self._supports[support[i]][2]
-                if post:
-                    heights[i] = need if 0.0 < need <= p.post_height else 0.0
-                else:
-                    n_boxes = max(math.ceil(need / box[2]), 1)
-                    heights[i] = n_boxes * box[2] if n_boxes <= p.max_stack else 0.0
+            support = self._support_of(pick[:, :2])
+            tops = np.array([top for _, _, top in self._supports])[support]
+            need = pick[:, 2] + p.block_margin - tops  # height that reaches above the row
+            if post:
+                heights = np.where((need > 0.0) & (need <= p.post_height), need, 0.0)
+            else:
+                n_boxes = np.maximum(np.ceil(need / box[2]), 1.0)
+                heights = np.where(n_boxes <= p.max_stack, n_boxes * box[2], 0.0)
+            heights[support < 0] = 0.0  # a row over neither support gets no obstacle
         else:
             # each candidate on the platform with `platform_share`, else on the table, so a
             # full support leaves room on the other
-            support = (rng.random(k) < p.platform_share).astype(int).astype(object)
+            support = (rng.random(k) < p.platform_share).astype(int)
             lo = np.array([self._supports[i][1].lo for i in support], dtype=float)
             hi = np.array([self._supports[i][1].hi for i in support], dtype=float)
             centres = rng.uniform(lo, hi)
@@ -261,18 +261,18 @@ class ClutterSampler:
             placed.append(got)
         return placed
 
-    def draw(self, rng: np.random.Generator, n_obstacles: int) -> Layout:
-        """One layout with ``n_obstacles`` stacks, not yet checked for feasibility."""
+    def draw(
+        self, rng: np.random.Generator, n_obstacles: int
+    ) -> tuple[Layout, dict[str, np.ndarray]]:
+        """One layout with ``n_obstacles`` obstacles, not yet checked for feasibility, and
+        the joint paths of its blind plans (stage -> path; empty without obstacles)."""
         s = self.spec
-        spool_xy = s.region_1.sample(rng)
-        place_xy = s.region_2.sample(rng)
-        jitter = np.asarray(s.start_jitter)
-        start = np.asarray(s.start_tcp) + rng.uniform(-jitter, jitter)
+        spool_xy, place_xy, start = draw_targets(rng, s)
         bare = Layout(
             _frozen(spool_xy), _frozen(place_xy), _frozen(start), _frozen(np.zeros((0, 3))), s
         )
-        self.blind_paths: dict[str, np.ndarray] = {}
-        rows = self.blind_rows(bare) if n_obstacles else {}
+        plans = self.blind_plans(bare) if n_obstacles else {}
+        rows = {stage: r for stage, (r, _) in plans.items()}
         for attempt in range(self.params.obstacle_attempts):
             packed = attempt >= self.params.obstacle_attempts // 2
             placed = self._draw_obstacles(rng, n_obstacles, rows, (spool_xy, place_xy), packed)
@@ -284,9 +284,10 @@ class ClutterSampler:
         poses = np.array([q for q, _, _ in placed]).reshape(-1, 3)
         sizes = np.array([z for _, z, _ in placed]).reshape(-1, 3)
         bottoms = np.array([b for _, _, b in placed])
-        return Layout(
+        layout = Layout(
             _frozen(spool_xy), _frozen(place_xy), _frozen(start), _frozen(poses), s, sizes, bottoms
         )
+        return layout, {stage: path for stage, (_, path) in plans.items()}
 
     def sample(self, rng: np.random.Generator, n_obstacles: int) -> Layout:
         """A feasible layout drawn from ``rng`` (the same generator state, the same layout).
@@ -302,10 +303,8 @@ class ClutterSampler:
         for _ in range(self.params.max_draws):
             self.stats["draws"] += 1
             try:
-                layout = self.draw(rng, int(n_obstacles))
-                check_feasible(
-                    layout, self.sim, self.checker, self.params.clearance, self.blind_paths
-                )
+                layout, blind_paths = self.draw(rng, int(n_obstacles))
+                check_feasible(layout, self.sim, self.checker, self.params.clearance, blind_paths)
             except LayoutRejected as why:
                 self.stats[str(why).split(":")[0]] += 1
                 continue

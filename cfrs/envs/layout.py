@@ -88,6 +88,7 @@ __all__ = [
     "Layout",
     "Pose",
     "Rect",
+    "draw_targets",
     "obstacle_boxes",
     "obstacle_corners",
     "points_in_obstacles",
@@ -476,6 +477,17 @@ def _place_obstacles(
     return placed
 
 
+def draw_targets(
+    rng: np.random.Generator, spec: CellSpec = CELL
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(spool centre, placement centre, start TCP) of a layout, drawn in that order: uniform
+    in Region 1, Region 2 and within ``start_jitter`` of A (every cell draws them alike)."""
+    spool_xy = spec.region_1.sample(rng)
+    place_xy = spec.region_2.sample(rng)
+    jitter = np.asarray(spec.start_jitter)
+    return spool_xy, place_xy, np.asarray(spec.start_tcp) + rng.uniform(-jitter, jitter)
+
+
 def sample_layout(rng: np.random.Generator, n_obstacles: int, spec: CellSpec = CELL) -> Layout:
     """Draw a task layout: spool centre (uniform in Region 1), placement centre (uniform in
     Region 2), start TCP (uniform within ``start_jitter`` of A per axis) and ``n_obstacles``
@@ -498,10 +510,7 @@ def sample_layout(rng: np.random.Generator, n_obstacles: int, spec: CellSpec = C
         raise ValueError(
             f"n_obstacles must be an integer in 0..{MAX_OBSTACLES}, got {n_obstacles!r}"
         )
-    spool_xy = spec.region_1.sample(rng)
-    place_xy = spec.region_2.sample(rng)
-    jitter = np.asarray(spec.start_jitter)
-    start = np.asarray(spec.start_tcp) + rng.uniform(-jitter, jitter)
+    spool_xy, place_xy, start = draw_targets(rng, spec)
     for attempt in range(spec.scatter_attempts + spec.packed_attempts):
         packed = attempt >= spec.scatter_attempts
         obstacles = _place_obstacles(rng, int(n_obstacles), spool_xy, spec, packed)

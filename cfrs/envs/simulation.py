@@ -472,26 +472,25 @@ class Simulation:
                 raise RuntimeError(f"could not attach the spool at reset: {result.reason}")
 
     def _size_obstacles(self, sizes: np.ndarray) -> None:
-        """Give the first obstacle geoms the layout's full extents (the rest the paper's box):
-        the geom size, its bounding sphere and box (MuJoCo's broad phase) and the bounding
-        box of the distance pruning."""
-        m = self.model
+        """Give the first obstacle geoms the layout's full extents (the rest the paper's box),
+        in MuJoCo (`_resize_boxes`) and in the bounding boxes of the distance pruning."""
         half = np.tile(0.5 * np.asarray(self.spec.obstacle_size, dtype=float), (MAX_OBSTACLES, 1))
         half[: len(sizes)] = 0.5 * np.asarray(sizes, dtype=float)
-        g = self.obstacle_geoms
-        m.geom_size[g] = half
-        m.geom_rbound[g] = np.linalg.norm(half, axis=1)
-        m.geom_aabb[g, 3:] = half
-        self._sync_bvh(g)
-        self._obb_half[g] = half
+        self._resize_boxes(self.obstacle_geoms, half)
+        self._obb_half[self.obstacle_geoms] = half
 
-    def _sync_bvh(self, geoms: np.ndarray) -> None:
-        """Copy resized geoms' bounding boxes into their bodies' bounding-volume hierarchy:
-        MuJoCo's collision phase prunes by it, and a stale one (the size compiled from the
-        MJCF) silently drops the contacts of the part that grew (a carried spool sank 3 cm
-        into a resized post with no contact)."""
+    def _resize_boxes(self, geoms: np.ndarray, half: np.ndarray) -> None:
+        """Give box geoms new half extents, with every bound MuJoCo derives from the size:
+        the bounding sphere and box, and the box in the body's bounding-volume hierarchy.
+        The collision phase prunes by the last, and a stale one (the MJCF's size) silently
+        drops the contacts of the part that grew (a carried spool sank 3 cm into a resized
+        post with no contact)."""
         m = self.model
-        for g in np.atleast_1d(geoms):
+        half = np.broadcast_to(np.asarray(half, dtype=float), (len(geoms), 3))
+        m.geom_size[geoms] = half
+        m.geom_rbound[geoms] = np.linalg.norm(half, axis=1)
+        m.geom_aabb[geoms, 3:] = half
+        for g in geoms:
             body = m.geom_bodyid[g]
             if m.body_bvhnum[body] != 1:
                 raise RuntimeError(
@@ -504,12 +503,8 @@ class Simulation:
         is larger (`layout.CLUTTERED`)."""
         m, box = self.model, self.spec.platform
         g = m.geom("platform").id
-        half = 0.5 * (np.asarray(box.hi) - np.asarray(box.lo))
-        m.geom_size[g] = half
         m.geom_pos[g] = 0.5 * (np.asarray(box.hi) + np.asarray(box.lo))
-        m.geom_rbound[g] = float(np.linalg.norm(half))
-        m.geom_aabb[g, 3:] = half
-        self._sync_bvh(np.array([g]))
+        self._resize_boxes(np.array([g]), 0.5 * (np.asarray(box.hi) - np.asarray(box.lo)))
 
     def set_spool_pose(self, pos: np.ndarray, rot: np.ndarray | None = None) -> None:
         """Teleport the (free) spool: centre ``pos``, rotation ``rot`` (default upright), at

@@ -202,12 +202,6 @@ def cell_digest(spec: Any = None) -> str:
     return hashlib.sha256(repr(fields).encode()).hexdigest()[:16]
 
 
-def cell_of(name: str) -> Any:
-    from cfrs.envs.layout import CELLS
-
-    return CELLS[name]
-
-
 def cell_of_digest(digest: str) -> Any:
     """The `CellSpec` whose digest is ``digest``, or None."""
     from cfrs.envs.layout import CELLS
@@ -229,10 +223,9 @@ def layout_dict(layout: Any) -> dict[str, Any]:
 def layout_from_dict(data: Any, source: str, spec: Any = None) -> Any:
     """The `Layout` of a file's layout record in cell ``spec`` (default the paper's), or
     `TrajectoryError` saying why not."""
-    from cfrs.envs.layout import CELL as PAPER
-    from cfrs.envs.layout import MAX_OBSTACLES, Layout
+    from cfrs.envs.layout import CELL, MAX_OBSTACLES, Layout
 
-    CELL = spec or PAPER
+    spec = spec or CELL
 
     where = f"{source}: layout cannot be rebuilt"
     if not isinstance(data, dict):
@@ -252,22 +245,22 @@ def layout_from_dict(data: Any, source: str, spec: Any = None) -> Any:
         raise TrajectoryError(f"{where}: obstacles must be rows of (x, y, yaw)") from None
     if len(obstacles) > MAX_OBSTACLES or not np.isfinite(obstacles).all():
         raise TrajectoryError(f"{where}: {len(obstacles)} obstacles (at most {MAX_OBSTACLES})")
-    if not CELL.region_1.contains(arrays["spool_xy"]):
+    if not spec.region_1.contains(arrays["spool_xy"]):
         raise TrajectoryError(f"{where}: spool_xy {arrays['spool_xy'].tolist()} is off Region 1")
-    if not CELL.region_2.contains(arrays["place_xy"]):
+    if not spec.region_2.contains(arrays["place_xy"]):
         raise TrajectoryError(f"{where}: place_xy {arrays['place_xy'].tolist()} is off Region 2")
     for a in (*arrays.values(), obstacles):
         a.setflags(write=False)
     n = len(obstacles)
     try:  # absent in files of the paper cell written before the cluttered cell
-        sizes = np.asarray(data.get("obstacle_sizes", CELL.obstacle_size * n), float).reshape(n, 3)
-        bottoms = np.asarray(data.get("obstacle_bottoms", [CELL.table_z] * n), float).reshape(n)
+        sizes = np.asarray(data.get("obstacle_sizes", spec.obstacle_size * n), float).reshape(n, 3)
+        bottoms = np.asarray(data.get("obstacle_bottoms", [spec.table_z] * n), float).reshape(n)
     except (TypeError, ValueError):
         raise TrajectoryError(f"{where}: obstacle_sizes / obstacle_bottoms do not fit") from None
     if not (np.isfinite(sizes).all() and np.isfinite(bottoms).all() and (sizes > 0).all()):
         raise TrajectoryError(f"{where}: obstacle sizes must be positive finite numbers")
     return Layout(
-        arrays["spool_xy"], arrays["place_xy"], arrays["start_tcp"], obstacles, CELL, sizes, bottoms
+        arrays["spool_xy"], arrays["place_xy"], arrays["start_tcp"], obstacles, spec, sizes, bottoms
     )
 
 
@@ -554,10 +547,12 @@ def read_trajectory(path: str | Path) -> Trajectory:
             raise TrajectoryError(f"{source}: meta lacks {key!r}")
     spec = cell_of_digest(meta["cell"])
     if spec is None:
+        from cfrs.envs.layout import CELLS
+
+        known = ", ".join(f"{cell_digest(c)} ({name})" for name, c in CELLS.items())
         raise TrajectoryError(
             f"{source}: layout cannot be rebuilt: recorded in cell {meta['cell']}, this cfrs "
-            f"has cells {cell_digest()} (paper) and {cell_digest(cell_of('cluttered'))} "
-            "(cluttered) (different dimensions)"
+            f"has cells {known} (different dimensions)"
         )
     units = meta.get("units", {})
     for column, unit in COLUMNS:

@@ -68,18 +68,23 @@ def test_stacks_are_whole_boxes_or_posts(layouts):
                 assert boxes == pytest.approx(round(boxes)) and 1 <= round(boxes) <= 4
 
 
-def test_a_blocked_route_is_rejected():
-    # a wall across the table between the beam and the spool leaves the reach no way
+def on_the_table(pose, size):
+    """A layout of the cluttered cell with one box of full extents ``size`` on the table."""
     from dataclasses import replace
 
-    sim = Simulation(CLUTTERED)
     base = ClutterSampler(CLUTTERED).sample(np.random.default_rng(0), 0)
-    wall = replace(
+    return replace(
         base,
-        obstacles=np.array([[0.25, -0.30, 0.0]]),
-        obstacle_sizes=np.array([[1.40, 0.08, 0.70]]),
+        obstacles=np.array([pose], dtype=float),
+        obstacle_sizes=np.array([size], dtype=float),
         obstacle_bottoms=np.array([CLUTTERED.table_z]),
     )
+
+
+def test_a_blocked_route_is_rejected():
+    # a wall across the table between the beam and the spool leaves the reach no way
+    sim = Simulation(CLUTTERED)
+    wall = on_the_table([0.25, -0.30, 0.0], [1.40, 0.08, 0.70])
     with pytest.raises(LayoutRejected, match="reach"):
         check_feasible(wall, sim, SceneChecker(sim))
 
@@ -242,16 +247,7 @@ def test_contacts_reach_the_whole_of_a_resized_obstacle():
     import mujoco
 
     sim = Simulation(CLUTTERED)
-    base = ClutterSampler(CLUTTERED).sample(np.random.default_rng(0), 0)
-    from dataclasses import replace
-
-    stack = replace(
-        base,
-        obstacles=np.array([[0.6, -0.9, 0.0]]),
-        obstacle_sizes=np.array([[0.32, 0.22, 0.48]]),
-        obstacle_bottoms=np.array([CLUTTERED.table_z]),
-    )
-    sim.reset(stack)
+    sim.reset(on_the_table([0.6, -0.9, 0.0], [0.32, 0.22, 0.48]))
     sim.set_spool_pose(np.array([0.6, -0.9, CLUTTERED.table_z + 0.48 + 0.05]))
     m, d = sim.model, sim.data
     box, hull = int(sim.obstacle_geoms[0]), m.geom("spool_hull").id
