@@ -15,11 +15,16 @@ export PYOPENGL_PLATFORM ?= egl
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
+	@echo "cfrs install [1/4]: virtual environment $(VENV)"
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@echo "cfrs install [2/4]: pip"
 	$(BIN)/python -m pip install -q --upgrade pip
+	@echo "cfrs install [3/4]: $(TORCH)"
 	$(BIN)/python -m pip install -q $(TORCH)
+	@echo "cfrs install [4/4]: cfrs and its dependencies (about 2 minutes on a fresh machine)"
 	$(BIN)/python -m pip install -q -e ".[dev]"
 	touch $(STAMP)
+	@echo "cfrs install: done"
 
 demo: $(STAMP)
 	$(BIN)/cfrs surfaces --out runs/surfaces

@@ -175,7 +175,9 @@ def build(cls: type[T], args: argparse.Namespace | dict[str, Any]) -> T:
     names = {f.name for f in dataclasses.fields(cls)}
     flags = {k: v for k, v in given.items() if k in names}
     values.update(flags)
-    return from_dict(cls, values, sources={k: s for k, s in from_file.items() if k not in flags})
+    sources = {k: s for k, s in from_file.items() if k not in flags}
+    sources.update(dict.fromkeys(flags, FLAG))
+    return from_dict(cls, values, sources=sources)
 
 
 def given_fields(cls: type, args: argparse.Namespace | dict[str, Any]) -> list[str]:
@@ -188,6 +190,15 @@ def given_fields(cls: type, args: argparse.Namespace | dict[str, Any]) -> list[s
     return sorted(names & {f.name for f in dataclasses.fields(cls)})
 
 
+FLAG = "--"
+"""`from_dict` source of a value given as a command-line flag: errors name the flag."""
+
+
+def _label(name: str, source: str) -> str:
+    """How an error names field `name`: its flag, or its source and the field."""
+    return "--" + name.replace("_", "-") if source == FLAG else f"{source}: {name}"
+
+
 def from_dict(
     cls: type[T],
     values: dict[str, Any],
@@ -195,15 +206,15 @@ def from_dict(
     sources: dict[str, str] | None = None,
 ) -> T:
     """The dataclass from field values (strings from flags, or TOML values), converted to the
-    field types; errors name `source` (or ``sources[field]``) and the field."""
+    field types; errors name `source` (or ``sources[field]``; `FLAG`: the flag) and the field."""
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - names)
     if unknown:
-        raise ConfigError(f"{source}: unknown fields {unknown}; known: {sorted(names)}")
+        raise ConfigError(f"{source}: {unknown_fields_message(unknown, names)}")
     where = sources or {}
     converted = {
-        k: _convert(f"{where.get(k, source)}: {k}", hints[k], v) for k, v in values.items()
+        k: _convert(_label(k, where.get(k, source)), hints[k], v) for k, v in values.items()
     }
     try:
         return cls(**converted)
@@ -222,8 +233,22 @@ def load_toml(cls: type[T], path: str | Path) -> dict[str, Any]:
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - names)
     if unknown:
-        raise ConfigError(f"{path}: unknown fields {unknown}; known: {sorted(names)}")
+        raise ConfigError(f"{path}: {unknown_fields_message(unknown, names)}")
     return data
+
+
+def unknown_fields_message(unknown: list[str], names: set[str]) -> str:
+    """'unknown fields [...]' with the nearest known name of each (a typo is the usual
+    cause), then every known field."""
+    import difflib
+
+    hints = []
+    for name in unknown:
+        close = difflib.get_close_matches(name, sorted(names), n=1, cutoff=0.6)
+        if close:
+            hints.append(f"{name!r}: did you mean {close[0]!r}?")
+    said = f" ({'; '.join(hints)})" if hints else ""
+    return f"unknown fields {unknown}{said}; known: {sorted(names)}"
 
 
 def to_toml(config: Any) -> str:

@@ -208,7 +208,7 @@ def test_wrong_toml_types_name_the_file_and_the_field(tmp_path):
         assert message in str(exc.value), line
     # a flag given over the file's value is named as the flag's, not the file's
     (tmp_path / "c.toml").write_text("steps = 3\n")
-    with pytest.raises(ConfigError, match=r"^config: steps: expected int, got 'x'"):
+    with pytest.raises(ConfigError, match=r"^--steps: expected int, got .x."):
         build(Demo, {"config": tmp_path / "c.toml", "steps": "x"})
 
 

@@ -388,6 +388,8 @@ def _validate(config: EvalConfig) -> None:
                 f"return) separated by commas; missing: {missing or 'none'}"
             )
     elif config.policy not in POLICIES and not is_trained(config.policy):
+        if "/" in config.policy and not Path(config.policy).exists():
+            raise ConfigError(f"policy {config.policy!r}: no such file or folder")
         raise ConfigError(
             f"unknown policy {config.policy!r}; one of {', '.join(POLICIES)} or the folder "
             "of a cfrs train run"

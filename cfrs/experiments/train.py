@@ -18,6 +18,7 @@ checkpoint, so a run killed at any moment (SIGKILL included) loses at most one c
 interval. Without a saved replay buffer the resumed run collects `learning_starts` fresh
 random steps before learning again. Every resume reseeds the training envs and SB3's
 generators with ``seed + step`` so the resumed part does not replay the first episodes.
+A resume of a complete run (model.zip and eval.json) changes nothing and says so.
 A resume always finishes: killed after its last checkpoint but before ``model.zip``, the run
 writes ``model.zip`` from that checkpoint; a checkpoint (or ``model.zip``) that cannot be read
 is moved aside as ``*.damaged`` with a warning, and the older checkpoint is used; an
@@ -124,6 +125,14 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
     final = run_dir / "model.zip"
     checkpoint, replay_path = _resume_point(run_dir, config.total_steps)
     start_step = 0 if checkpoint is None else checkpoint.num_timesteps
+    if config_resumed and _is_complete(run_dir, start_step, config.total_steps):
+        print(
+            f"cfrs: {run_dir.name} is already complete ({start_step} steps, model.zip and "
+            f"eval.json); nothing changed. `cfrs eval --policy {run_dir}` evaluates it again, "
+            "--total-steps N trains it further.",
+            file=sys.stderr,
+        )
+        return run_dir
     if start_step > config.total_steps:
         raise ConfigError(
             f"total_steps: {config.total_steps} is below the {start_step} steps {run_dir} "
@@ -233,6 +242,15 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
     return run_dir
 
 
+def _is_complete(run_dir: Path, trained_steps: int, total_steps: int) -> bool:
+    """Trained to `total_steps`, model.zip written and the final evaluation done: a resume
+    has nothing left to do (and must not overwrite eval.json, the curve or the video)."""
+    final_model = run_dir / "model.zip"
+    return (
+        trained_steps >= total_steps and final_model.is_file() and (run_dir / "eval.json").is_file()
+    )
+
+
 def _resume_point(run_dir: Path, total_steps: int):
     """(checkpoint, replay file) a run continues from: model.zip when it holds `total_steps`,
     else the newest readable checkpoint (an unreadable one is moved aside,
@@ -309,6 +327,7 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             "selected_step": final.meta.get("selected_step"),  # keep_best chose these weights
             "deterministic": True,
             "seed_start": EVAL_SEED_BASE,
+            "n_obstacles": [config.n_obstacles],  # the run's own count; cfrs eval for 3-7
             **summarise(records),
             "records": records,
         }
@@ -372,7 +391,7 @@ def _explanation(run_dir: Path, config: TrainConfig, r: dict[str, Any]) -> str:
     lines += [
         f"Next: cfrs eval --policy {run_dir} --episodes 200 --n-obstacles 3,4,5,6,7",
         "      cfrs train --config configs/cfrs_return.toml   (the return segment, C to A)",
-        "      benchmarks/RESULTS.md: results over seeds, the reward ablation, and what does "
-        "not learn yet (the transfer, the full task).",
+        "      benchmarks/RESULTS.md: results over seeds, the reward ablation, and where "
+        "learning in the cluttered cell stands.",
     ]
     return "\n".join(lines)

@@ -96,6 +96,7 @@ def test_random_policy_is_reproducible():
     ("changes", "message"),
     [
         ({"policy": "nope"}, "unknown policy 'nope'"),
+        ({"policy": "runs/no/such/folder"}, "'runs/no/such/folder': no such file or folder"),
         ({"env": "cfrs/Nope-v0"}, "unknown env 'cfrs/Nope-v0'"),
         ({"episodes": 0}, "episodes must be a positive integer"),
         ({"episodes": -3}, "episodes must be a positive integer"),

@@ -244,10 +244,17 @@ def test_state_train_kill_resume_eval(tmp_path):
     assert result["config"]["max_steps"] == 20
     assert [r["seed"] for r in result["records"]] == [10_000_000, 10_000_001]
     assert all(r["steps"] <= 20 for r in result["records"])
-    # a second resume of a finished run re-does nothing but the report
-    mtime = (run / "model.zip").stat().st_mtime_ns
+    assert json.loads((run / "eval.json").read_text())["n_obstacles"] == [config.n_obstacles]
+    # a resume of a complete run changes nothing: not the model, not the final evaluation
+    stamps = {f: (run / f).stat().st_mtime_ns for f in ("model.zip", "eval.json")}
     T.train(TrainConfig(resume=run))
-    assert (run / "model.zip").stat().st_mtime_ns == mtime
+    assert {f: (run / f).stat().st_mtime_ns for f in stamps} == stamps
+    # killed during the final evaluation: the resume does it
+    (run / "eval.json").unlink()
+    T.train(TrainConfig(resume=run))
+    assert (run / "eval.json").is_file() and (run / "model.zip").stat().st_mtime_ns == stamps[
+        "model.zip"
+    ]
 
 
 @pytest.mark.parametrize(
