@@ -56,6 +56,8 @@ STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
 OBSTACLE_VIEWS: tuple[str, ...] = ("nearest", "all")
 """nearest: d_min and nearest_dir only (the paper's localized state); all: also every
 movable obstacle as a padded, masked set (`OBSTACLE_SET_FIELD`)."""
+REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic")
+"""How the reward measures the way to the active phase goal (`TextileCellEnv` reward_route)."""
 OBSTACLE_FEATURES = 9
 """Numbers per obstacle in the set: mask, centre - TCP (3, m), half extents (3, m),
 cos 2 yaw, sin 2 yaw (a box is the same turned by pi)."""
@@ -238,6 +240,15 @@ class TextileCellEnv(gym.Env):
     collision penalty. The latch advances only within the goal's tolerance, so a detour that
     passes a goal must still come within it.
 
+    `reward_route="geodesic"` measures the way to the active goal round the obstacles
+    instead (`cfrs.envs.geodesic`: the straight distance plus a fast-marching field's excess,
+    a function of the TCP position and the layout alone), so the potential rises along the
+    way round a box rather than into it: the reward uses what the simulator knows, as a
+    navigation reward pays progress along a geodesic the agent cannot see. The observed route
+    is the same blind one; it then also latches past a corner once the TCP is within 5 cm of
+    the next leg and nearer it than the active one (`phase_goals.RouteTracker` with a start):
+    a blind corner may stand in a box, or a detour pass wide of it.
+
     ## Rewards
     `reward="urs"` (Eq. 2), `"ufrs"` (one rule base) or `"cfrs"` (the cascade), from
     `cfrs.rewards` (`reward_config` for everything else). Per-step info: e_pos (m), e_rot
@@ -269,7 +280,8 @@ class TextileCellEnv(gym.Env):
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     critic_state (rgbd only), render_mode, cell ("paper" or "cluttered"), obstacles
     ("nearest" or "all", state only), planned_route (a learning aid: the route sees the
-    movable obstacles), scene (a `Layout` or a scene file, `cfrs.envs.scene_file`: every
+    movable obstacles), reward_route ("straight" or "geodesic": how the reward measures a
+    leg; not observed, not an aid), scene (a `Layout` or a scene file, `cfrs.envs.scene_file`: every
     reset uses it; n_obstacles is then the scene's).
 
     ## Version history
@@ -309,6 +321,7 @@ class TextileCellEnv(gym.Env):
         cell: Literal["paper", "cluttered"] = "paper",
         obstacles: Literal["nearest", "all"] = "nearest",
         planned_route: bool = False,
+        reward_route: Literal["straight", "geodesic"] = "straight",
         scene: Any = None,
     ):
         if segment not in tasks.SEGMENTS:
@@ -409,6 +422,15 @@ class TextileCellEnv(gym.Env):
             )
         if not isinstance(planned_route, bool | np.bool_):
             raise ValueError(f"planned_route must be True or False, got {planned_route!r}")
+        if reward_route not in REWARD_ROUTES:
+            raise ValueError(
+                f"reward_route must be one of {list(REWARD_ROUTES)}, got {reward_route!r}"
+            )
+        if reward_route == "geodesic" and not phase_goals:
+            raise ValueError(
+                "reward_route='geodesic' measures each phase goal's leg the way round the "
+                "obstacles: it needs phase_goals=True"
+            )
         if reward_config is None:
             reward_config = RewardConfig(kind=reward)
         elif reward_config.kind != reward:
@@ -421,6 +443,10 @@ class TextileCellEnv(gym.Env):
         self.planned_route = bool(planned_route)
         """The route is planned around the movable obstacles: a learning aid (the default
         route knows only the fixtures, A, B and C)."""
+        self.reward_route = reward_route
+        """How the reward measures the way to the active phase goal: straight, or the way
+        round the obstacles (`cfrs.envs.geodesic`; the simulator's knowledge, not observed)."""
+        self._fields: list[Any] = []
         self._sampler = None
         self.scene: Layout | None = scene
         """A fixed layout (`scene_file`) every reset uses instead of drawing one."""
@@ -560,14 +586,32 @@ class TextileCellEnv(gym.Env):
             self.action_mode = "tcp_leg" if self.stage in self.leg_frame_stages else "tcp_task"
         self._target = self.sim.qpos_arm()
         route = self._route()
-        self.tracker = pg.RouteTracker(route)
-        previous = [self.sim.tcp_pose()[0]] + [g.position for g in route[:-1]]
-        # Each leg's r_pos runs from its goal to its start plus the largest orientation
-        # error (pi rad): a tilted tool then always costs more, never saturates r_pos.
+        start = self.sim.tcp_pose()[0]
+        previous = [start] + [g.position for g in route[:-1]]
+        self._fields = []
+        if self.reward_route == "geodesic":
+            from cfrs.envs.geodesic import Clearance, GeodesicField
+
+            clearance = Clearance.carrying(self.layout) if self.sim.spool_attached else None
+            # The last leg stays straight: its goal is what success is measured at, and its
+            # column is clear (the layout is feasible); the rest are measured the way round.
+            self._fields = [GeodesicField(self.layout, g.position, clearance) for g in route[:-1]]
+            self._fields.append(None)
+            # a corner of the blind route may stand in a box, or a detour pass wide of it
+            stand_ins = [
+                g.position if f is None else f.target
+                for g, f in zip(route, self._fields, strict=True)
+            ]
+            self.tracker = pg.RouteTracker(route, start, stand_ins=stand_ins)
+        else:
+            self.tracker = pg.RouteTracker(route)
+        # Each leg's r_pos runs from its goal to its start (the way round, with a geodesic
+        # reward) plus the largest orientation error (pi rad): a tilted tool then always
+        # costs more, never saturates r_pos.
         turn = self.cost_params.rotation_weight * math.pi
         self._leg_scales = [
-            leg_position_scale(float(np.linalg.norm(g.position - p)) + turn, g.tolerance)
-            for g, p in zip(route, previous, strict=True)
+            leg_position_scale(self._leg_error(i, p) + turn, g.tolerance)
+            for i, (g, p) in enumerate(zip(route, previous, strict=True))
         ]
         self._leg_frames = [leg_frame(g.position - p) for g, p in zip(route, previous, strict=True)]
         self._measure()
@@ -589,6 +633,13 @@ class TextileCellEnv(gym.Env):
         # checked in the scene it was planned in (a route blind to the obstacles may cross one)
         planned_in = getattr(source, "planning_layout", lambda layout: layout)(self.layout)
         return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(planned_in, p))
+
+    def _leg_error(self, index: int, pos: np.ndarray) -> float:
+        """Distance (m) from `pos` to the route's goal `index`: straight, plus the way round's
+        excess with a geodesic reward."""
+        straight = float(np.linalg.norm(self.tracker.route[index].position - pos))
+        field = self._fields[index] if self._fields else None
+        return straight + (0.0 if field is None else field.excess(pos))
 
     def _support_of_goal(self) -> tuple[str, ...]:
         """What the segment's goal is meant to touch, left out of d_min on the last leg.
@@ -635,7 +686,7 @@ class TextileCellEnv(gym.Env):
         last["leg_delta"] = self.tracker.goal.position - last["pos"]
         if self.phase_goals:
             t = last["terms"]
-            e_leg = float(np.linalg.norm(last["leg_delta"]))
+            e_leg = self._leg_error(self.tracker.index, last["pos"])
             scale = self._leg_scales[self.tracker.index]
             last["leg_terms"] = self.costs(e_leg, t.e_rot, last["q"], t.d_min, scale)
         else:

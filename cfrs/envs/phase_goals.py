@@ -52,6 +52,8 @@ APPROACH_TOLERANCE = 0.08
 align leg. It is a gate, not a target: the align leg that follows is what must end within
 10 mm. At 3 cm, TD3 on the transfer drifted 4-8 cm sideways over the 0.42 m descent above C,
 never entered the gate, and hovered there in every evaluation (benchmarks/RESULTS.md)."""
+LEG_CORRIDOR = 0.05
+"""Distance (m) from the next leg within which a tracker with a start latches onto it."""
 WORKSPACE_LO = np.array([-1.2, -1.3, 0.6])
 WORKSPACE_HI = np.array([1.2, 1.3, 1.6])
 """Box (m) every phase goal must lie in: the arm's reach above the table and platform."""
@@ -283,11 +285,35 @@ def load_routes(path: str | Path) -> dict[str, list[PhaseGoal]]:
 
 
 class RouteTracker:
-    """The latched active goal of a route: advances within tolerance, never goes back."""
+    """The latched active goal of a route: advances within tolerance, never goes back.
 
-    def __init__(self, route: Sequence[PhaseGoal]):
+    With ``start`` (the TCP position the route begins at) it also advances past an
+    intermediate goal once the TCP is nearer the next leg than the active one and within
+    ``corridor`` of it: a corner the policy cannot see, or one a detour passes wide of,
+    need not be hit within its tolerance. The corridor keeps the latch on the route: with
+    none, TD3 found that a TCP wandering below the beam came nearer later legs than the
+    active one and collected the staged potential of goals it never went near
+    (benchmarks/RESULTS.md).
+
+    ``stand_ins`` (one position per goal) also count as reaching their goal within its
+    tolerance: a goal inside a solid is reached at the nearest free point beside it."""
+
+    def __init__(
+        self,
+        route: Sequence[PhaseGoal],
+        start: np.ndarray | None = None,
+        corridor: float = LEG_CORRIDOR,
+        stand_ins: Sequence[np.ndarray] | None = None,
+    ):
         self.route = tuple(route)
         self.index = 0
+        self.corridor = float(corridor)
+        self._stand_ins = None if stand_ins is None else [np.asarray(q, float) for q in stand_ins]
+        if self._stand_ins is not None and len(self._stand_ins) != len(self.route):
+            raise ValueError(f"{len(self._stand_ins)} stand-ins for {len(self.route)} goals")
+        self._corners = None
+        if start is not None:
+            self._corners = np.vstack([np.asarray(start, float)] + [g.position for g in self.route])
 
     @property
     def goal(self) -> PhaseGoal:
@@ -303,12 +329,32 @@ class RouteTracker:
 
     def update(self, tcp_pos: np.ndarray) -> int:
         """Advance past every goal the TCP is within tolerance of (not the last one, which
-        the env's success test ends); returns how many goals were passed."""
+        the env's success test ends), or nearer the next leg of (with ``start``); returns
+        how many goals were passed."""
+        p = np.asarray(tcp_pos, dtype=float)
         passed = 0
         while not self.is_last:
             g = self.goal
-            if np.linalg.norm(np.asarray(tcp_pos) - g.position) > g.tolerance:
+            reached = np.linalg.norm(p - g.position) <= g.tolerance
+            if self._stand_ins is not None:
+                reached |= np.linalg.norm(p - self._stand_ins[self.index]) <= g.tolerance
+            if not reached and not self._nearer_next_leg(p):
                 break
             self.index += 1
             passed += 1
         return passed
+
+    def _nearer_next_leg(self, p: np.ndarray) -> bool:
+        if self._corners is None:
+            return False
+        c, i = self._corners, self.index
+        to_next = segment_distance(p, c[i + 1], c[i + 2])
+        return to_next <= self.corridor and to_next < segment_distance(p, c[i], c[i + 1])
+
+
+def segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Distance (m) from point `p` to the segment from `a` to `b`."""
+    ab = b - a
+    length2 = float(ab @ ab)
+    t = 0.0 if length2 == 0.0 else min(max(float((p - a) @ ab) / length2, 0.0), 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))

@@ -65,6 +65,10 @@ class TrainConfig:
     planned_route: bool = False
     """Plan the phase-goal route around the movable obstacles (a learning aid, named
     _plannedroute): the default route knows only A, the fixtures, B and C."""
+    reward_route: Literal["straight", "geodesic"] = "straight"
+    """How the reward measures the way to the active phase goal: straight, or (geodesic)
+    round the movable obstacles, from what the simulator knows; the policy never reads it
+    (named _rwgeo; not a learning aid)."""
     image_size: int = 64
     """Camera width = height in pixels for obs_mode rgbd (the Kinect's 640 x 480 is too big)."""
     renderer: Literal["egl", "raycast"] = "egl"
@@ -282,6 +286,16 @@ class TrainConfig:
         need(
             "planned_route", not self.planned_route or self.phase_goals, "false without phase_goals"
         )
+        need(
+            "reward_route",
+            self.reward_route in ("straight", "geodesic"),
+            "one of straight, geodesic",
+        )
+        need(
+            "reward_route",
+            self.reward_route == "straight" or self.phase_goals,
+            "straight unless phase_goals is true (it measures the legs of phase goals)",
+        )
         need("image_size", 8 <= self.image_size <= 4096, "in 8..4096")
         need(
             "max_episode_steps",
@@ -440,6 +454,8 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append("obsall")
     if config.set_encoder != "none":
         choices.append(config.set_encoder)
+    if config.reward_route == "geodesic":
+        choices.append("rwgeo")
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
     if config.align_step_clamp:

@@ -75,6 +75,8 @@ def env_kwargs(config: TrainConfig) -> dict[str, Any]:
         kwargs["obstacles"] = config.obstacles
     if config.planned_route:
         kwargs["planned_route"] = True
+    if config.reward_route != "straight":
+        kwargs["reward_route"] = config.reward_route
     if config.action_mode != "joint":
         kwargs["action_mode"] = config.action_mode
     if config.leg_frame_stages:

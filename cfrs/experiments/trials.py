@@ -47,6 +47,7 @@ NEUTRAL_ADDITIONS: dict[str, Any] = {
     "cell": None,
     "obstacles": "nearest",
     "planned_route": False,
+    "reward_route": "straight",
     "set_encoder": "none",
 }
 """TrainConfig fields added after trials were first hashed, each with the value that trains

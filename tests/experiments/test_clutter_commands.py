@@ -78,6 +78,19 @@ def test_a_route_that_sees_the_obstacles_is_a_named_aid():
     assert run_exp_name(aided).endswith("_plannedroute")
 
 
+def test_the_reward_route_is_named_but_is_no_aid():
+    """The reward may use what the simulator knows: a reward that measures the way round the
+    obstacles is named in the run folder, not listed as a learning aid; the env gets it."""
+    from cfrs.experiments.train_envs import env_kwargs
+
+    config = TrainConfig(
+        env_id="cfrs/ClutteredReach-v0", phase_goals=True, reward_route="geodesic"
+    )
+    assert learning_aids(config) == [] and "rwgeo" in run_exp_name(config).split("_")
+    assert env_kwargs(config)["reward_route"] == "geodesic"
+    assert "reward_route" not in env_kwargs(TrainConfig(phase_goals=True))
+
+
 @pytest.mark.parametrize(
     ("fields", "message"),
     [
@@ -85,6 +98,8 @@ def test_a_route_that_sees_the_obstacles_is_a_named_aid():
         ({"obstacles": "all", "obs_mode": "rgbd"}, "obstacles"),
         ({"env_id": "cfrs/ClutteredReach-v0", "cell": "paper"}, "cell"),
         ({"set_encoder": "deepsets", "library": "sbx"}, "set_encoder"),
+        ({"reward_route": "geodesic"}, "reward_route"),
+        ({"reward_route": "blind", "phase_goals": True}, "reward_route"),
     ],
 )
 def test_bad_clutter_settings_name_the_field(fields, message):

@@ -39,6 +39,7 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"exp_name": "a__b"}, "exp_name"),
         ({"batch_size": "many"}, "batch_size"),
         ({"lr": 0.1}, "unknown fields"),
+        ({"total_step": 5}, "'total_step': did you mean 'total_steps'"),
         ({"scripted_starts": 1.5}, "scripted_starts"),
         ({"action_mode": "cartesian"}, "action_mode"),
         ({"demo_episodes": -1}, "demo_episodes"),
@@ -63,6 +64,12 @@ def test_defaults_follow_table5_and_every_field_is_documented():
 def test_bad_configs_name_the_field(values, field):
     with pytest.raises(ConfigError, match=field):
         from_dict(TrainConfig, values)
+
+
+def test_an_unknown_field_unlike_any_gets_no_guess():
+    with pytest.raises(ConfigError) as caught:
+        from_dict(TrainConfig, {"zzzz": 1})
+    assert "did you mean" not in str(caught.value) and "known: [" in str(caught.value)
 
 
 def test_every_float_field_must_be_finite():
@@ -150,7 +157,9 @@ def test_shipped_configs_load(path):
         assert config.iterations >= 1 and config.env_id.startswith("cfrs/Textile")
         return
     config = from_dict(TrainConfig, load_toml(TrainConfig, path))
-    assert config.total_steps >= 1000 and config.env_id.startswith("cfrs/Textile")
+    assert config.total_steps >= 1000 and config.env_id.startswith(
+        ("cfrs/Textile", "cfrs/Cluttered")
+    )
 
 
 def test_agent_config_carries_every_learner_field():

@@ -1,0 +1,181 @@
+"""The geodesic reward (reward_route="geodesic"): the reward measures the way to the active
+phase goal round the obstacles, while the policy keeps observing the blind route."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cfrs.envs import kinematics as kin
+from cfrs.envs import phase_goals as pg
+from cfrs.envs.cell_env import TextileCellEnv
+from cfrs.envs.geodesic import RESOLUTION, SIDE_MARGIN, Clearance, GeodesicField, blocked_nodes
+from cfrs.envs.layout import CLUTTERED, Layout
+
+
+def test_segment_distance_golden_values():
+    a, b = np.zeros(3), np.array([1.0, 0.0, 0.0])
+    assert pg.segment_distance(np.array([0.5, 0.3, 0.0]), a, b) == pytest.approx(0.3)
+    assert pg.segment_distance(np.array([-0.4, 0.3, 0.0]), a, b) == pytest.approx(0.5)
+    assert pg.segment_distance(np.array([1.3, 0.0, 0.4]), a, b) == pytest.approx(0.5)
+    assert pg.segment_distance(np.array([0.0, 0.0, 2.0]), a, a) == pytest.approx(2.0)
+
+
+def test_a_tracker_with_a_start_latches_by_the_nearer_leg():
+    route = [
+        pg.PhaseGoal("start", (0.0, 0.0, 0.1)),
+        pg.PhaseGoal("avoid", (0.5, 0.0, 0.1)),
+        pg.PhaseGoal("align", (0.5, 0.0, 0.0), 0.01),
+    ]
+    by_tolerance = pg.RouteTracker(route)
+    by_leg = pg.RouteTracker(route, start=np.zeros(3))
+    wide = np.array([0.1, 0.0, 0.14])  # 4 cm above the second leg, 10 cm from the corner
+    assert by_tolerance.update(wide) == 0 and by_tolerance.index == 0
+    far = np.array([0.3, 0.0, 0.3])  # nearer the second leg, but 20 cm off it: no latch
+    assert by_leg.update(far) == 0 and by_leg.index == 0
+    assert by_leg.update(wide) == 1 and by_leg.index == 1
+    # never back, and never past the last goal
+    assert by_leg.update(np.zeros(3)) == 0 and by_leg.index == 1
+    assert by_leg.update(np.array([0.5, 0.0, 0.0])) == 1 and by_leg.is_last
+    assert by_leg.update(np.array([0.5, 0.0, 0.0])) == 0
+
+
+def one_post(x: float, y: float, width: float, height: float) -> Layout:
+    """The cluttered cell with one square post standing on the table."""
+    return Layout(
+        spool_xy=np.array([0.3, -0.5]),
+        place_xy=np.array([0.2, 0.57]),
+        start_tcp=np.array([0.4, 0.2, 1.05]),
+        obstacles=np.array([[x, y, 0.0]]),
+        spec=CLUTTERED,
+        obstacle_sizes=np.array([[width, width, height]]),
+        obstacle_bottoms=np.array([CLUTTERED.table_z]),
+    )
+
+
+def test_the_excess_is_zero_in_the_open_and_the_way_round_a_post():
+    """Golden values: nothing between point and goal, no excess (to within the grid's error);
+    a tall post midway, the shortest way round its grown side in the horizontal plane."""
+    width, gap = 0.08, 0.40
+    layout = one_post(0.3, -0.6, width, 0.70)  # top at 1.45 m: nothing goes over it
+    goal = np.array([0.3 - gap / 2, -0.6, 1.0])
+    field = GeodesicField(layout, goal)
+    assert field.excess(np.array([0.0, -0.6, 1.0])) < 0.01  # on the goal's open side
+    assert field.excess(np.array([0.1, -0.45, 1.0])) < 0.01
+    behind = np.array([0.3 + gap / 2, -0.6, 1.0])
+    def way_round(half: float) -> float:  # two straight pieces past the grown corner
+        return 2 * math.hypot(gap / 2, half) - gap
+
+    half = width / 2 + SIDE_MARGIN  # the post's face grown by the claw's clearance
+    # the grid's first free node beside the face lies up to one spacing further out
+    assert way_round(half) - 0.005 < field.excess(behind) < way_round(half + RESOLUTION) + 0.01
+    assert field.distance(behind) > gap + 0.04
+
+
+def test_nothing_passes_under_the_beam_and_a_carried_spool_keeps_its_reach():
+    layout = one_post(0.3, -0.6, 0.08, 0.2)
+    nodes = np.array([[0.4, -0.2, 0.85], [0.4, 0.1, 0.85], [0.3, -0.6, 0.99], [0.3, -0.6, 1.05]])
+    bare = blocked_nodes(nodes, layout, Clearance())
+    carrying = blocked_nodes(nodes, layout, Clearance.carrying(layout))
+    assert bare.tolist() == [True, False, True, False]  # under the beam; the post's top 0.95
+    assert carrying.tolist() == [True, False, True, True]  # the spool hangs 10 cm below
+
+
+def follow(env: TextileCellEnv, steps: int = 400) -> dict:
+    """Step straight at the env's active phase goal; the episode's last info."""
+    info: dict = {}
+    for _ in range(steps):
+        pos, rot = env.sim.tcp_pose()
+        twist = np.concatenate(
+            [env.tracker.goal.position - pos, kin.rotation_log(env.goal.rot @ rot.T)]
+        )
+        action = twist / env.twist_scale
+        _, _, terminated, truncated, info = env.step(action / max(1.0, np.abs(action).max()))
+        if terminated or truncated:
+            break
+    return info
+
+
+def cluttered(reward_route: str) -> TextileCellEnv:
+    return TextileCellEnv(
+        "reach",
+        cell="cluttered",
+        n_obstacles=7,
+        phase_goals=True,
+        action_mode="tcp_task",
+        reward_route=reward_route,
+    )
+
+
+def test_the_geodesic_reward_knows_the_way_round_and_the_policy_does_not():
+    geodesic, straight = cluttered("geodesic"), cluttered("straight")
+    blocked = 0
+    for seed in range(20_000_000, 20_000_008):
+        a, _ = geodesic.reset(seed=seed)
+        b, _ = straight.reset(seed=seed)
+        np.testing.assert_array_equal(a, b)  # the observation holds the same blind route
+        info = follow(straight)
+        if info["is_success"]:
+            continue
+        blocked += 1  # the blind leg runs into a box: measured from where that leg begins,
+        # the way round is longer than the straight leg
+        i = straight.tracker.index
+        leg_start = straight.tracker.route[i - 1].position
+        assert geodesic._fields[i].excess(leg_start) > 0.02, seed
+    assert blocked >= 1
+    geodesic.close()
+    straight.close()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"reward_route": "seeing"}, "reward_route must be one of"),
+        ({"reward_route": "geodesic"}, "needs phase_goals=True"),
+    ],
+)
+def test_a_bad_reward_route_is_named(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        TextileCellEnv("reach", **kwargs)
+
+
+def descend(env: TextileCellEnv, steps: int = 300) -> dict:
+    """Greedy descent of the reward's leg error (26 directions, 2 cm), straight down the last
+    leg: a potential without a local minimum at a box leads this to the goal."""
+    directions = np.array(
+        [(x, y, z) for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1) if x or y or z],
+        dtype=float,
+    )
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    info: dict = {}
+    for _ in range(steps):
+        pos, rot = env.sim.tcp_pose()
+        move = env.tracker.goal.position - pos
+        if not env.tracker.is_last:
+            errors = [env._leg_error(env.tracker.index, pos + 0.02 * d) for d in directions]
+            move = 0.02 * directions[int(np.argmin(errors))]
+        twist = np.concatenate([move, kin.rotation_log(env.goal.rot @ rot.T)]) / env.twist_scale
+        _, _, terminated, truncated, info = env.step(twist / max(1.0, np.abs(twist).max()))
+        if terminated or truncated:
+            break
+    return info
+
+
+def test_descending_the_geodesic_reward_goes_round_the_boxes():
+    """On layouts where the blind route runs into a box, descending the straight leg error
+    collides and descending the geodesic one reaches B."""
+    geodesic, straight = cluttered("geodesic"), cluttered("straight")
+    blocked = 0
+    for seed in range(20_000_000, 20_000_006):
+        straight.reset(seed=seed)
+        if descend(straight)["is_success"]:
+            continue
+        blocked += 1
+        geodesic.reset(seed=seed)
+        info = descend(geodesic)
+        assert info["is_success"], (seed, info.get("failure"), info.get("collision_pairs"))
+    assert blocked >= 2
+    geodesic.close()
+    straight.close()
