@@ -125,6 +125,11 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
     final = run_dir / "model.zip"
     checkpoint, replay_path = _resume_point(run_dir, config.total_steps)
     start_step = 0 if checkpoint is None else checkpoint.num_timesteps
+    if start_step > config.total_steps:
+        raise ConfigError(
+            f"total_steps: {config.total_steps} is below the {start_step} steps {run_dir} "
+            "has already trained"
+        )
     if config_resumed and _is_complete(run_dir, start_step, config.total_steps):
         print(
             f"cfrs: {run_dir.name} is already complete ({start_step} steps, model.zip and "
@@ -133,11 +138,6 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
             file=sys.stderr,
         )
         return run_dir
-    if start_step > config.total_steps:
-        raise ConfigError(
-            f"total_steps: {config.total_steps} is below the {start_step} steps {run_dir} "
-            "has already trained"
-        )
     if config_resumed and config != read_run_config(run_dir):
         atomic_write_text(run_dir / "config.toml", to_toml(config))  # the flags it changed
     truncate_jsonl(run_dir / "metrics.jsonl", start_step)
