@@ -65,6 +65,7 @@ def test_the_excess_is_zero_in_the_open_and_the_way_round_a_post():
     assert field.excess(np.array([0.0, -0.6, 1.0])) < 0.01  # on the goal's open side
     assert field.excess(np.array([0.1, -0.45, 1.0])) < 0.01
     behind = np.array([0.3 + gap / 2, -0.6, 1.0])
+
     def way_round(half: float) -> float:  # two straight pieces past the grown corner
         return 2 * math.hypot(gap / 2, half) - gap
 

@@ -83,9 +83,7 @@ def test_the_reward_route_is_named_but_is_no_aid():
     obstacles is named in the run folder, not listed as a learning aid; the env gets it."""
     from cfrs.experiments.train_envs import env_kwargs
 
-    config = TrainConfig(
-        env_id="cfrs/ClutteredReach-v0", phase_goals=True, reward_route="geodesic"
-    )
+    config = TrainConfig(env_id="cfrs/ClutteredReach-v0", phase_goals=True, reward_route="geodesic")
     assert learning_aids(config) == [] and "rwgeo" in run_exp_name(config).split("_")
     assert env_kwargs(config)["reward_route"] == "geodesic"
     assert "reward_route" not in env_kwargs(TrainConfig(phase_goals=True))
