@@ -51,19 +51,14 @@ def make(segment: str, n: int, reward_route: str):
 
 
 def step_of(env, greedy: bool) -> np.ndarray:
-    from cfrs.envs import kinematics as kin
-
-    pos, rot = env.sim.tcp_pose()
-    goal = env.tracker.goal.position
+    """The blind follower's step (`RouteFollower`'s), or the greedy one; tool held level."""
+    pos = env.sim.tcp_pose()[0]
+    move = env.tracker.goal.position - pos
     if greedy and not env.tracker.is_last:
         i = env.tracker.index
         errors = [env._leg_error(i, pos + 0.02 * d) for d in DIRECTIONS]
         move = DIRECTIONS[int(np.argmin(errors))] * env.twist_scale[0]
-    else:
-        move = goal - pos
-    action = np.concatenate([move / env.twist_scale[:3], kin.rotation_log(env.goal.rot @ rot.T)])
-    action[3:] /= env.twist_scale[3:]
-    return action / max(1.0, np.abs(action).max())
+    return env.task_action(move / env.twist_scale[:3])
 
 
 def episode(env, seed: int, greedy: bool) -> str:

@@ -595,13 +595,10 @@ class TextileCellEnv(gym.Env):
             clearance = Clearance.carrying(self.layout) if self.sim.spool_attached else None
             # The last leg stays straight: its goal is what success is measured at, and its
             # column is clear (the layout is feasible); the rest are measured the way round.
-            self._fields = [GeodesicField(self.layout, g.position, clearance) for g in route[:-1]]
-            self._fields.append(None)
+            fields = [GeodesicField(self.layout, g.position, clearance) for g in route[:-1]]
+            self._fields = [*fields, None]
             # a corner of the blind route may stand in a box, or a detour pass wide of it
-            stand_ins = [
-                g.position if f is None else f.target
-                for g, f in zip(route, self._fields, strict=True)
-            ]
+            stand_ins = [f.target for f in fields] + [route[-1].position]
             self.tracker = pg.RouteTracker(route, start, stand_ins=stand_ins)
         else:
             self.tracker = pg.RouteTracker(route)

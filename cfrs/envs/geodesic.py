@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from cfrs.envs.layout import Box, Layout, obstacle_boxes
 
@@ -91,7 +92,6 @@ class GeodesicField:
         resolution: float = RESOLUTION,
     ):
         import skfmm
-        from scipy import ndimage
 
         self.goal = np.asarray(goal, dtype=float)
         self.resolution = float(resolution)
@@ -103,12 +103,12 @@ class GeodesicField:
         goal_node = tuple(
             np.clip(np.rint((self.goal - GRID_LO) / resolution), 0, np.array(shape) - 1).astype(int)
         )
-        free = np.argwhere(~blocked)
-        if free.size == 0:
-            raise ValueError("every node of the workspace is inside a solid")
         # A goal inside a solid (a corner of a route blind to the obstacles) is reached, the
         # way round, at the nearest free node: the field never leads into the solid.
         if blocked[goal_node]:
+            free = np.argwhere(~blocked)
+            if free.size == 0:
+                raise ValueError("every node of the workspace is inside a solid")
             nearest = free[np.argmin(np.linalg.norm(nodes[tuple(free.T)] - self.goal, axis=-1))]
             self.target = nodes[tuple(nearest)].copy()
         else:
@@ -118,7 +118,7 @@ class GeodesicField:
         try:
             travel = skfmm.distance(np.ma.MaskedArray(to_target - seed, blocked), dx=resolution)
         except ValueError:  # a free pocket too small to march from: the straight distance
-            travel = np.ma.MaskedArray(straight, blocked)
+            travel = np.ma.MaskedArray(to_target - seed, blocked)
         around = (
             np.ma.filled(travel, np.nan) + seed + float(np.linalg.norm(self.target - self.goal))
         )
@@ -129,13 +129,10 @@ class GeodesicField:
             )
             around = around[tuple(index)] + gap
         self._excess = np.maximum(around - straight, 0.0)
-        self.blocked = blocked
 
     def excess(self, point: np.ndarray) -> float:
         """Way round minus straight distance (m) from `point` to the goal, >= 0; trilinear
         between the grid's nodes, the nearest face's value outside the grid."""
-        from scipy import ndimage
-
         index = (np.asarray(point, dtype=float) - GRID_LO) / self.resolution
         value = ndimage.map_coordinates(self._excess, index[:, None], order=1, mode="nearest")
         return float(value[0])

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
 from cfrs.envs.cell_env import TextileCellEnv
 from cfrs.envs.geodesic import RESOLUTION, SIDE_MARGIN, Clearance, GeodesicField, blocked_nodes
 from cfrs.envs.layout import CLUTTERED, Layout
+from cfrs.envs.scripted import RouteFollower
 
 
 def test_segment_distance_golden_values():
@@ -85,15 +85,10 @@ def test_nothing_passes_under_the_beam_and_a_carried_spool_keeps_its_reach():
 
 
 def follow(env: TextileCellEnv, steps: int = 400) -> dict:
-    """Step straight at the env's active phase goal; the episode's last info."""
-    info: dict = {}
+    """The blind route follower's episode; its last info."""
+    policy, info = RouteFollower(env), {}
     for _ in range(steps):
-        pos, rot = env.sim.tcp_pose()
-        twist = np.concatenate(
-            [env.tracker.goal.position - pos, kin.rotation_log(env.goal.rot @ rot.T)]
-        )
-        action = twist / env.twist_scale
-        _, _, terminated, truncated, info = env.step(action / max(1.0, np.abs(action).max()))
+        _, _, terminated, truncated, info = env.step(policy())
         if terminated or truncated:
             break
     return info
@@ -152,13 +147,12 @@ def descend(env: TextileCellEnv, steps: int = 300) -> dict:
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
     info: dict = {}
     for _ in range(steps):
-        pos, rot = env.sim.tcp_pose()
+        pos = env.sim.tcp_pose()[0]
         move = env.tracker.goal.position - pos
         if not env.tracker.is_last:
             errors = [env._leg_error(env.tracker.index, pos + 0.02 * d) for d in directions]
             move = 0.02 * directions[int(np.argmin(errors))]
-        twist = np.concatenate([move, kin.rotation_log(env.goal.rot @ rot.T)]) / env.twist_scale
-        _, _, terminated, truncated, info = env.step(twist / max(1.0, np.abs(twist).max()))
+        _, _, terminated, truncated, info = env.step(env.task_action(move / env.twist_scale[:3]))
         if terminated or truncated:
             break
     return info
