@@ -3,9 +3,10 @@ against the blind route follower, on the same cluttered layouts; and what a fiel
 
 Each policy steps the TCP 2 cm per step, tool held at the goal orientation (tcp_task):
 - ``blind``: straight at the active phase goal of the blind route (`RouteFollower`'s rule);
-- ``greedy straight`` / ``greedy geodesic``: of the 26 directions, the one that lowers the
-  env's own leg error most (`TextileCellEnv._leg_error`: the straight distance, or the way
-  round), then straight down the last leg. A reward whose greedy descent succeeds has a
+- ``greedy straight`` / ``greedy geodesic`` / ``greedy arm geodesic``: of the 26
+  directions, the one that lowers the env's own leg error most (`TextileCellEnv._leg_error`:
+  the straight distance, the way round for the TCP, or the way round for the whole arm),
+  then straight down the last leg. A reward whose greedy descent succeeds has a
   potential that leads to the goal without a local minimum at a box.
 
     python benchmarks/geodesic_reward.py --layouts 20 --out benchmarks/geodesic_reward.json
@@ -90,6 +91,7 @@ def main() -> None:
     }
     variants = {"blind": ("straight", False), "greedy straight": ("straight", True)}
     variants["greedy geodesic"] = ("geodesic", True)
+    variants["greedy arm geodesic"] = ("arm_geodesic", True)
     for segment in args.segments.split(","):
         for n in counts:
             for name, (reward_route, greedy) in variants.items():

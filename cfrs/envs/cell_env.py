@@ -16,7 +16,7 @@ from cfrs.envs import tasks
 from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.cameras import jittered_poses
 from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout, obstacle_boxes, sample_layout
-from cfrs.envs.simulation import Simulation
+from cfrs.envs.simulation import HOME_Q, Simulation
 from cfrs.fuzzy import PHASES, PhaseSchedule
 from cfrs.rewards import (
     CostModel,
@@ -56,7 +56,7 @@ STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
 OBSTACLE_VIEWS: tuple[str, ...] = ("nearest", "all")
 """nearest: d_min and nearest_dir only (the paper's localized state); all: also every
 movable obstacle as a padded, masked set (`OBSTACLE_SET_FIELD`)."""
-REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic")
+REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic", "arm_geodesic")
 """How the reward measures the way to the active phase goal (`TextileCellEnv` reward_route)."""
 OBSTACLE_FEATURES = 9
 """Numbers per obstacle in the set: mask, centre - TCP (3, m), half extents (3, m),
@@ -131,6 +131,8 @@ def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
 _LAYOUT_CACHE: dict[tuple, tuple[Layout, dict]] = {}
 """Cluttered layouts by (cell, n_obstacles, seed), with the generator state after the draw."""
 _LAYOUT_CACHE_SIZE = 4096
+_ARM_BLOCKED_CACHE: dict[tuple, np.ndarray] = {}
+"""`TextileCellEnv._arm_blocked_grid` per cell: it depends on the fixtures alone."""
 
 
 def state_fields(obstacles: str = "nearest") -> tuple[tuple[str, int, str], ...]:
@@ -248,6 +250,11 @@ class TextileCellEnv(gym.Env):
     is the same blind one; it then also latches past a corner once the TCP is within 5 cm of
     the next leg and nearer it than the active one (`phase_goals.RouteTracker` with a start):
     a blind corner may stand in a box, or a detour pass wide of it.
+    `reward_route="arm_geodesic"` is the same way round for the whole arm: grid nodes where
+    the arm cannot hold the TCP tool down on the home IK branch, or holds it with a link
+    within 3 cm of the beam or the humanoid, are solid too (`geodesic.arm_blocked_nodes`).
+    The TCP-only field leads a carried spool over a tall stack near B while the upper arm
+    passes through the beam.
 
     ## Rewards
     `reward="urs"` (Eq. 2), `"ufrs"` (one rule base) or `"cfrs"` (the cascade), from
@@ -280,9 +287,9 @@ class TextileCellEnv(gym.Env):
     frame_skip, physics_dt, reward_config, cost_params, phase_goals, phase_route,
     critic_state (rgbd only), render_mode, cell ("paper" or "cluttered"), obstacles
     ("nearest" or "all", state only), planned_route (a learning aid: the route sees the
-    movable obstacles), reward_route ("straight" or "geodesic": how the reward measures a
-    leg; not observed, not an aid), scene (a `Layout` or a scene file, `cfrs.envs.scene_file`: every
-    reset uses it; n_obstacles is then the scene's).
+    movable obstacles), reward_route ("straight", "geodesic" or "arm_geodesic": how the
+    reward measures a leg; not observed, not an aid), scene (a `Layout` or a scene file,
+    `cfrs.envs.scene_file`: every reset uses it; n_obstacles is then the scene's).
 
     ## Version history
     v0: first version.
@@ -426,9 +433,9 @@ class TextileCellEnv(gym.Env):
             raise ValueError(
                 f"reward_route must be one of {list(REWARD_ROUTES)}, got {reward_route!r}"
             )
-        if reward_route == "geodesic" and not phase_goals:
+        if reward_route != "straight" and not phase_goals:
             raise ValueError(
-                "reward_route='geodesic' measures each phase goal's leg the way round the "
+                f"reward_route={reward_route!r} measures each phase goal's leg the way round the "
                 "obstacles: it needs phase_goals=True"
             )
         if reward_config is None:
@@ -447,6 +454,7 @@ class TextileCellEnv(gym.Env):
         """How the reward measures the way to the active phase goal: straight, or the way
         round the obstacles (`cfrs.envs.geodesic`; the simulator's knowledge, not observed)."""
         self._fields: list[Any] = []
+        self._arm_blocked: np.ndarray | None = None
         self._sampler = None
         self.scene: Layout | None = scene
         """A fixed layout (`scene_file`) every reset uses instead of drawing one."""
@@ -589,13 +597,17 @@ class TextileCellEnv(gym.Env):
         start = self.sim.tcp_pose()[0]
         previous = [start] + [g.position for g in route[:-1]]
         self._fields = []
-        if self.reward_route == "geodesic":
+        if self.reward_route != "straight":
             from cfrs.envs.geodesic import Clearance, GeodesicField
 
             clearance = Clearance.carrying(self.layout) if self.sim.spool_attached else None
+            arm = self._arm_blocked_grid() if self.reward_route == "arm_geodesic" else None
             # The last leg stays straight: its goal is what success is measured at, and its
             # column is clear (the layout is feasible); the rest are measured the way round.
-            fields = [GeodesicField(self.layout, g.position, clearance) for g in route[:-1]]
+            fields = [
+                GeodesicField(self.layout, g.position, clearance, arm_blocked=arm)
+                for g in route[:-1]
+            ]
             self._fields = [*fields, None]
             # a corner of the blind route may stand in a box, or a detour pass wide of it
             stand_ins = [f.target for f in fields] + [route[-1].position]
@@ -614,6 +626,16 @@ class TextileCellEnv(gym.Env):
         self._measure()
         self._advance_route()
         self.rewards.reset(self._last["terms"], self._leg())
+
+    def _arm_blocked_grid(self) -> np.ndarray:
+        """`geodesic.arm_blocked_nodes` of this cell, computed once (about 4 s): the fixtures
+        it depends on are the same in every layout."""
+        key = (self.cell, self.cell_spec)
+        if key not in _ARM_BLOCKED_CACHE:
+            from cfrs.envs.geodesic import arm_blocked_nodes
+
+            _ARM_BLOCKED_CACHE[key] = arm_blocked_nodes(self.sim, HOME_Q)
+        return _ARM_BLOCKED_CACHE[key]
 
     def _route(self) -> tuple[pg.PhaseGoal, ...]:
         """The current stage's phase goals, checked (`phase_goals.validate_route`)."""

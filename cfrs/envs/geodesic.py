@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from cfrs.envs import kinematics as kin
 from cfrs.envs.layout import Box, Layout, obstacle_boxes
 
 RESOLUTION = 0.04
@@ -39,6 +40,45 @@ TOP_MARGIN = 0.05
 GRID_LO = np.array([-1.2, -1.3, 0.6])
 GRID_HI = np.array([1.2, 1.3, 1.7])
 """The box (m) the field covers: the phase goals' workspace with room above the stacks."""
+ARM_MARGIN = 0.03
+"""Clearance (m) the arm's links keep from the beam and the humanoid in `arm_blocked_nodes`."""
+ARM_FIXTURES = ("beam", "humanoid")
+"""The fixtures the arm's links (not only the TCP) can reach: the beam overhead and the
+humanoid beside the cell. The table and platform are below the claw; the TCP's own grid
+keeps clear of them."""
+
+
+def grid_nodes(resolution: float = RESOLUTION) -> np.ndarray:
+    """The field's grid (nx, ny, nz, 3) of node positions (m)."""
+    shape = tuple(np.ceil((GRID_HI - GRID_LO) / resolution).astype(int) + 1)
+    axes = [GRID_LO[k] + resolution * np.arange(shape[k]) for k in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+
+
+def arm_blocked_nodes(sim, q_branch: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
+    """Mask of the grid's nodes the arm cannot hold the TCP at, tool down, on the IK branch
+    of `q_branch`: out of reach, or a link or the claw within `ARM_MARGIN` of the beam or the
+    humanoid (a carried spool is left out: the TCP's grid keeps it clear).
+
+    The TCP's grid alone leads the way over a tall stack near B, and the upper arm then
+    passes through the beam (benchmarks/geodesic_reward.py, the transfer). The fixtures do
+    not move, so this mask holds for every layout of a cell; `sim`'s arm is put back after.
+    """
+    nodes = grid_nodes(resolution)
+    flat = nodes.reshape(-1, 3)
+    rotation = np.broadcast_to(kin.tool_down_rotation(0.0), (len(flat), 3, 3))
+    solutions = kin.ik_all(flat, rotation)
+    branch = kin.ik_branch(q_branch)
+    q = kin.wrap_to_limits(solutions.q[:, branch], q_branch)
+    reachable = solutions.valid[:, branch] & np.isfinite(q).all(-1)
+    others = tuple(sorted(set(sim.static_labels()) - set(ARM_FIXTURES)))
+    saved = sim.qpos_arm()
+    blocked = ~reachable
+    for i in np.flatnonzero(reachable):
+        sim.set_arm(q[i])
+        blocked[i] = sim.min_distance(ARM_MARGIN, others, carried=False).distance < ARM_MARGIN
+    sim.set_arm(saved)
+    return blocked.reshape(nodes.shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -90,16 +130,18 @@ class GeodesicField:
         goal: np.ndarray,
         clearance: Clearance | None = None,
         resolution: float = RESOLUTION,
+        arm_blocked: np.ndarray | None = None,
     ):
         import skfmm
 
         self.goal = np.asarray(goal, dtype=float)
         self.resolution = float(resolution)
-        shape = tuple(np.ceil((GRID_HI - GRID_LO) / resolution).astype(int) + 1)
-        axes = [GRID_LO[k] + resolution * np.arange(shape[k]) for k in range(3)]
-        nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+        nodes = grid_nodes(resolution)
+        shape = nodes.shape[:-1]
         straight = np.linalg.norm(nodes - self.goal, axis=-1)
         blocked = blocked_nodes(nodes, layout, clearance or Clearance())
+        if arm_blocked is not None:
+            blocked |= arm_blocked
         goal_node = tuple(
             np.clip(np.rint((self.goal - GRID_LO) / resolution), 0, np.array(shape) - 1).astype(int)
         )

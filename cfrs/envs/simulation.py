@@ -660,16 +660,16 @@ class Simulation:
 
     # ---- distances and contacts -------------------------------------------------------------
 
-    def _robot_side(self) -> tuple[np.ndarray, np.ndarray]:
-        if self._attached:
+    def _robot_side(self, carried: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        if self._attached and carried:
             return self._robot_attached, self._rbound_attached
         return self._robot_free, self._rbound_free
 
-    def distance_lower_bounds(self) -> np.ndarray:
+    def distance_lower_bounds(self, carried: bool = True) -> np.ndarray:
         """Lower bounds (n_robot, n_other) of the distance of every pair that
         ``min_distance`` considers: the robot geom's bounding sphere against the other
         geom's bounding box (exact for boxes, conservative otherwise)."""
-        robot, r = self._robot_side()
+        robot, r = self._robot_side(carried)
         local = self.data.geom_xpos[robot] @ self._obb_RT
         local -= self._obb_off
         np.abs(local, out=local)
@@ -681,14 +681,21 @@ class Simulation:
         out -= r[:, None]
         return out
 
-    def min_distance(self, cutoff: float = 0.5, ignore: tuple[str, ...] = ()) -> Proximity:
+    def static_labels(self) -> tuple[str, ...]:
+        """The labels `min_distance` reports and can ``ignore`` ("beam", "obstacle_0", ...)."""
+        return tuple(dict.fromkeys(self._geom_label[int(g)] for g in self._env_active))
+
+    def min_distance(
+        self, cutoff: float = 0.5, ignore: tuple[str, ...] = (), carried: bool = True
+    ) -> Proximity:
         """Exact minimum distance from the arm, claw and carried spool to the obstacles and
         the static cell (see the module docstring), capped at ``cutoff`` (m). ``ignore``
-        leaves out the parts with those labels (e.g. "platform" while a spool is set on it)."""
+        leaves out the parts with those labels (e.g. "platform" while a spool is set on it);
+        ``carried=False`` leaves out a carried spool."""
         m, d = self.model, self.data
-        robot, _ = self._robot_side()
+        robot, _ = self._robot_side(carried)
         other = self._env_active
-        lb = self.distance_lower_bounds()
+        lb = self.distance_lower_bounds(carried)
         if ignore:
             skip = np.array([self._geom_label[int(g)] in ignore for g in other])
             lb[:, skip] = np.inf

@@ -65,10 +65,11 @@ class TrainConfig:
     planned_route: bool = False
     """Plan the phase-goal route around the movable obstacles (a learning aid, named
     _plannedroute): the default route knows only A, the fixtures, B and C."""
-    reward_route: Literal["straight", "geodesic"] = "straight"
+    reward_route: Literal["straight", "geodesic", "arm_geodesic"] = "straight"
     """How the reward measures the way to the active phase goal: straight, or (geodesic)
-    round the movable obstacles, from what the simulator knows; the policy never reads it
-    (named _rwgeo; not a learning aid)."""
+    round the movable obstacles, from what the simulator knows, or (arm_geodesic) round them
+    where the whole arm can go; the policy never reads it (named _rwgeo / _rwarmgeo; not a
+    learning aid)."""
     image_size: int = 64
     """Camera width = height in pixels for obs_mode rgbd (the Kinect's 640 x 480 is too big)."""
     renderer: Literal["egl", "raycast"] = "egl"
@@ -288,8 +289,8 @@ class TrainConfig:
         )
         need(
             "reward_route",
-            self.reward_route in ("straight", "geodesic"),
-            "one of straight, geodesic",
+            self.reward_route in ("straight", "geodesic", "arm_geodesic"),
+            "one of straight, geodesic, arm_geodesic",
         )
         need(
             "reward_route",
@@ -454,8 +455,8 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append("obsall")
     if config.set_encoder != "none":
         choices.append(config.set_encoder)
-    if config.reward_route == "geodesic":
-        choices.append("rwgeo")
+    if config.reward_route != "straight":
+        choices.append({"geodesic": "rwgeo", "arm_geodesic": "rwarmgeo"}[config.reward_route])
     if config.action_mode != "joint":
         choices.append(config.action_mode.replace("_", ""))
     if config.align_step_clamp:

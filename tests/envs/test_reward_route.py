@@ -8,11 +8,21 @@ import math
 import numpy as np
 import pytest
 
+from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
 from cfrs.envs.cell_env import TextileCellEnv
-from cfrs.envs.geodesic import RESOLUTION, SIDE_MARGIN, Clearance, GeodesicField, blocked_nodes
+from cfrs.envs.geodesic import (
+    ARM_MARGIN,
+    GRID_LO,
+    RESOLUTION,
+    SIDE_MARGIN,
+    Clearance,
+    GeodesicField,
+    blocked_nodes,
+)
 from cfrs.envs.layout import CLUTTERED, Layout
 from cfrs.envs.scripted import RouteFollower
+from cfrs.envs.simulation import HOME_Q
 
 
 def test_segment_distance_golden_values():
@@ -94,9 +104,9 @@ def follow(env: TextileCellEnv, steps: int = 400) -> dict:
     return info
 
 
-def cluttered(reward_route: str) -> TextileCellEnv:
+def cluttered(reward_route: str, segment: str = "reach") -> TextileCellEnv:
     return TextileCellEnv(
-        "reach",
+        segment,
         cell="cluttered",
         n_obstacles=7,
         phase_goals=True,
@@ -174,3 +184,49 @@ def test_descending_the_geodesic_reward_goes_round_the_boxes():
     assert blocked >= 2
     geodesic.close()
     straight.close()
+
+
+def node_of(point) -> tuple[int, ...]:
+    return tuple(np.rint((np.asarray(point) - GRID_LO) / RESOLUTION).astype(int))
+
+
+def test_the_arm_blocks_where_its_links_meet_the_beam_or_it_cannot_reach():
+    """Checked against the simulator itself: at a node the mask blocks for the beam, the home
+    branch's tool-down IK puts a link within the margin of it; the route's corners, A and the
+    far corner of the grid (out of reach) come out as they must."""
+    env = cluttered("arm_geodesic", "transfer")
+    env.reset(seed=20_007_000)
+    mask = env._arm_blocked_grid()
+    assert mask is env._arm_blocked_grid()  # computed once per cell
+    for goal in env.tracker.route[:-2]:  # every corner above the table stays free
+        assert not mask[node_of(goal.position)], goal
+    assert not mask[node_of([0.4, 0.2, 1.05])]  # A
+    assert mask[-1, -1, -1]  # (1.2, 1.3, 1.7): out of the UR5's reach
+    # where the TCP-only field's descent drove the upper arm into the beam (RESULTS.md)
+    point = np.array([0.16, -0.6, 1.28])
+    assert mask[node_of(point)]
+    q = kin.ik_nearest(
+        GRID_LO + RESOLUTION * np.array(node_of(point)),
+        kin.tool_down_rotation(0.0),
+        HOME_Q,
+        branches={kin.ik_branch(HOME_Q)},
+    )
+    env.sim.set_arm(q)
+    others = tuple(label for label in env.sim.static_labels() if label != "beam")
+    assert env.sim.min_distance(0.5, others, carried=False).distance < ARM_MARGIN
+    env.close()
+
+
+def test_descending_the_arm_geodesic_reward_keeps_the_arm_off_the_beam():
+    """A cluttered transfer where descending the TCP-only field drives the upper arm into the
+    beam, and descending the arm's field places the spool on C."""
+    tcp_only, arm = cluttered("geodesic", "transfer"), cluttered("arm_geodesic", "transfer")
+    seed = 20_007_000
+    tcp_only.reset(seed=seed)
+    info = descend(tcp_only)
+    assert ("upper_arm_tube", "beam") in info["collision_pairs"], info.get("collision_pairs")
+    arm.reset(seed=seed)
+    info = descend(arm)
+    assert info["is_success"], (info.get("failure"), info.get("collision_pairs"))
+    tcp_only.close()
+    arm.close()

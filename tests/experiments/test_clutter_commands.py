@@ -87,6 +87,10 @@ def test_the_reward_route_is_named_but_is_no_aid():
     assert learning_aids(config) == [] and "rwgeo" in run_exp_name(config).split("_")
     assert env_kwargs(config)["reward_route"] == "geodesic"
     assert "reward_route" not in env_kwargs(TrainConfig(phase_goals=True))
+    arm = TrainConfig(
+        env_id="cfrs/ClutteredReach-v0", phase_goals=True, reward_route="arm_geodesic"
+    )
+    assert learning_aids(arm) == [] and "rwarmgeo" in run_exp_name(arm).split("_")
 
 
 @pytest.mark.parametrize(
