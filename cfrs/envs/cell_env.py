@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -611,7 +611,13 @@ class TextileCellEnv(gym.Env):
             self._fields = [*fields, None]
             # a corner of the blind route may stand in a box, or a detour pass wide of it
             stand_ins = [f.target for f in fields] + [route[-1].position]
-            self.tracker = pg.RouteTracker(route, start, stand_ins=stand_ins)
+            passed_by = None
+            if self.reward_route == "arm_geodesic":
+                passed_by = [
+                    self._past_stand_in(route, i, f.target) if f.walled_in else None
+                    for i, f in enumerate(fields)
+                ] + [None]
+            self.tracker = pg.RouteTracker(route, start, stand_ins=stand_ins, passed_by=passed_by)
         else:
             self.tracker = pg.RouteTracker(route)
         # Each leg's r_pos runs from its goal to its start (the way round, with a geodesic
@@ -653,12 +659,24 @@ class TextileCellEnv(gym.Env):
         planned_in = getattr(source, "planning_layout", lambda layout: layout)(self.layout)
         return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(planned_in, p))
 
-    def _leg_error(self, index: int, pos: np.ndarray) -> float:
+    def _leg_error(self, index: int, pos: np.ndarray, route=None) -> float:
         """Distance (m) from `pos` to the route's goal `index`: straight, plus the way round's
         excess with a geodesic reward."""
-        straight = float(np.linalg.norm(self.tracker.route[index].position - pos))
+        route = self.tracker.route if route is None else route
+        straight = float(np.linalg.norm(route[index].position - pos))
         field = self._fields[index] if self._fields else None
         return straight + (0.0 if field is None else field.excess(pos))
+
+    def _past_stand_in(self, route, index: int, stand_in: np.ndarray) -> Callable:
+        """The arm_geodesic latch of a corner inside a solid: passed once the TCP is as near
+        the next goal, the way round, as the corner's free stand-in (plus its tolerance).
+
+        The policy sees the blind corner, not its stand-in: a 3 cm ball round a point it
+        cannot see is a latch it finds by chance (35 % of the return's corners at 5
+        obstacles stand in a solid; its TD3 hovered beside them). Progress the way round
+        needs no point: any way past the box towards the next goal passes it."""
+        bound = self._leg_error(index + 1, stand_in, route) + route[index].tolerance
+        return lambda p: self._leg_error(index + 1, p, route) <= bound
 
     def _support_of_goal(self) -> tuple[str, ...]:
         """What the segment's goal is meant to touch, left out of d_min on the last leg.

@@ -147,7 +147,9 @@ class GeodesicField:
         )
         # A goal inside a solid (a corner of a route blind to the obstacles) is reached, the
         # way round, at the nearest free node: the field never leads into the solid.
-        if blocked[goal_node]:
+        self.walled_in = bool(blocked[goal_node])
+        """The goal lies inside a grown solid; `target` is the nearest free node beside it."""
+        if self.walled_in:
             free = np.argwhere(~blocked)
             if free.size == 0:
                 raise ValueError("every node of the workspace is inside a solid")

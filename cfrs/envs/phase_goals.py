@@ -296,7 +296,11 @@ class RouteTracker:
     (benchmarks/RESULTS.md).
 
     ``stand_ins`` (one position per goal) also count as reaching their goal within its
-    tolerance: a goal inside a solid is reached at the nearest free point beside it."""
+    tolerance: a goal inside a solid is reached at the nearest free point beside it.
+    ``passed_by`` (one predicate of the TCP position, or None, per goal) counts a goal as
+    reached wherever its predicate holds (`TextileCellEnv`'s arm_geodesic reward: a corner
+    inside a solid is passed once the TCP is as near the next goal, the way round, as the
+    corner's free stand-in is)."""
 
     def __init__(
         self,
@@ -304,6 +308,7 @@ class RouteTracker:
         start: np.ndarray | None = None,
         corridor: float = LEG_CORRIDOR,
         stand_ins: Sequence[np.ndarray] | None = None,
+        passed_by: Sequence[Callable[[np.ndarray], bool] | None] | None = None,
     ):
         self.route = tuple(route)
         self.index = 0
@@ -311,6 +316,9 @@ class RouteTracker:
         self._stand_ins = None if stand_ins is None else [np.asarray(q, float) for q in stand_ins]
         if self._stand_ins is not None and len(self._stand_ins) != len(self.route):
             raise ValueError(f"{len(self._stand_ins)} stand-ins for {len(self.route)} goals")
+        self._passed_by = None if passed_by is None else list(passed_by)
+        if self._passed_by is not None and len(self._passed_by) != len(self.route):
+            raise ValueError(f"{len(self._passed_by)} predicates for {len(self.route)} goals")
         self._corners = None
         if start is not None:
             self._corners = np.vstack([np.asarray(start, float)] + [g.position for g in self.route])
@@ -338,6 +346,9 @@ class RouteTracker:
             reached = np.linalg.norm(p - g.position) <= g.tolerance
             if self._stand_ins is not None:
                 reached |= np.linalg.norm(p - self._stand_ins[self.index]) <= g.tolerance
+            if not reached and self._passed_by is not None:
+                passed_by = self._passed_by[self.index]
+                reached = passed_by is not None and bool(passed_by(p))
             if not reached and not self._nearer_next_leg(p):
                 break
             self.index += 1

@@ -52,6 +52,42 @@ def test_a_tracker_with_a_start_latches_by_the_nearer_leg():
     assert by_leg.update(np.array([0.5, 0.0, 0.0])) == 0
 
 
+def test_a_predicate_passes_its_goal_wherever_it_holds():
+    route = [
+        pg.PhaseGoal("start", (0.0, 0.0, 0.1)),
+        pg.PhaseGoal("avoid", (0.5, 0.0, 0.1)),
+        pg.PhaseGoal("align", (0.5, 0.0, 0.0), 0.01),
+    ]
+    beyond_x = [lambda p: p[0] > 0.3, None, None]
+    tracker = pg.RouteTracker(route, start=np.zeros(3), passed_by=beyond_x)
+    assert tracker.update(np.array([0.2, 0.3, 0.5])) == 0  # not past, far from every leg
+    assert tracker.update(np.array([0.35, 0.3, 0.5])) == 1 and tracker.index == 1
+    assert tracker.update(np.array([0.45, 0.3, 0.5])) == 0  # the next goal has no predicate
+    with pytest.raises(ValueError, match="2 predicates for 3 goals"):
+        pg.RouteTracker(route, passed_by=beyond_x[:2])
+
+
+def test_a_walled_in_corner_is_passed_by_progress_the_way_round():
+    """arm_geodesic: a corner inside a grown solid latches once the TCP is as near the next
+    goal, the way round, as the corner's stand-in, not only within 3 cm of the stand-in."""
+    env = cluttered("arm_geodesic", "return")
+    for seed in range(20_005_000, 20_005_020):
+        env.reset(seed=seed)
+        walled = [i for i, f in enumerate(env._fields[:-1]) if f.walled_in]
+        if walled:
+            break
+    i = walled[0]
+    passed = env.tracker._passed_by[i]
+    stand_in, nxt = env._fields[i].target, env.tracker.route[i + 1].position
+    assert passed(stand_in)
+    assert passed(stand_in + 0.5 * (nxt - stand_in))  # half way on to the next goal
+    assert not passed(stand_in + 0.1 * (stand_in - nxt) / np.linalg.norm(stand_in - nxt))
+    assert [p is None for p in env.tracker._passed_by] == [
+        not f.walled_in for f in env._fields[:-1]
+    ] + [True]
+    env.close()
+
+
 def one_post(x: float, y: float, width: float, height: float) -> Layout:
     """The cluttered cell with one square post standing on the table."""
     return Layout(
