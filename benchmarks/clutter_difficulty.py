@@ -101,7 +101,7 @@ def make_policy(name: str, env, seed: int):
         from cfrs.planning.ompl_planner import OmplParams, OmplPolicy
 
         return OmplPolicy(env, OmplParams(time_limit=1.0))
-    from cfrs.experiments.evaluate import RandomPolicy
+    from cfrs.evaluation.evaluate import RandomPolicy
 
     return RandomPolicy(env, seed)
 
@@ -147,7 +147,7 @@ def run(segment: str, policy: str, layouts, max_steps: int):
 
 
 def summarise(rows):
-    from cfrs.experiments.stats import wilson_interval
+    from cfrs.evaluation.stats import wilson_interval
 
     n = len(rows)
     s = sum(r["success"] for r in rows)

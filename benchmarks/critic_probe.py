@@ -66,8 +66,8 @@ def follower_return(env, seed: int, prefix: list[np.ndarray], gamma: float) -> t
 
 
 def probe_run(path: str, layouts: int, at: list[int]) -> dict:
-    from cfrs.experiments.models import load_model
-    from cfrs.experiments.train_envs import env_factory
+    from cfrs.saved_runs.envs import env_factory
+    from cfrs.saved_runs.models import load_model
 
     model, config = load_model(path)
     env = env_factory(config, monitor=False)()

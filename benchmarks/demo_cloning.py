@@ -28,7 +28,7 @@ import torch as th  # noqa: E402
 
 import cfrs.envs  # noqa: E402, F401
 from cfrs.agents.demonstrations import record_demonstrations  # noqa: E402
-from cfrs.experiments.train_config import EVAL_SEED_BASE  # noqa: E402  (the held-out layouts)
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE  # noqa: E402  (the held-out layouts)
 
 
 def fit(transitions, seed: int, steps: int, hidden: int = 256):

@@ -35,14 +35,14 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import torch as th  # noqa: E402
 
-from cfrs.experiments import distill as D  # noqa: E402
-from cfrs.experiments.distill_config import (  # noqa: E402
+from cfrs.distillation import distill as D  # noqa: E402
+from cfrs.saved_runs.distill_config import (  # noqa: E402
     DistillConfig,
     layout_seed,
     student_env_kwargs,
     teacher_env_config,
 )
-from cfrs.experiments.train_envs import make_env  # noqa: E402
+from cfrs.saved_runs.envs import make_env  # noqa: E402
 
 
 class Clock:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cfrs.experiments.run_folder import read_jsonl
+from cfrs.saved_runs.folder import read_jsonl
 
 
 def window_stats(episodes: list[dict]) -> dict[str, float]:

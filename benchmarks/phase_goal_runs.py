@@ -4,7 +4,7 @@ success by obstacle count (the paper's Table 6), the route follower as the refer
     MUJOCO_GL=egl .venv/bin/python benchmarks/phase_goal_runs.py \
         --runs 'runs/cfrs/TextileReach-v0__*' --episodes 200 --json benchmarks/pg_reach.json
 
-Each run folder is evaluated by `cfrs.experiments.evaluate` (what `cfrs eval --policy RUN`
+Each run folder is evaluated by `cfrs.evaluation.evaluate` (what `cfrs eval --policy RUN`
 does): `--episodes` layouts from seed 10 000 000 on, cycling through `--n-obstacles` (200
 episodes at 3-7 obstacles: 40 per count), deterministic policy. `--reference` adds the route
 follower (`cfrs eval --policy route`) on the same layouts. Prints markdown tables: one row per
@@ -26,7 +26,7 @@ PAPER_TABLE6 = {3: 0.940, 4: 0.921, 5: 0.903, 6: 0.889, 7: 0.876}
 
 
 def evaluate_run(policy: str, env: str, episodes: int, n_obstacles: tuple[int, ...]) -> dict:
-    from cfrs.experiments.evaluate import TRAINED_SEED_BASE, EvalConfig, evaluate
+    from cfrs.evaluation.evaluate import TRAINED_SEED_BASE, EvalConfig, evaluate
 
     config = EvalConfig(
         env=env,
@@ -56,8 +56,8 @@ def main() -> None:
     p.add_argument("--json", type=Path, help="write the results here")
     args = p.parse_args()
 
-    from cfrs.experiments.stats import wilson_interval
-    from cfrs.experiments.train_config import read_run_config
+    from cfrs.evaluation.stats import wilson_interval
+    from cfrs.saved_runs.train_config import read_run_config
 
     counts = tuple(int(n) for n in args.n_obstacles.split(","))
     runs = sorted(glob.glob(args.runs))

@@ -20,8 +20,8 @@ import numpy as np
 
 import cfrs.envs  # noqa: F401  (registers the envs)
 from cfrs.envs.cell_env import state_layout
-from cfrs.experiments.models import load_model
-from cfrs.experiments.train_envs import env_kwargs
+from cfrs.saved_runs.envs import env_kwargs
+from cfrs.saved_runs.models import load_model
 
 PHASE_FIELDS = ("phase", "route_phase")
 

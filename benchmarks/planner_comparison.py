@@ -48,14 +48,14 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cfrs.atomic import atomic_write_text  # noqa: E402
-from cfrs.experiments import evaluate as ev  # noqa: E402
-from cfrs.experiments.stats import wilson_interval  # noqa: E402
+from cfrs.evaluation import evaluate as ev  # noqa: E402
+from cfrs.evaluation.stats import wilson_interval  # noqa: E402
 
 OBSTACLES = (3, 4, 5, 6, 7)
 
 
 class Timed:
-    """A `cfrs.experiments.evaluate.Policy` that times its own calls: ``reset`` (where the
+    """A `cfrs.evaluation.evaluate.Policy` that times its own calls: ``reset`` (where the
     scripted controller plans its first stage) and every action."""
 
     def __init__(self, policy: Any) -> None:
@@ -84,8 +84,8 @@ class Timed:
 def factories(kind: str, segment: str, learned: Path | None, planner: str, budget: float):
     """(env factory n -> env, policy factory env -> policy) of one row."""
     if kind == "learned":
-        from cfrs.experiments.models import TrainedPolicy, load_model
-        from cfrs.experiments.train_envs import env_kwargs, make_env
+        from cfrs.saved_runs.envs import env_kwargs, make_env
+        from cfrs.saved_runs.models import TrainedPolicy, load_model
 
         model, config = load_model(learned)
         kwargs = env_kwargs(config)
@@ -215,7 +215,7 @@ def main() -> None:
     for segment in args.segments.split(","):
         for kind in args.policies.split(","):
             if kind == "learned":
-                from cfrs.experiments.train_config import read_run_config
+                from cfrs.saved_runs.train_config import read_run_config
 
                 env_id = read_run_config(args.learned).env_id
                 if ev.env_segments()[env_id] != segment:

@@ -1,6 +1,6 @@
 """Reward ablation (Section 5.3): state-based DDPG/TD3 on the reach segment, URS vs UFRS vs CFRS.
 
-Each (reward, seed) run is a `cfrs train` run (`cfrs.experiments.train.train`, the same code
+Each (reward, seed) run is a `cfrs train` run (`cfrs.training.train.train`, the same code
 and agent builder a user runs) in its own process, `--parallel` at a time; the parent then
 aggregates the runs' periodic evaluations (eval_history.jsonl, validation seeds) and final
 evaluations (eval.json, 100 held-out layouts):
@@ -30,7 +30,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from cfrs.experiments.run_folder import read_jsonl  # noqa: E402  (torn last lines skipped)
+from cfrs.saved_runs.folder import read_jsonl  # noqa: E402  (torn last lines skipped)
 
 
 def parse() -> argparse.Namespace:
@@ -95,7 +95,7 @@ def parse() -> argparse.Namespace:
     args.recipe = None
     if args.config is not None:  # read once; the run folders sit under its algorithm
         from cfrs.configuration import from_dict, load_toml
-        from cfrs.experiments.train_config import TrainConfig
+        from cfrs.saved_runs.train_config import TrainConfig
 
         fields = load_toml(TrainConfig, args.config)
         args.recipe = from_dict(TrainConfig, fields, source=str(args.config))
@@ -105,10 +105,10 @@ def parse() -> argparse.Namespace:
 
 def train_config(args, arm: str, seed: int):
     """The `cfrs train` config of one (arm, seed) run: what a user would run. An arm is a
-    reward, with the suffix _pg for phase goals (`cfrs.experiments.trials.arm_config`, the
+    reward, with the suffix _pg for phase goals (`cfrs.sweeps.trials.arm_config`, the
     arms of `cfrs reproduce`)."""
-    from cfrs.experiments.train_config import TrainConfig
-    from cfrs.experiments.trials import arm_config
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.sweeps.trials import arm_config
 
     run = {
         "total_steps": args.steps,
@@ -151,7 +151,7 @@ def train_config(args, arm: str, seed: int):
 
 
 def worker(args, reward: str, seed: int) -> None:
-    from cfrs.experiments.train import train
+    from cfrs.training.train import train
 
     train(train_config(args, reward, seed))
 
@@ -202,7 +202,7 @@ def aggregate(args) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cfrs.experiments.stats import wilson_interval
+    from cfrs.evaluation.stats import wilson_interval
 
     root = args.out / args.algo
     rewards, seeds = args.rewards.split(","), [int(s) for s in args.seeds.split(",")]

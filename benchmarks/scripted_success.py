@@ -7,7 +7,7 @@ one thread and prints a markdown table for benchmarks/RESULTS.md: one row
 per segment, one column per obstacle count (3-7), successes/episodes, the pooled rate with its
 95 % Wilson interval, and the mean steps and wall time per episode; then the same for the
 straight line's collisions (with the beam among the contacts) on reach. With
-``--json FILE`` the raw `cfrs.experiments.evaluate` results are written too.
+``--json FILE`` the raw `cfrs.evaluation.evaluate` results are written too.
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cfrs.atomic import atomic_write_text  # noqa: E402
-from cfrs.experiments.evaluate import EvalConfig, evaluate  # noqa: E402
-from cfrs.experiments.stats import wilson_interval  # noqa: E402
+from cfrs.evaluation.evaluate import EvalConfig, evaluate  # noqa: E402
+from cfrs.evaluation.stats import wilson_interval  # noqa: E402
 
 SEGMENTS = ("reach", "transfer", "return", "full")
 OBSTACLES = (3, 4, 5, 6, 7)

@@ -25,10 +25,10 @@ import numpy as np
 
 import cfrs.envs  # noqa: F401  (registers the envs)
 from cfrs.atomic import atomic_write_text
-from cfrs.experiments.distill import distilled_factory
-from cfrs.experiments.evaluate import run_episode
-from cfrs.experiments.stats import outcome_rates
-from cfrs.experiments.train_config import EVAL_SEED_BASE
+from cfrs.distillation.distill import distilled_factory
+from cfrs.evaluation.evaluate import run_episode
+from cfrs.evaluation.stats import outcome_rates
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 
 GROUPS = {"none": (), "cameras": ("depth", "rgb"), "route": ("route",), "joints": ("joints",)}
 OBSTACLES = (3, 4, 5, 6, 7)

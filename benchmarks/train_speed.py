@@ -2,7 +2,7 @@
 
 Run: `MUJOCO_GL=egl .venv/bin/python benchmarks/train_speed.py [--steps 600] [--threads 1]`.
 
-Each case builds the env and the model exactly as `cfrs.experiments.train` does (DummyVecEnv
+Each case builds the env and the model exactly as `cfrs.training.train` does (DummyVecEnv
 with Monitor + EpisodeStats, `make_agent`), fills `learning_starts` steps (random actions, not
 timed), then times `--steps` further steps, each one env step plus one gradient step of
 batch 64 (Table 5). Cases: DDPG with the MLP on the state obs and DDPG with the RGB-D CNN at
@@ -27,8 +27,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 def measure(config, steps: int) -> tuple[float, float]:
     """(env steps/s of learning, env steps/s of the bare env with random actions)."""
     from cfrs.agents import make_agent
-    from cfrs.experiments.train_config import agent_config
-    from cfrs.experiments.train_envs import make_vec_env
+    from cfrs.saved_runs.envs import make_vec_env
+    from cfrs.saved_runs.train_config import agent_config
 
     env = make_vec_env(config)
     model = make_agent(agent_config(config), env, buffer_size=config.buffer_size)
@@ -56,7 +56,7 @@ def main() -> None:
 
     import torch as th
 
-    from cfrs.experiments.train_config import TrainConfig
+    from cfrs.saved_runs.train_config import TrainConfig
 
     th.set_num_threads(args.threads)
     cases = {}

@@ -12,7 +12,7 @@ from cfrs.configuration import UsageError, add_arguments, build, given_fields
 
 
 def _surfaces(args: argparse.Namespace) -> int:
-    from cfrs.experiments import surfaces
+    from cfrs.viz import surfaces
 
     config = build(surfaces.SurfacesConfig, args)
     for path in surfaces.run(config):
@@ -21,7 +21,7 @@ def _surfaces(args: argparse.Namespace) -> int:
 
 
 def _fuzzy_eval(args: argparse.Namespace) -> int:
-    from cfrs.experiments import fuzzy_csv
+    from cfrs.viz import fuzzy_csv
 
     config = build(fuzzy_csv.FuzzyEvalConfig, args)
     result = fuzzy_csv.run(config)
@@ -33,63 +33,64 @@ def _fuzzy_eval(args: argparse.Namespace) -> int:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from cfrs.experiments import evaluate
+    from cfrs.evaluation import evaluate
 
     config = build(evaluate.EvalConfig, args)
     return evaluate.main(config)
 
 
 def _render(args: argparse.Namespace) -> int:
-    from cfrs.experiments import render
+    from cfrs.viz import render
 
     config = build(render.RenderConfig, args)
     return render.main(config)
 
 
 def _scene(args: argparse.Namespace) -> int:
-    from cfrs.experiments import scene
+    from cfrs.viz import scene
 
     return scene.main(build(scene.SceneConfig, args))
 
 
 def _train(args: argparse.Namespace) -> int:
-    from cfrs.experiments import train
-    from cfrs.experiments.train_config import TrainConfig
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.training import train
 
     config = build(TrainConfig, args)
     return train.main(config, given=given_fields(TrainConfig, args))
 
 
 def _distill(args: argparse.Namespace) -> int:
-    from cfrs.experiments import distill
-    from cfrs.experiments.distill_config import DistillConfig
+    from cfrs.distillation import distill
+    from cfrs.saved_runs.distill_config import DistillConfig
 
     config = build(DistillConfig, args)
     return distill.main(config, given=given_fields(DistillConfig, args))
 
 
 def _protocol(args: argparse.Namespace) -> int:
-    from cfrs.experiments import protocol
+    from cfrs.evaluation import protocol
 
     config = build(protocol.ProtocolConfig, args)
     return protocol.main(config)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from cfrs.experiments import reproduce, train
+    from cfrs.sweeps import reproduce
+    from cfrs.training import train
 
     config = build(reproduce.ReproduceConfig, args)
     return reproduce.main(config, train.train)  # the CLI wires the training loop in
 
 
 def _export(args: argparse.Namespace) -> int:
-    from cfrs.experiments import trajectory
+    from cfrs.deploy import trajectory
 
     return trajectory.export_main(build(trajectory.ExportConfig, args))
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from cfrs.experiments import trajectory
+    from cfrs.deploy import trajectory
 
     positional = vars(args).pop("trajectory", None)
     if positional is not None:
@@ -102,16 +103,16 @@ def _replay(args: argparse.Namespace) -> int:
 
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
-    from cfrs.experiments.distill_config import DistillConfig
-    from cfrs.experiments.evaluate import EvalConfig
-    from cfrs.experiments.fuzzy_csv import FuzzyEvalConfig
-    from cfrs.experiments.protocol import ProtocolConfig
-    from cfrs.experiments.render import RenderConfig
-    from cfrs.experiments.reproduce import ReproduceConfig
-    from cfrs.experiments.scene import SceneConfig
-    from cfrs.experiments.surfaces import SurfacesConfig
-    from cfrs.experiments.train_config import TrainConfig
-    from cfrs.experiments.trajectory import ExportConfig, ReplayConfig
+    from cfrs.deploy.trajectory import ExportConfig, ReplayConfig
+    from cfrs.evaluation.evaluate import EvalConfig
+    from cfrs.evaluation.protocol import ProtocolConfig
+    from cfrs.saved_runs.distill_config import DistillConfig
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.sweeps.reproduce import ReproduceConfig
+    from cfrs.viz.fuzzy_csv import FuzzyEvalConfig
+    from cfrs.viz.render import RenderConfig
+    from cfrs.viz.scene import SceneConfig
+    from cfrs.viz.surfaces import SurfacesConfig
 
     return {
         "train": (

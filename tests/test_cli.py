@@ -228,7 +228,7 @@ def test_abbreviated_flags_are_refused(capsys):
 
 def test_user_errors_are_one_line_and_bugs_keep_their_traceback(tmp_path, monkeypatch, capsys):
     from cfrs.configuration import UsageError
-    from cfrs.experiments import fuzzy_csv
+    from cfrs.viz import fuzzy_csv
 
     src = write_csv(tmp_path / "in.csv", [["r_aff", "r_lim", "r_pos"], [0, 0, 0]])
     argv = ["fuzzy", "eval", "--phase", "start", "--input", str(src), "--output", "o.csv"]
@@ -249,7 +249,7 @@ def test_user_errors_are_one_line_and_bugs_keep_their_traceback(tmp_path, monkey
 
 
 def test_a_damaged_model_is_one_line_naming_the_file(tmp_path, capsys):
-    from cfrs.experiments.train_config import TrainConfig
+    from cfrs.saved_runs.train_config import TrainConfig
 
     run = tmp_path / "run"
     run.mkdir()

@@ -6,7 +6,7 @@ env's 63-number state vector, the state agent's own input. A Q function of the s
 learned from the reward much as the state agent's is, without first learning to see; the
 actor, which is what `cfrs eval` runs, gets its gradient dQ/da from that critic and still
 reads only the cameras, the joints and the stage. It is privileged information in training,
-so a learning aid (`cfrs.experiments.train_config.learning_aids`: "asymcritic").
+so a learning aid (`cfrs.saved_runs.train_config.learning_aids`: "asymcritic").
 
 Where the state comes from. The env puts it into the rgbd Dict under ``critic_state``
 (``TextileCellEnv(critic_state=True)``), so it is stored in the replay buffer beside the

@@ -435,7 +435,7 @@ def load_replay(buffer: ReplayBuffer, path: str | Path) -> dict[str, Any]:
 def save_record(path: str | Path, fmt: str, tree: dict[str, Any], meta: dict | None = None) -> None:
     """A tree of tensors, arrays and JSON values (e.g. a torch module's and its optimizer's
     ``state_dict``) in the checkpoint file format, tagged `fmt` (atomic). For what is not an
-    SB3 or SBX model: the distilled student and its DAgger buffer (`cfrs.experiments.distill`)."""
+    SB3 or SBX model: the distilled student and its DAgger buffer (`cfrs.distillation.distill`)."""
     arrays: dict[str, np.ndarray] = {}
     state = {"format": fmt, "tree": _encode(tree, arrays), "meta": meta or {}}
     _write_npz(Path(path), arrays, state)

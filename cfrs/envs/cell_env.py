@@ -894,7 +894,7 @@ class TextileCellEnv(gym.Env):
     def state_observation(self) -> np.ndarray:
         """The `obs_mode="state"` observation (`state_fields(obstacles)`) of the current
         state, whatever `obs_mode` is: what a privileged teacher trained on the state reads
-        while an image student acts (`cfrs.experiments.distill`). In the frame of the
+        while an image student acts (`cfrs.distillation.distill`). In the frame of the
         current `action_mode`, as the state observation itself."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_observation()")

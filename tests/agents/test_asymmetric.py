@@ -13,13 +13,13 @@ from gymnasium import spaces
 from cfrs.agents import AgentConfig, make_agent
 from cfrs.configuration import ConfigError
 from cfrs.envs.cell_env import CRITIC_STATE_KEY, STATE_DIM
-from cfrs.experiments.train_config import (
+from cfrs.saved_runs.envs import env_kwargs
+from cfrs.saved_runs.train_config import (
     TrainConfig,
     default_exp_name,
     learning_aids,
     run_exp_name,
 )
-from cfrs.experiments.train_envs import env_kwargs
 from tests.agents.fakes import FakeEnv
 
 ALGORITHMS = ["ddpg", "td3", "sac"]

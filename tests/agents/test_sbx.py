@@ -58,7 +58,7 @@ def _actions(model) -> np.ndarray:
 
 
 def _learn(model, config: AgentConfig, steps: int, reset: bool = True):
-    """`model.learn` with the noise-decay callback, as `cfrs.experiments.train` runs it."""
+    """`model.learn` with the noise-decay callback, as `cfrs.training.train` runs it."""
     callback = exploration_callback(config)
     model.learn(steps, callback=callback, reset_num_timesteps=reset)
     return callback

@@ -12,7 +12,7 @@ import cfrs.envs  # noqa: F401
 from cfrs.envs import kinematics as kin
 from cfrs.envs import tasks
 from cfrs.envs.scripted import SceneChecker
-from cfrs.experiments import evaluate as ev
+from cfrs.evaluation import evaluate as ev
 from cfrs.planning.ompl_planner import (
     OmplParams,
     OmplPlanner,

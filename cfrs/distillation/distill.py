@@ -1,0 +1,687 @@
+"""`cfrs distill`: a privileged state teacher distilled into an RGB-D student by DAgger.
+
+Why. An RL agent learns from images slowly: every update pushes three cameras through four
+CNNs, and the reward says little about what to do. A teacher that reads the privileged
+state (a `cfrs train` run on the 63-dim state vector, or the scripted route follower)
+already solves the task; what the images must learn is only to act as it does. Regressing
+the student on the teacher's actions is supervised learning, so each image sample is used
+for many cheap updates, and no critic is needed.
+
+Why DAgger and not plain cloning. A student cloned on the teacher's trajectories alone
+meets, as soon as it errs, states the teacher never visited, where it has no labels and
+errs more (Ross et al. 2011). DAgger rolls out the student, asks the teacher what it would
+have done in each state the student reached, and aggregates those labels with all earlier
+ones. Iteration i executes, at each step, the teacher's action with probability
+``beta * beta_decay ** i`` and the student's otherwise (`DistillConfig.beta`); with beta = 1
+iteration 0 is behaviour cloning of the teacher's own trajectories. Every visited state is
+labelled with the teacher's action, whoever acted.
+
+One env state, two observations: the env runs with ``obs_mode="rgbd"``, and the student
+sees only that observation's images, joints, stage and its own route (`cfrs.agents.student`,
+`STUDENT_KEYS`); the teacher reads the state vector of the same state
+(`TextileCellEnv.state_observation`), in the teacher's own env config, so frames
+(``tcp_leg``, ``leg_frame_stages``) agree. Teacher and student share the action space.
+
+Each iteration: collect `episodes_per_iteration` episodes, write them to
+``dataset/iter_<i>.npz`` (atomic; each sample is written once), add them to the
+buffer (sized by RAM as the replay buffer is: `buffer_capacity`; the oldest samples go first
+when it is full), retrain the student for `epochs` passes of MSE on the whole buffer, log a
+metrics.jsonl record, evaluate the student alone every `eval_every` iterations on validation
+seeds, and checkpoint (weights, Adam state, iterations done). Layout seeds, beta draws and
+mini-batch orders are functions of (seed, iteration), so a resume after a SIGKILL repeats
+exactly what the killed run would have done: the newest readable checkpoint is restored, the
+dataset chunks and log records after it are dropped, the buffer is refilled from the chunks.
+
+The run folder is `cfrs train`'s: ``runs/distill/ENV__distill_<teacher>__SEED__TIME/`` with
+config.toml, metrics.jsonl, eval_history.jsonl, TensorBoard scalars, checkpoints/,
+dataset/, student.npz (the final student; `cfrs eval --policy RUN` loads it) and eval.json
+(final evaluation on held-out seeds 10 000 000 + k). Its `learning_aids` are "distilled",
+the teacher and the teacher's own aids: a student is never reported as pure RL.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import gymnasium as gym
+import numpy as np
+
+from cfrs.atomic import atomic_write_text
+from cfrs.configuration import ConfigError, from_dict, to_toml
+from cfrs.evaluation.stats import rates_line, summarise
+from cfrs.saved_runs.distill_config import (
+    ROUTE_TEACHER,
+    DistillConfig,
+    beta_at,
+    layout_seed,
+    learning_aids,
+    read_distill_config,
+    resolve,
+    resume_config,
+    run_folder_of,
+    student_env_kwargs,
+    teacher_env_config,
+)
+from cfrs.saved_runs.folder import (
+    KEEP_CHECKPOINTS,
+    new_run_dir,
+    read_jsonl,
+    read_or_set_aside,
+)
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE, VALIDATION_SEED_BASE, config_dict
+
+STUDENT_FORMAT = "cfrs-student-v1"
+"""Format tag of student.npz and the checkpoints: weights, Adam state, meta."""
+DATASET_FORMAT = "cfrs-distill-dataset-v1"
+"""Format tag of a dataset chunk: one iteration's observations and teacher labels."""
+MAX_BUFFER_SIZE = 1_000_000
+"""Upper bound of the automatic buffer size."""
+ACTION_DIM = 6
+
+Teacher = Callable[[Any], np.ndarray]
+"""``teacher(cell) -> action``: the teacher's action in the current state of the unwrapped
+`TextileCellEnv` `cell` (it may read everything the env knows)."""
+
+
+# ---- teachers -------------------------------------------------------------------------------
+
+
+class RouteTeacher:
+    """The scripted route follower (`cfrs.envs.scripted.RouteFollower`) as a teacher."""
+
+    def __init__(self, env: gym.Env) -> None:
+        from cfrs.envs.scripted import RouteFollower
+
+        self.follower = RouteFollower(env)
+
+    def __call__(self, cell: Any) -> np.ndarray:
+        return np.asarray(self.follower(), dtype=np.float32)
+
+
+class RunTeacher:
+    """A trained state model acting on the env's state vector (`state_observation`)."""
+
+    def __init__(self, model: Any) -> None:
+        self.model = model
+
+    def __call__(self, cell: Any) -> np.ndarray:
+        action, _ = self.model.predict(cell.state_observation(), deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+
+def make_teacher(config: DistillConfig, env: gym.Env, device: str = "cpu") -> Teacher:
+    """The teacher `config` names, for `env` (the student's env)."""
+    if config.teacher == ROUTE_TEACHER:
+        return RouteTeacher(env)
+    from cfrs.saved_runs.models import load_model
+
+    model, _ = load_model(config.teacher, device=device)
+    return RunTeacher(model)
+
+
+# ---- the aggregated buffer ------------------------------------------------------------------
+
+
+def sample_bytes(space: gym.spaces.Dict) -> int:
+    """Bytes of one stored sample: the student's observation keys and a float32 label."""
+    from cfrs.agents.builders import space_bytes
+    from cfrs.agents.student import STUDENT_KEYS
+
+    kept = {k: s for k, s in space.spaces.items() if k in STUDENT_KEYS}
+    return space_bytes(gym.spaces.Dict(kept)) + ACTION_DIM * 4
+
+
+def buffer_capacity(
+    space: gym.spaces.Dict, ram_fraction: float, available_bytes: int | None = None
+) -> int:
+    """Samples that fit in `ram_fraction` of the available RAM, at most `MAX_BUFFER_SIZE`
+    (61 528 B a sample at 64 x 64 with RGB: 162 000 in 10 GB)."""
+    from cfrs.agents.builders import ram_capacity
+
+    per = sample_bytes(space)
+    return ram_capacity(per, "sample", ram_fraction, MAX_BUFFER_SIZE, available_bytes, ConfigError)
+
+
+class Buffer:
+    """The aggregated DAgger dataset: the student's observation keys and the teacher's
+    labels, a ring of `capacity` samples (the oldest are overwritten when full). NumPy
+    allocates the arrays lazily, so pages are touched only as it fills."""
+
+    def __init__(self, space: gym.spaces.Dict, capacity: int) -> None:
+        from cfrs.agents.student import STUDENT_KEYS
+
+        self.capacity = int(capacity)
+        self.obs = {
+            k: np.zeros((self.capacity, *s.shape), s.dtype)
+            for k, s in space.spaces.items()
+            if k in STUDENT_KEYS
+        }
+        self.labels = np.zeros((self.capacity, ACTION_DIM), np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def extend(self, obs: dict[str, np.ndarray], labels: np.ndarray) -> None:
+        """Append samples (arrays with a leading sample axis) in order."""
+        n = len(labels)
+        if n == 0:
+            return
+        skip = max(0, n - self.capacity)  # more than fits: only the newest stay
+        idx = (self.pos + np.arange(skip, n)) % self.capacity
+        for k, array in self.obs.items():
+            array[idx] = obs[k][skip:]
+        self.labels[idx] = labels[skip:]
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.capacity, self.size + n)
+
+    def batch(self, idx: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """Samples `idx` (indices into the filled part, in [0, len))."""
+        return {k: v[idx] for k, v in self.obs.items()}, self.labels[idx]
+
+
+# ---- DAgger ----------------------------------------------------------------------------------
+
+
+class Rollouts(NamedTuple):
+    """What one DAgger iteration collected."""
+
+    obs: dict[str, np.ndarray]
+    """The student's observation keys of every visited state, stacked (sample axis first)."""
+    labels: np.ndarray
+    """The teacher's action in each of those states, (N, 6) float32."""
+    episodes: list[dict[str, Any]]
+    """Per episode: its seed and `EpisodeStats` record (the mixture policy's outcome)."""
+    student_steps: int
+    """Steps that executed the student's action."""
+
+
+def collect(
+    env: gym.Env,
+    teacher: Teacher,
+    student: Any,
+    beta: float,
+    seeds: Sequence[int],
+    rng: np.random.Generator,
+) -> Rollouts:
+    """Episodes on `seeds` (an `EpisodeStats`-wrapped rgbd env) in which each step executes
+    the teacher's action with probability `beta` (one `rng` draw per step, whatever beta is)
+    and the student's otherwise; every visited state is labelled with the teacher's action.
+    The student is called only on the observation (`Student.predict`), never on the env."""
+    cell = env.unwrapped
+    keys = student.keys
+    obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
+    labels: list[np.ndarray] = []
+    episodes: list[dict[str, Any]] = []
+    by_student = 0
+    for seed in seeds:
+        obs, _ = env.reset(seed=int(seed))
+        while True:
+            label = teacher(cell)
+            for k in keys:
+                obs_parts[k].append(obs[k])
+            labels.append(label)
+            if rng.random() < beta:
+                action = label
+            else:
+                action, _ = student.predict(obs)
+                by_student += 1
+            obs, _, terminated, truncated, info = env.step(action)
+            if terminated or truncated:
+                break
+        episodes.append({"seed": int(seed), **info["episode_stats"]})
+    stacked = {k: np.stack(v) for k, v in obs_parts.items()}
+    return Rollouts(stacked, np.stack(labels).astype(np.float32), episodes, by_student)
+
+
+def fit(student, optimizer, buffer: Buffer, epochs: int, batch_size: int, generator) -> float:
+    """`epochs` passes of mini-batch MSE regression of the student on the buffer's labels
+    (order drawn from the torch `generator`); returns the mean loss of the last pass."""
+    import torch as th
+
+    student.train()
+    n = len(buffer)
+    last = 0.0
+    for _ in range(epochs):
+        order = th.randperm(n, generator=generator).numpy()
+        total = 0.0
+        for start in range(0, n, batch_size):
+            idx = np.sort(order[start : start + batch_size])  # sorted: memory order
+            obs, labels = buffer.batch(idx)
+            target = th.as_tensor(labels, device=student.device)
+            loss = th.nn.functional.mse_loss(student(student.tensors(obs)), target)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * len(idx)
+        last = total / n
+    student.eval()
+    return last
+
+
+def _generator(seed: int, iteration: int):
+    import torch as th
+
+    state = np.random.SeedSequence([seed, iteration, 1]).generate_state(1, np.uint64)[0]
+    return th.Generator().manual_seed(int(state % 2**63))
+
+
+def make_student(space: gym.spaces.Dict, config: DistillConfig, device: str = "cpu"):
+    """A freshly initialised student for `config` (weights from `config.seed`)."""
+    import torch as th
+
+    from cfrs.agents.student import Student
+
+    th.manual_seed(config.seed)
+    student = Student(
+        space, ACTION_DIM, config.features_dim, config.net_arch, route_vector=config.route_vector
+    )
+    return student.to(device).eval()
+
+
+def _device(name: str) -> str:
+    import torch as th
+
+    if name == "auto":
+        return "cuda" if th.cuda.is_available() else "cpu"
+    return name
+
+
+# ---- files of a run ---------------------------------------------------------------------------
+
+
+def _checkpoint_path(run_dir: Path, done: int) -> Path:
+    return run_dir / "checkpoints" / f"iter_{done:06d}.npz"
+
+
+def _chunk_path(run_dir: Path, iteration: int) -> Path:
+    return run_dir / "dataset" / f"iter_{iteration:06d}.npz"
+
+
+def _numbered(folder: Path) -> list[tuple[int, Path]]:
+    """(number, path) of the iter_<N>.npz files in `folder`, in order."""
+    if not folder.is_dir():
+        return []
+    found = []
+    for p in folder.glob("iter_*.npz"):
+        stem = p.stem.removeprefix("iter_")
+        if stem.isdigit():
+            found.append((int(stem), p))
+    return sorted(found)
+
+
+def save_student(path: Path, student, optimizer, meta: dict[str, Any]) -> None:
+    """Weights and Adam state of `student` with `meta` (atomic, no pickle)."""
+    from cfrs.agents.checkpoints import save_record
+
+    tree = {"student": student.state_dict()}
+    if optimizer is not None:
+        tree["optimizer"] = optimizer.state_dict()
+    save_record(path, STUDENT_FORMAT, tree, meta)
+
+
+def read_student(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(tree, meta) of a student file."""
+    from cfrs.agents.checkpoints import read_record
+
+    return read_record(path, STUDENT_FORMAT)
+
+
+def _resume_point(run_dir: Path, iterations: int) -> tuple[int, dict[str, Any] | None]:
+    """(iterations done, student tree) to continue from: student.npz when it holds
+    `iterations`, else the newest readable checkpoint; (0, None) to start afresh."""
+    final = run_dir / "student.npz"
+    if final.is_file():
+        read = read_or_set_aside(final, read_student)
+        if read is not None and read[1]["iterations_done"] >= iterations:
+            return read[1]["iterations_done"], read[0]
+    for done, path in reversed(_numbered(run_dir / "checkpoints")):
+        read = read_or_set_aside(path, read_student)
+        if read is not None:
+            return done, read[0]
+    return 0, None
+
+
+def _truncate(path: Path, done: int) -> None:
+    """Keep the records of `path` of iterations <= `done`."""
+    if path.exists():
+        kept = [r for r in read_jsonl(path) if r.get("iteration", 0) <= done]
+        atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
+
+
+def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
+    """Drop the dataset chunks of iterations >= `done`; add the others to `buffer` in order."""
+    from cfrs.agents.checkpoints import read_record
+
+    for iteration, path in _numbered(run_dir / "dataset"):
+        if iteration >= done:
+            path.unlink()
+            continue
+        tree, _ = read_record(path, DATASET_FORMAT)
+        buffer.extend(tree["obs"], tree["labels"])
+
+
+def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
+    with path.open("a", encoding="utf-8") as fh:
+        fh.write(json.dumps(record) + "\n")
+
+
+# ---- the run ---------------------------------------------------------------------------------
+
+
+def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
+    """Distil (or resume) one run; returns its folder. With ``config.resume``, `given` names
+    the fields the user set; they are checked against the run's own (`resume_config`)."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import torch as th
+
+    from cfrs.agents.checkpoints import save_record
+    from cfrs.saved_runs.envs import make_env
+    from cfrs.saved_runs.models import run_episodes
+
+    resumed = config.resume is not None
+    if resumed:
+        run_dir = Path(config.resume)
+        config = resume_config(run_dir, {k: getattr(config, k) for k in given})
+    teacher_config = teacher_env_config(config)
+    if not resumed:
+        config = resolve(config, teacher_config)
+    kwargs = student_env_kwargs(config, teacher_config)
+    env = make_env(config.env_id, kwargs)
+    try:
+        space = env.observation_space
+        if config.buffer_size is None:
+            size = buffer_capacity(space, config.buffer_ram_fraction)
+            config = dataclasses.replace(config, buffer_size=size)
+        if resumed:
+            if config != read_distill_config(run_dir):
+                atomic_write_text(run_dir / "config.toml", to_toml(config))
+        else:
+            run_dir = new_run_dir(config)
+            atomic_write_text(run_dir / "config.toml", to_toml(config))
+        if config.torch_threads > 0:
+            th.set_num_threads(config.torch_threads)
+        for folder in (run_dir / "checkpoints", run_dir / "dataset"):
+            for stale in folder.glob(".*.tmp") if folder.is_dir() else ():
+                stale.unlink(missing_ok=True)  # a write killed half-way
+        device = _device(config.device)
+        aids = learning_aids(config, teacher_config)
+        meta = {
+            "config": config_dict(config),
+            "run": run_dir.name,
+            "env_id": config.env_id,
+            "env_kwargs": {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()},
+            "learning_aids": aids,
+        }
+
+        done, tree = _resume_point(run_dir, config.iterations)
+        if done > config.iterations:
+            raise ConfigError(
+                f"iterations: {config.iterations} is below the {done} iterations {run_dir} "
+                "has already run"
+            )
+        _truncate(run_dir / "metrics.jsonl", done)
+        _truncate(run_dir / "eval_history.jsonl", done)
+        student = make_student(space, config, device)
+        optimizer = th.optim.Adam(student.parameters(), lr=config.learning_rate)
+        if tree is not None:
+            student.load_state_dict(tree["student"])
+            optimizer.load_state_dict(tree["optimizer"])
+        buffer = Buffer(space, config.buffer_size)
+        _refill(run_dir, buffer, done)
+        history = read_jsonl(run_dir / "metrics.jsonl")
+        env_steps = int(history[-1]["env_steps"]) if history else 0
+
+        writer = None
+        if config.tensorboard and done < config.iterations:
+            from torch.utils.tensorboard import SummaryWriter
+
+            writer = SummaryWriter(str(run_dir), purge_step=done + 1 if resumed else None)
+        teacher = make_teacher(config, env, device="cpu") if done < config.iterations else None
+        episodes = config.episodes_per_iteration
+        for it in range(done, config.iterations):
+            beta = beta_at(config, it)
+            seeds = [layout_seed(config.seed, it * episodes + j) for j in range(episodes)]
+            started = time.perf_counter()
+            rollouts = collect(
+                env, teacher, student, beta, seeds, np.random.default_rng([config.seed, it])
+            )
+            collect_s = time.perf_counter() - started
+            n_new = len(rollouts.labels)
+            save_record(
+                _chunk_path(run_dir, it),
+                DATASET_FORMAT,
+                {"obs": rollouts.obs, "labels": rollouts.labels},
+                {"iteration": it, "samples": n_new},
+            )
+            buffer.extend(rollouts.obs, rollouts.labels)
+            started = time.perf_counter()
+            loss = fit(
+                student,
+                optimizer,
+                buffer,
+                config.epochs,
+                config.batch_size,
+                _generator(config.seed, it),
+            )
+            fit_s = time.perf_counter() - started
+            env_steps += n_new
+            outcome = summarise(rollouts.episodes)
+            record = {
+                "iteration": it + 1,
+                "env_steps": env_steps,
+                "beta": beta,
+                "episodes": len(rollouts.episodes),
+                "new_samples": n_new,
+                "buffer_size": len(buffer),
+                "student_step_fraction": rollouts.student_steps / max(n_new, 1),
+                "loss": loss,
+                "rollout_success_rate": outcome["success_rate"],
+                "rollout_collision_rate": outcome["collision_rate"],
+                "rollout_mean_length": outcome["mean_length"],
+                "env_steps_per_s": n_new / max(collect_s, 1e-9),
+                "train_samples_per_s": config.epochs * len(buffer) / max(fit_s, 1e-9),
+                "collect_s": collect_s,
+                "fit_s": fit_s,
+            }
+            _append_jsonl(run_dir / "metrics.jsonl", record)
+            if (
+                config.eval_every > 0
+                and config.eval_episodes > 0
+                and (it + 1) % config.eval_every == 0
+            ):
+                seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + config.eval_episodes)
+                summary = summarise(run_episodes(student, env, seeds))
+                _append_jsonl(run_dir / "eval_history.jsonl", {"iteration": it + 1, **summary})
+                record.update({f"eval_{k}": summary[k] for k in ("success_rate", "collision_rate")})
+            if writer is not None:
+                _write_scalars(writer, record, it + 1)
+            _print_progress(record, config.iterations)
+            last = it + 1 == config.iterations
+            if last or (config.checkpoint_every > 0 and (it + 1) % config.checkpoint_every == 0):
+                state = {
+                    **meta,
+                    "iterations_done": it + 1,
+                    "env_steps": env_steps,
+                    "buffer_size": len(buffer),
+                }
+                save_student(_checkpoint_path(run_dir, it + 1), student, optimizer, state)
+                for _, path in _numbered(run_dir / "checkpoints")[:-KEEP_CHECKPOINTS]:
+                    path.unlink(missing_ok=True)
+        if writer is not None:
+            writer.close()
+        final = run_dir / "student.npz"
+        if done < config.iterations or not final.is_file():
+            state = {
+                **meta,
+                "iterations_done": config.iterations,
+                "env_steps": env_steps,
+                "buffer_size": len(buffer),
+            }
+            save_student(final, student, optimizer, state)
+        if config.final_eval_episodes > 0:
+            seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + config.final_eval_episodes)
+            records = run_episodes(student, env, seeds)
+            result = {
+                "run": run_dir.name,
+                "env_id": config.env_id,
+                "reward": config.reward,
+                "obs_mode": "rgbd",
+                "algorithm": "dagger",
+                "teacher": config.teacher,
+                "finisher": "none",
+                "learning_aids": aids,
+                "env_steps": env_steps,
+                "iterations": config.iterations,
+                "deterministic": True,
+                "seed_start": EVAL_SEED_BASE,
+                **summarise(records),
+                "records": records,
+            }
+            atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=1) + "\n")
+    finally:
+        env.close()
+    return run_dir
+
+
+def _write_scalars(writer, record: dict[str, Any], step: int) -> None:
+    names = {
+        "loss": "losses/mse",
+        "beta": "charts/beta",
+        "buffer_size": "charts/buffer_size",
+        "env_steps": "charts/env_steps",
+        "env_steps_per_s": "charts/env_SPS",
+        "train_samples_per_s": "charts/train_samples_per_s",
+        "student_step_fraction": "charts/student_step_fraction",
+        "rollout_success_rate": "rollout/success_rate",
+        "rollout_collision_rate": "rollout/collision_rate",
+        "eval_success_rate": "eval/success_rate",
+        "eval_collision_rate": "eval/collision_rate",
+    }
+    for key, name in names.items():
+        if key in record and record[key] == record[key]:  # NaN-free
+            writer.add_scalar(name, float(record[key]), step)
+    writer.flush()
+
+
+def _print_progress(record: dict[str, Any], iterations: int) -> None:
+    print(
+        f"iteration {record['iteration']}/{iterations}: beta {record['beta']:.3f}, "
+        f"{record['buffer_size']} samples, loss {record['loss']:.5f}, rollouts success "
+        f"{record['rollout_success_rate']:.2f} collision {record['rollout_collision_rate']:.2f}, "
+        f"{record['env_steps_per_s']:.1f} env steps/s, "
+        f"{record['train_samples_per_s']:.0f} samples/s",
+        file=sys.stderr,
+    )
+
+
+# ---- a trained student ----------------------------------------------------------------------
+
+
+def student_file(path: Path) -> Path:
+    """A distill run's student.npz, else its newest checkpoint; a file as it is."""
+    from cfrs.agents.checkpoints import CheckpointError
+
+    if not path.is_dir():
+        return path
+    candidates = [path / "student.npz"]
+    candidates += [p for _, p in reversed(_numbered(path / "checkpoints"))]
+    found = next((p for p in candidates if p.is_file()), None)
+    if found is None:
+        raise CheckpointError(f"{path}: no student.npz or checkpoint")
+    return found
+
+
+def load_student(path: str | Path, env: gym.Env | None = None, device: str = "cpu"):
+    """(student, config, meta) of a distill run folder or student file; the student is built
+    from the file's record on `env`'s space (default: a probe of the run's env) and its
+    weights copied in. Nothing is unpickled."""
+    import cfrs.envs  # noqa: F401
+
+    file = student_file(Path(path))
+    tree, meta = read_student(file)
+    config = from_dict(DistillConfig, {**meta["config"], "resume": None}, source=str(file))
+    probe = env if env is not None else gym.make(meta["env_id"], **meta["env_kwargs"])
+    try:
+        student = make_student(probe.observation_space, config, device)
+    finally:
+        if env is None:
+            probe.close()
+    student.load_state_dict(tree["student"])
+    return student, config, meta
+
+
+def distilled_factory(
+    policy: str,
+    max_steps: int | None,
+    change_env: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+):
+    """(env factory ``n_obstacles -> env``, policy factory, env id) of a distill run for
+    `cfrs eval`: the student in the env it was distilled in, as `change_env` changes its
+    keyword arguments (the eval's camera perturbations)."""
+    from cfrs.saved_runs.envs import make_env
+    from cfrs.saved_runs.models import TrainedPolicy
+
+    student, _, meta = load_student(policy)
+    kwargs = dict(meta["env_kwargs"])
+    if change_env is not None:
+        kwargs = change_env(kwargs)
+    if max_steps is not None:
+        kwargs["max_episode_steps"] = max_steps
+
+    def env_factory(n: int) -> gym.Env:
+        return make_env(meta["env_id"], {**kwargs, "n_obstacles": n})
+
+    return env_factory, (lambda env, seed: TrainedPolicy(student)), meta["env_id"]
+
+
+def trained_record(path: str | Path) -> dict[str, Any]:
+    """How a distilled student was trained, as `cfrs eval`'s ``trained`` entries say it."""
+    _, meta = read_student(student_file(Path(path)))
+    config = meta["config"]
+    return {
+        "run": str(path),
+        "env_id": meta["env_id"],
+        "algorithm": "dagger",
+        "reward": config["reward"],
+        "obs_mode": "rgbd",
+        "finisher": "none",
+        "learning_aids": list(meta["learning_aids"]),
+        "teacher": config["teacher"],
+    }
+
+
+def main(config: DistillConfig, given: Sequence[str] = ()) -> int:
+    """`cfrs distill`: distil, then print the run folder and the evaluation summary."""
+    run_dir = distill(config, given=given)
+    print(run_dir)
+    result_path = run_dir / "eval.json"
+    if result_path.is_file():
+        print(rates_line(json.loads(result_path.read_text())), file=sys.stderr)
+    return 0
+
+
+__all__ = [
+    "Buffer",
+    "DistillConfig",
+    "RouteTeacher",
+    "RunTeacher",
+    "buffer_capacity",
+    "collect",
+    "distill",
+    "distilled_factory",
+    "fit",
+    "load_student",
+    "main",
+    "read_distill_config",
+    "run_folder_of",
+    "trained_record",
+]

@@ -1,0 +1,442 @@
+"""`cfrs reproduce`: the paper's whole experimental section by one command.
+
+Plans every trial of a scale (`cfrs.sweeps.trials`), runs the missing ones, in a local
+process pool (``workers`` at a time, one torch and one XLA thread each) or as Ray tasks on a
+cluster (``ray``), and writes the report (`cfrs.sweeps.reproduce_report`). Each trial
+runs in its own folder under ``storage`` (`cfrs.sweeps.trial_runner`): finished trials
+are skipped, partial ones resume from their last checkpoint, a failed one is reported and
+never stops the others. Kill the command at any moment and run it again: it carries on.
+
+Progress, on stdout: one line per trial as it is queued, runs (env steps, steps/s, ETA),
+finishes or fails (the reason), and a total line with the sweep's ETA.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from cfrs.atomic import atomic_write_text
+from cfrs.configuration import ConfigError
+from cfrs.saved_runs.folder import read_jsonl
+from cfrs.sweeps import trial_runner as runner
+from cfrs.sweeps.trials import ARMS, LABELS, Trial, estimate_seconds, makespan, plan
+
+THREAD_ENV = {
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MUJOCO_GL": "egl",
+    "PYOPENGL_PLATFORM": "egl",
+}
+"""Environment of every worker: one BLAS thread, headless rendering."""
+XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false"
+"""XLA_FLAGS of every worker: JAX (SBX) without Eigen's thread pool (one compute thread)."""
+
+
+@dataclass(frozen=True)
+class ReproduceConfig:
+    """Reproduce the paper's Section 5 (Fig. 9, Table 6, Figs. 10-11): plan, train what is
+    missing, evaluate on held-out layouts at 3-7 obstacles, write report.md and figures."""
+
+    scale: Literal["smoke", "cpu", "paper"] = "smoke"
+    """smoke: the whole pipeline in minutes, numbers meaningless; cpu: a working day on 2
+    cores; paper: Table 5's budgets (400 k steps, 5 seeds, 2000 evaluation episodes)."""
+    out: Path = Path("runs/reproduce")
+    """Folder of report.md, results.json, plan.json and the figures."""
+    storage: str | None = None
+    """Folder of the trial folders (on a cluster: one every node mounts); unset: OUT/trials."""
+    workers: int = 0
+    """Trials run at once by the local process pool; 0: the number of CPU cores."""
+    dry_run: bool = False
+    """List the trials with their state and estimated times, and stop."""
+    report_only: bool = False
+    """Train nothing: write the report from the trials done so far (an interim report of a
+    sweep still under way; the missing trials show as not run)."""
+    ray: str | None = None
+    """Run the trials as Ray tasks: auto (the cluster this machine belongs to) or a Ray
+    address; unset: the local process pool. Needs `pip install cfrs[ray]`."""
+    configs: Path = Path("configs")
+    """Folder of the shipped recipes (cfrs_{reach,transfer,return}.toml, ete_reach*.toml)."""
+    labels: tuple[str, ...] = ()
+    """Run only these labels (BS1-BS3, ETE0-ETE3); empty: all."""
+    arms: tuple[str, ...] = ()
+    """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg); empty: all."""
+    adopt: tuple[str, ...] = ()
+    """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
+    each run is copied into the trial whose learning config it matches field for field
+    (`cfrs.sweeps.adopt`); a run that matches none is listed with the difference."""
+    progress_every: float = 15.0
+    """Seconds between progress lines of running trials."""
+
+    def __post_init__(self) -> None:
+        if self.workers < 0:
+            raise ConfigError(f"workers: must be >= 0, got {self.workers}")
+        if self.progress_every <= 0:
+            raise ConfigError(f"progress_every: must be > 0, got {self.progress_every}")
+        if self.storage is not None and "://" in self.storage:
+            raise ConfigError(
+                f"storage: {self.storage!r} is a URI; give a path on a file system every "
+                "node mounts (NFS, a cluster file system); object stores are not supported"
+            )
+        for name, values, known in (("labels", self.labels, LABELS), ("arms", self.arms, ARMS)):
+            unknown = [v for v in values if v not in known]
+            if unknown:
+                raise ConfigError(f"{name}: unknown {unknown}; known: {', '.join(known)}")
+
+    def storage_path(self) -> Path:
+        """The trial folders' root, absolute: a Ray worker's working directory is not ours."""
+        path = Path(self.storage) if self.storage is not None else self.out / "trials"
+        return path.absolute()
+
+    def worker_count(self) -> int:
+        return self.workers or os.cpu_count() or 1
+
+
+def selected_plan(config: ReproduceConfig) -> list[Trial]:
+    """The scale's plan, filtered by ``labels`` and ``arms``."""
+    return [
+        t
+        for t in plan(config.scale, config.configs)
+        if (not config.labels or t.label in config.labels)
+        and (not config.arms or t.arm in config.arms)
+    ]
+
+
+def _name(t: Trial) -> str:
+    return f"{t.label:<4} {t.arm:<7} seed {t.seed} [{t.trial_id}]"
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def dry_run_lines(
+    trials: list[Trial], storage: Path, workers: int, adoptable: frozenset[str] = frozenset()
+) -> list[str]:
+    """The plan as lines: per trial its state and estimate (of the `adoptable` ids: the
+    evaluation alone), then the totals."""
+    lines = []
+    left = []
+    for t in trials:
+        folder = runner.trial_folder(storage, t)
+        state = "adoptable" if t.trial_id in adoptable else runner.trial_state(folder)
+        done = runner.trained_steps(runner.find_run(folder)) if state == "partial" else 0
+        done = t.config.total_steps if state == "adoptable" else done
+        estimate = 0.0 if state == "done" else estimate_seconds(t, done)
+        left.append(estimate)
+        what = f"{state} at step {done}" if state == "partial" else state
+        lines.append(
+            f"{_name(t)}  {t.config.total_steps:>7} steps  {t.eval_episodes:>4} eval "
+            f"episodes  {what:<20} est. {_duration(estimate)}"
+        )
+    lines.append(
+        f"{len(trials)} trials, {sum(s > 0 for s in left)} to run: "
+        f"{sum(left) / 3600:.2f} core-hours, about {_duration(makespan(left, workers))} on "
+        f"{workers} workers (estimates for a shared 2-core CPU, cfrs.sweeps.trials)"
+    )
+    return lines
+
+
+# ---- backends -------------------------------------------------------------------------------
+
+
+def _worker_setup() -> None:
+    """Pool initializer: one thread per library, and die with the sweep (Linux
+    PR_SET_PDEATHSIG), so a SIGKILLed sweep leaves no orphan training behind."""
+    for key, value in THREAD_ENV.items():
+        os.environ.setdefault(key, value)
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_multi_thread_eigen" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {XLA_ONE_THREAD}".strip()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass  # the trial lock still keeps an orphan and a restart apart
+
+
+class PoolBackend:
+    """A spawn-context process pool: fresh interpreters (no forked JAX or OpenGL state)."""
+
+    def __init__(self, workers: int) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_worker_setup,
+        )
+
+    def submit(self, *args: Any):
+        return self.pool.submit(runner.run_trial, *args)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, dict[str, Any]]]:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        finished, _ = wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)
+        out = []
+        for f in finished:
+            try:
+                out.append((f, f.result()))
+            except Exception as exc:  # the worker process died (killed, out of memory)
+                out.append((f, {"status": "failed", "reason": f"worker died: {exc!r}"}))
+        return out
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+class InProcessBackend(PoolBackend):
+    """Threads of this process: for stand-in trials (the tests) and for debugging with a
+    debugger; real trials belong in the pool, whose workers have one thread each."""
+
+    def __init__(self, workers: int) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.pool = ThreadPoolExecutor(max_workers=workers)
+
+
+class RayBackend:
+    """Ray tasks (one CPU each) on the cluster at `address`; trial folders on shared storage."""
+
+    def __init__(self, address: str) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise ConfigError("ray: Ray is not installed; pip install 'cfrs[ray]'") from None
+        self.ray = ray
+        if not ray.is_initialized():
+            ray.init(address=address, log_to_driver=False)
+        env = {**THREAD_ENV, "XLA_FLAGS": XLA_ONE_THREAD}
+        self.task = ray.remote(num_cpus=1, runtime_env={"env_vars": env})(runner.run_trial)
+
+    def submit(self, *args: Any):
+        return self.task.remote(*args)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[tuple[Any, dict[str, Any]]]:
+        ready, _ = self.ray.wait(handles, num_returns=1, timeout=timeout)
+        out = []
+        for ref in ready:
+            try:
+                out.append((ref, self.ray.get(ref)))
+            except Exception as exc:  # the task's worker died or the node was lost
+                reason = f"ray task failed: {type(exc).__name__}: {str(exc).splitlines()[0]}"
+                out.append((ref, {"status": "failed", "reason": reason}))
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+# ---- the sweep ------------------------------------------------------------------------------
+
+
+class Progress:
+    """The progress lines: per trial on each change, the running ones every few seconds."""
+
+    def __init__(self, trials: list[Trial], storage: Path, workers: int, stream=None) -> None:
+        self.trials = {t.trial_id: t for t in trials}
+        self.storage, self.workers = storage, workers
+        self.stream = stream or sys.stdout
+        self.since = time.time()  # attempts begun before are not this sweep's
+        self.started: dict[str, float] = {}
+        self.finished: dict[str, str] = {}
+        self.actual = self.estimated = 0.0  # of the trials finished in this sweep
+
+    def say(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+
+    def steps(self, trial_id: str) -> tuple[int, float | None]:
+        """(env steps, steps/s) the trial's progress.json reports for this attempt."""
+        folder = runner.trial_folder(self.storage, self.trials[trial_id])
+        record = runner.progress_of(folder)
+        if record is None:
+            return 0, None
+        return int(record["step"]), float(record["steps_per_s"])
+
+    def is_running(self, trial_id: str) -> bool:
+        """Whether an attempt at the trial began in this sweep (its attempts.jsonl says so:
+        true of a Ray task on another node as of a pool worker); notes when it was seen."""
+        if trial_id not in self.started:
+            folder = runner.trial_folder(self.storage, self.trials[trial_id])
+            attempts = read_jsonl(folder / runner.ATTEMPTS)
+            if not attempts or attempts[-1]["time"] < self.since:
+                return False
+            self.started[trial_id] = time.monotonic()
+        return True
+
+    def finish(self, trial_id: str, outcome: dict[str, Any]) -> None:
+        t = self.trials[trial_id]
+        status = outcome["status"]
+        self.finished[trial_id] = status
+        took = time.monotonic() - self.started.get(trial_id, time.monotonic())
+        if status == "done":
+            self.actual += took
+            self.estimated += estimate_seconds(t)
+            result = runner.read_json(runner.trial_folder(self.storage, t) / runner.RESULT)
+            e = (result or {}).get("evaluation", {})
+            self.say(
+                f"done     {_name(t)}  success {e.get('successes')}/{e.get('episodes')}  "
+                f"collisions {e.get('collisions')}/{e.get('episodes')}  ({_duration(took)})"
+            )
+        elif status == "failed":
+            self.say(f"failed   {_name(t)}  {outcome['reason']}")
+
+    def calibration(self) -> float:
+        """Measured over estimated time of this sweep's finished trials (1 before any)."""
+        return self.actual / self.estimated if self.estimated > 0 else 1.0
+
+    def report(self, running: list[str], queued: list[str]) -> None:
+        """One line per running trial, then the total."""
+        k = self.calibration()
+        left = []
+        for trial_id in running:
+            t = self.trials[trial_id]
+            step, rate = self.steps(trial_id)
+            eta = estimate_seconds(t, step) * k
+            if rate and step < t.config.total_steps:  # measured speed, estimated evaluation
+                evaluation = estimate_seconds(t, t.config.total_steps) * k
+                eta = (t.config.total_steps - step) / rate + evaluation
+            left.append(eta)
+            speed = "starting" if rate is None else f"{rate:.1f} steps/s"
+            self.say(
+                f"running  {_name(t)}  step {step}/{t.config.total_steps}  {speed}  "
+                f"ETA {_duration(eta)}"
+            )
+        left += [estimate_seconds(self.trials[i]) * k for i in queued]
+        done = sum(s in ("done", "skipped") for s in self.finished.values())
+        failed = sum(s == "failed" for s in self.finished.values())
+        self.say(
+            f"total    {done}/{len(self.trials)} done, {len(running)} running, "
+            f"{len(queued)} queued, {failed} failed; ETA {_duration(makespan(left, self.workers))}"
+        )
+
+
+def sweep(
+    config: ReproduceConfig, trials: list[Trial], train_fn, eval_fn=None, backend=None
+) -> dict[str, str]:
+    """Run every trial not done yet (on `backend`; default: Ray with ``ray``, else the
+    process pool); returns trial id -> final status."""
+    storage = config.storage_path()
+    workers = config.worker_count()
+    progress = Progress(trials, storage, workers)
+    pending = []
+    for t in trials:
+        if runner.trial_state(runner.trial_folder(storage, t)) == "done":
+            progress.finished[t.trial_id] = "skipped"
+        else:
+            pending.append(t)
+            progress.say(f"queued   {_name(t)}  est. {_duration(estimate_seconds(t))}")
+    skipped = len(trials) - len(pending)
+    if skipped:
+        progress.say(f"skipped  {skipped} trials done before (their result.json)")
+    if not pending:
+        return progress.finished
+    if backend is None:
+        backend = RayBackend(config.ray) if config.ray else PoolBackend(min(workers, len(pending)))
+    handles = {backend.submit(t, storage, train_fn, eval_fn): t.trial_id for t in pending}
+    last = 0.0
+    try:
+        while handles:
+            for handle, outcome in backend.wait(list(handles), timeout=2.0):
+                trial_id = handles.pop(handle)
+                if outcome["status"] == "busy":  # another sweep (or an orphan) has it: later
+                    progress.say(f"busy     {_name(progress.trials[trial_id])}: retrying")
+                    time.sleep(1.0)
+                    again = backend.submit(progress.trials[trial_id], storage, train_fn, eval_fn)
+                    handles[again] = trial_id
+                    continue
+                progress.finish(trial_id, outcome)
+            running = [i for i in handles.values() if progress.is_running(i)]
+            if time.monotonic() - last >= config.progress_every and handles:
+                queued = [i for h, i in handles.items() if i not in running]
+                progress.report(running, queued)
+                last = time.monotonic()
+    finally:
+        backend.close()
+    return progress.finished
+
+
+def collect(trials: list[Trial], storage: Path) -> tuple[dict[str, Any], dict[str, str]]:
+    """(results, failure reasons) by trial id, read from the trial folders."""
+    results, failures = {}, {}
+    for t in trials:
+        folder = runner.trial_folder(storage, t)
+        result = runner.read_json(folder / runner.RESULT)
+        if result is not None:
+            results[t.trial_id] = result
+            continue
+        failure = runner.read_json(folder / runner.FAILURE)
+        if failure is not None:
+            failures[t.trial_id] = failure["reason"]
+    return results, failures
+
+
+def partial_steps(trials: list[Trial], storage: Path) -> dict[str, int]:
+    """Env steps trained so far (the step a restart resumes from) of each unfinished trial
+    with a checkpoint: an interim report says how far a trial got, not just "not run"."""
+    steps = {}
+    for t in trials:
+        folder = runner.trial_folder(storage, t)
+        if runner.trial_state(folder) != "partial":
+            continue
+        trained = runner.trained_steps(runner.find_run(folder))
+        if trained > 0:
+            steps[t.trial_id] = trained
+    return steps
+
+
+def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
+    """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed."""
+    from cfrs.sweeps.reproduce_report import write_report
+
+    trials = selected_plan(config)
+    storage = config.storage_path()
+    workers = config.worker_count()
+    adoptable: set[str] = set()
+    if config.adopt:
+        from cfrs.sweeps.adopt import adopt
+
+        lines, adoptable = adopt(trials, storage, config.adopt, dry_run=config.dry_run)
+        print("\n".join(lines))
+    if config.dry_run:
+        print("\n".join(dry_run_lines(trials, storage, workers, frozenset(adoptable))))
+        return 0
+    started = time.monotonic()
+    names = {t.folder_name for t in trials}
+    others = [p for p in storage.glob("*__*__*__*") if p.is_dir() and p.name not in names]
+    if others:
+        print(f"note     {len(others)} trial folders in {storage} are not in this plan "
+              "(another scale, filter or config); left untouched")  # fmt: skip
+    plan_record = [
+        {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in trials
+    ]
+    atomic_write_text(config.out / "plan.json", json.dumps(plan_record, indent=1) + "\n")
+    if not config.report_only:
+        sweep(config, trials, train_fn, eval_fn, backend)
+    results, failures = collect(trials, storage)
+    # A report regenerated from stored trials timed nothing; say nothing rather than "0 s".
+    elapsed_s = None if config.report_only else time.monotonic() - started
+    partial = partial_steps(trials, storage)
+    path = write_report(config.out, trials, results, failures, elapsed_s, partial)
+    print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")
+    return 1 if failures else 0
+
+
+def main(config: ReproduceConfig, train_fn) -> int:
+    """`cfrs reproduce` (`train_fn`: the training loop, passed in by the CLI)."""
+    return run(config, train_fn)

@@ -1,0 +1,268 @@
+"""One trial of `cfrs reproduce` in its own folder: train (or resume), evaluate, record.
+
+A trial folder ``{storage}/{label}__{arm}__{seed}__{id}/`` holds
+
+=================  ===========================================================================
+trial.json         the trial's spec (what its id hashes) and labels, written first
+.lock              held (flock) by the process working on the trial; a second sweep, a
+                   Ray task on another node or an orphan of a killed sweep cannot run it twice
+attempts.jsonl     one line per attempt: the env step it starts from (the last checkpoint)
+progress.json      the running attempt's env steps and steps/s, rewritten every few seconds
+<run folder>/      the `cfrs train` run (config.toml, checkpoints/, metrics.jsonl, model.zip)
+eval.json          `cfrs eval` of the run on held-out layouts at 3-7 obstacles
+adopted.json       only for a run trained elsewhere and adopted (`cfrs.sweeps.adopt`)
+result.json        the trial's numbers for the report; its presence marks the trial done
+failure.json       why the last attempt failed (removed when the next attempt starts)
+=================  ===========================================================================
+
+Every file is written atomically, and training checkpoints every ``checkpoint_every`` steps,
+so a SIGKILL at any moment loses at most the steps since the last checkpoint: the next
+attempt resumes the run folder from it (`cfrs train --resume`). The training loop is passed
+in (`train_fn`, from the CLI), as only the CLI imports `cfrs.training.train`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import fcntl
+import json
+import os
+import shutil
+import time
+import traceback
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+from cfrs.atomic import atomic_write_text
+from cfrs.saved_runs.folder import list_checkpoints, read_jsonl
+from cfrs.sweeps.trials import EVAL_OBSTACLES, Trial
+
+TrainFn = Callable[..., Path]
+"""``train_fn(config, callbacks=[...]) -> run folder``: `cfrs.training.train.train`."""
+EvalFn = Callable[[Trial, Path], dict[str, Any]]
+"""``eval_fn(trial, run folder) -> cfrs eval result``: `held_out_eval` unless a test fakes it."""
+
+RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
+    "result.json",
+    "failure.json",
+    "progress.json",
+    "attempts.jsonl",
+    "trial.json",
+    ".lock",
+    "eval.json",
+    "adopted.json",
+)
+PROGRESS_EVERY_S = 2.0
+"""Least wall time between two writes of progress.json."""
+CURVE_BINS = 20
+"""Points of a trial's training curve (Figs. 10-11)."""
+
+
+def trial_folder(storage: Path, trial: Trial) -> Path:
+    return Path(storage) / trial.folder_name
+
+
+def read_json(path: Path) -> dict[str, Any] | None:
+    """The JSON object at `path`; None when absent or unreadable (a folder being written)."""
+    try:
+        return json.loads(path.read_text("utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def trial_state(folder: Path) -> str:
+    """done (result.json), failed (failure.json), partial (a run folder) or new."""
+    if (folder / RESULT).is_file():
+        return "done"
+    if (folder / FAILURE).is_file():
+        return "failed"
+    return "partial" if find_run(folder) is not None else "new"
+
+
+def find_run(folder: Path) -> Path | None:
+    """The trial's `cfrs train` run folder (the one with a config.toml), or None."""
+    runs = sorted(p.parent for p in folder.glob("*/config.toml"))
+    return runs[0] if runs else None
+
+
+def trained_steps(run_dir: Path | None) -> int:
+    """The env step an attempt resumes from: model.zip's, else the newest checkpoint's."""
+    if run_dir is None:
+        return 0
+    if (run_dir / "model.zip").is_file():
+        from cfrs.agents import read_checkpoint
+
+        with contextlib.suppress(Exception):
+            return int(read_checkpoint(run_dir / "model.zip").num_timesteps)
+    checkpoints = list_checkpoints(run_dir / "checkpoints")
+    return checkpoints[-1][0] if checkpoints else 0
+
+
+@contextlib.contextmanager
+def trial_lock(folder: Path) -> Iterator[bool]:
+    """Hold the trial's lock for the block; yields False (and holds nothing) when another
+    process has it. The kernel drops a flock when its holder dies, even by SIGKILL."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)
+
+
+def _progress_callback(path: Path, total: int):
+    """An SB3 callback writing ``{step, total, steps_per_s}`` to `path` every few seconds."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class ProgressFile(BaseCallback):
+        def _on_training_start(self) -> None:
+            self._t0, self._s0, self._last = time.monotonic(), self.num_timesteps, 0.0
+
+        def _write(self) -> None:
+            now = time.monotonic()
+            rate = (self.num_timesteps - self._s0) / max(now - self._t0, 1e-9)
+            record = {"step": int(self.num_timesteps), "total": total, "steps_per_s": rate}
+            atomic_write_text(path, json.dumps(record) + "\n")
+            self._last = now
+
+        def _on_step(self) -> bool:
+            if time.monotonic() - self._last >= PROGRESS_EVERY_S:
+                self._write()
+            return True
+
+        def _on_training_end(self) -> None:
+            self._write()
+
+    return ProgressFile()
+
+
+def held_out_eval(trial: Trial, run_dir: Path) -> dict[str, Any]:
+    """`cfrs eval` of the run: its deterministic policy on held-out layouts (seeds
+    10 000 000 + k) with 3 + (k mod 5) obstacles, in the env it was trained in."""
+    from cfrs.evaluation.evaluate import EvalConfig, evaluate
+
+    return evaluate(
+        EvalConfig(
+            policy=str(run_dir),
+            episodes=trial.eval_episodes,
+            n_obstacles=EVAL_OBSTACLES,
+            max_steps=trial.eval_max_steps,
+        )
+    )
+
+
+def training_curve(run_dir: Path, total: int, bins: int = CURVE_BINS) -> list[dict[str, Any]]:
+    """Training episodes (metrics.jsonl) in `bins` equal spans of env steps: per span its end
+    step, episodes, mean return, success and collision rate (empty spans left out)."""
+    episodes = read_jsonl(run_dir / "metrics.jsonl")
+    curve = []
+    width = max(total / bins, 1.0)
+    for k in range(bins):
+        lo, hi = k * width, (k + 1) * width
+        group = [e for e in episodes if lo < e["step"] <= hi or (k == 0 and e["step"] == 0)]
+        if group:
+            n = len(group)
+            curve.append(
+                {
+                    "step": round(hi),
+                    "episodes": n,
+                    "return": sum(float(e["return"]) for e in group) / n,
+                    "success": sum(bool(e["success"]) for e in group) / n,
+                    "collision": sum(bool(e["collision"]) for e in group) / n,
+                }
+            )
+    return curve
+
+
+def _result(trial: Trial, run_dir: Path, evaluation: dict[str, Any]) -> dict[str, Any]:
+    from cfrs.agents.checkpoints import CheckpointError
+    from cfrs.evaluation.protocol import Training, read_training
+
+    try:
+        training = read_training(run_dir)
+    except CheckpointError as exc:  # evaluated, yet its model file cannot be read back
+        training = Training(None, None, str(exc))
+    keep = ("success", "collision", "steps", "wall_s", "n_obstacles", "seed")
+    return {
+        **trial.describe(),
+        "run": run_dir.name,
+        "evaluation": {
+            k: evaluation.get(k)
+            for k in (
+                "episodes",
+                "successes",
+                "success_rate",
+                "success_ci95",
+                "collisions",
+                "collision_rate",
+                "collision_ci95",
+                "mean_steps",
+                "mean_episode_wall_s",
+            )
+        },
+        "episodes": [{k: r.get(k) for k in keep} for r in evaluation["records"]],
+        "training": dataclasses.asdict(training),
+        "curve": training_curve(run_dir, trial.config.total_steps),
+        "attempts": len(read_jsonl(run_dir.parent / ATTEMPTS)),
+        "adopted_from": (read_json(run_dir.parent / ADOPTED) or {}).get("source"),
+    }
+
+
+def run_trial(
+    trial: Trial, storage: Path, train_fn: TrainFn, eval_fn: EvalFn | None = None
+) -> dict[str, Any]:
+    """Bring one trial to done: skip it if done, resume or start its run, evaluate it, write
+    result.json. Returns ``{"trial_id", "status", "reason"}``, status one of done (now),
+    skipped (already done), busy (another process holds it) or failed (reason: the error).
+    Never raises for a failure of the trial itself: the sweep goes on."""
+    folder = trial_folder(storage, trial)
+    out = {"trial_id": trial.trial_id, "status": "failed", "reason": ""}
+    with trial_lock(folder) as held:
+        if not held:
+            return {**out, "status": "busy", "reason": "another process holds its lock"}
+        if (folder / RESULT).is_file():
+            return {**out, "status": "skipped"}
+        (folder / FAILURE).unlink(missing_ok=True)
+        spec = {**trial.describe(), "spec": trial.spec()}
+        atomic_write_text(folder / SPEC, json.dumps(spec, indent=1) + "\n")
+        try:
+            for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
+                if stale.is_dir() and not (stale / "config.toml").exists():
+                    shutil.rmtree(stale)
+            run_dir = find_run(folder)
+            start = trained_steps(run_dir)
+            with (folder / ATTEMPTS).open("a", encoding="utf-8") as fh:
+                fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
+            complete = (
+                run_dir is not None
+                and (run_dir / "model.zip").is_file()
+                and start >= trial.config.total_steps
+            )
+            if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
+                callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
+                config = dataclasses.replace(trial.config, out=folder)
+                if run_dir is not None:
+                    config = dataclasses.replace(config, resume=run_dir)
+                run_dir = Path(train_fn(config, callbacks=callbacks))
+            evaluation = (eval_fn or held_out_eval)(trial, run_dir)
+            atomic_write_text(folder / EVAL, json.dumps(evaluation, indent=1) + "\n")
+            result = _result(trial, run_dir, evaluation)
+            atomic_write_text(folder / RESULT, json.dumps(result, indent=1) + "\n")
+        except Exception as exc:
+            reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
+            failure = {"reason": reason, "traceback": traceback.format_exc()[-4000:]}
+            atomic_write_text(folder / FAILURE, json.dumps(failure, indent=1) + "\n")
+            return {**out, "reason": reason}
+    return {**out, "status": "done"}
+
+
+def progress_of(folder: Path) -> dict[str, Any] | None:
+    """The running attempt's progress.json (None before its first write)."""
+    return read_json(folder / PROGRESS)

@@ -1,0 +1,320 @@
+"""The trials of `cfrs reproduce`: which runs the paper's experimental section needs, at a scale.
+
+A trial is one `cfrs train` run plus its held-out evaluation at 3-7 obstacles. Its id is a
+hash of everything that shapes its numbers (the resolved-by-plan `TrainConfig` and the
+evaluation settings), so the same plan finds the same folders again and a changed field
+makes a new trial beside the old one instead of overwriting it.
+
+The plan crosses the paper's labels (BS1-BS3 on the state, ETE0-ETE3 on RGB-D; BS0 is
+derived, never run) with the reward arms (URS, UFRS, CFRS, each with and without phase goals;
+the end-to-end labels only the scale's ``ete_arms``) and the seeds of the scale. Recipes come
+from the shipped configs: ``cfrs_{segment}.toml`` for the baselines, ``ete_reach.toml``
+(paper) or ``ete_reach_cpu.toml`` (smoke, cpu) with the segment's env for the end-to-end
+runs; the arm changes only reward and phase_goals.
+
+Pure planning: nothing here imports torch, JAX or MuJoCo, so ``--dry-run`` is instant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cfrs.configuration import ConfigError, from_dict, load_toml
+from cfrs.evaluation.protocol import LABELS, PAPER_TABLE5  # LABELS: label -> (segment, obs)
+from cfrs.saved_runs.train_config import TrainConfig, config_dict, learning_aids
+
+ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
+"""Reward arms: a reward system, with _pg for phase goals (`cfrs.envs.phase_goals`)."""
+SEGMENT_ENVS: dict[str, str] = {
+    "reach": "cfrs/TextileReach-v0",
+    "transfer": "cfrs/TextileTransfer-v0",
+    "return": "cfrs/TextileReturn-v0",
+    "full": "cfrs/TextileFull-v0",
+}
+EVAL_OBSTACLES: tuple[int, ...] = (3, 4, 5, 6, 7)
+"""Obstacle counts of the held-out evaluation (Table 6's columns); episode k has entry k mod 5."""
+IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
+"""TrainConfig fields that say where a run is written and how it talks, not what it learns:
+left out of the trial id."""
+
+NEUTRAL_ADDITIONS: dict[str, Any] = {
+    "align_step_clamp": False,
+    "cell": None,
+    "obstacles": "nearest",
+    "planned_route": False,
+    "reward_route": "straight",
+    "set_encoder": "none",
+}
+"""TrainConfig fields added after trials were first hashed, each with the value that trains
+exactly as before the field existed: at that value a field is left out of the trial id, so a
+new option does not orphan the trials of a sweep under way; any other value is hashed."""
+
+
+def arm_config(recipe: TrainConfig, arm: str, **changes: Any) -> TrainConfig:
+    """`recipe` as reward arm `arm` (``urs``, ``cfrs_pg``, ...): only reward and phase_goals
+    change (plus `changes`); exp_name is the arm, so the run folder names it."""
+    reward, _, variant = arm.partition("_")
+    if reward not in ("urs", "ufrs", "cfrs") or variant not in ("", "pg"):
+        raise ConfigError(f"arm: {arm!r} is not a reward (urs, ufrs, cfrs) with optional _pg")
+    return dataclasses.replace(
+        recipe, reward=reward, phase_goals=variant == "pg", exp_name=arm, **changes
+    )
+
+
+@dataclass(frozen=True)
+class Scale:
+    """How big a reproduction is: seeds, budgets and evaluation sizes."""
+
+    name: str
+    bs_seeds: tuple[int, ...]
+    """Seeds of the baseline (state) trials."""
+    ete_seeds: tuple[int, ...]
+    """Seeds of the end-to-end (RGB-D) trials."""
+    ete_recipe: str
+    """Config file (in the configs folder) the end-to-end trials start from."""
+    eval_episodes: int
+    """Held-out episodes per state trial (a multiple of 5: the same number per obstacle count)."""
+    ete_eval_episodes: int
+    """Held-out episodes per RGB-D trial (rendering three cameras a step is slow on a CPU)."""
+    bs_steps: dict[str, int] | None
+    """Env steps per segment for the baselines; None: each recipe's own total_steps."""
+    ete_steps: int | None
+    """Env steps of each end-to-end trial; None: the recipe's."""
+    changes: dict[str, Any]
+    """Fields set on every trial (tiny networks and buffers for smoke)."""
+    meaning: str
+    """What the numbers of this scale mean, printed at the top of the report."""
+    ete_arms: tuple[str, ...] = ARMS
+    """Reward arms of the end-to-end trials (all six unless a scale's image budget is too
+    small for an ablation to mean anything)."""
+
+
+SCALES: dict[str, Scale] = {
+    "smoke": Scale(
+        name="smoke",
+        bs_seeds=(0,),
+        ete_seeds=(0,),
+        ete_recipe="ete_reach_cpu.toml",
+        eval_episodes=5,
+        ete_eval_episodes=5,
+        bs_steps={s: 200 for s in ("reach", "transfer", "return")},
+        ete_steps=200,
+        changes={
+            "learning_starts": 100,
+            "buffer_size": 200,
+            "batch_size": 32,
+            "net_arch": (64, 64),
+            "features_dim": 32,
+            "image_size": 16,
+            "max_episode_steps": 40,
+            "checkpoint_every": 50,
+            "eval_every": 0,
+            "keep_best": False,
+            "save_replay_buffer": True,
+        },
+        meaning="SMOKE SCALE: 200 env steps per run and 5 evaluation episodes. It checks that "
+        "the pipeline runs end to end; the numbers mean nothing.",
+    ),
+    "cpu": Scale(
+        name="cpu",
+        bs_seeds=(0, 1, 2),
+        ete_seeds=(0,),
+        ete_recipe="ete_reach_cpu.toml",
+        eval_episodes=200,
+        ete_eval_episodes=50,
+        bs_steps=None,
+        ete_steps=2_000,
+        changes={},
+        ete_arms=("cfrs", "cfrs_pg"),
+        meaning="CPU SCALE: budgets that fit a working day on 2 cores. The baselines are the "
+        "shipped recipes at their own budgets (reach 20 k, transfer 100 k, return 40 k env "
+        "steps), 3 seeds, 200 held-out episodes each: indicative numbers. End-to-end runs "
+        "are 2 k steps at 16 x 16 pixels, far short of learning, for the paper's reward and "
+        "ours only (CFRS, CFRS+pg): they show the pipeline, not the paper's experiment.",
+    ),
+    "paper": Scale(
+        name="paper",
+        bs_seeds=(0, 1, 2, 3, 4),
+        ete_seeds=(0, 1, 2, 3, 4),
+        ete_recipe="ete_reach.toml",
+        eval_episodes=2000,
+        ete_eval_episodes=2000,
+        bs_steps={s: PAPER_TABLE5["total_steps"] for s in ("reach", "transfer", "return")},
+        ete_steps=PAPER_TABLE5["total_steps"],
+        changes={},
+        meaning="PAPER SCALE: Table 5's budget (400 k env steps per run), 5 seeds, 2000 "
+        "held-out episodes per run as in Section 5.1.",
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One run of the plan: a label, an arm, a seed and the config that trains it."""
+
+    label: str
+    arm: str
+    scale: str
+    config: TrainConfig
+    eval_episodes: int
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+    @property
+    def eval_max_steps(self) -> int | None:
+        """Step limit of an evaluation episode: the training episodes' limit."""
+        return self.config.max_episode_steps
+
+    @property
+    def segment(self) -> str:
+        return LABELS[self.label][0]
+
+    @property
+    def obs_mode(self) -> str:
+        return LABELS[self.label][1]
+
+    def spec(self) -> dict[str, Any]:
+        """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
+        train = {
+            k: v
+            for k, v in config_dict(self.config).items()
+            if k not in IGNORED_FIELDS
+            and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
+        }
+        return {
+            "train": train,
+            "eval": {
+                "episodes": self.eval_episodes,
+                "n_obstacles": list(EVAL_OBSTACLES),
+                "max_steps": self.eval_max_steps,
+                "seeds": "held-out (10 000 000 + k)",
+            },
+        }
+
+    @property
+    def trial_id(self) -> str:
+        return trial_id(self.spec())
+
+    @property
+    def folder_name(self) -> str:
+        """``{label}__{arm}__{seed}__{id}``: readable, and unique by the id."""
+        return f"{self.label}__{self.arm}__{self.seed}__{self.trial_id}"
+
+    def describe(self) -> dict[str, Any]:
+        """What the report says about the trial beside its numbers."""
+        return {
+            "trial_id": self.trial_id,
+            "label": self.label,
+            "arm": self.arm,
+            "seed": self.seed,
+            "scale": self.scale,
+            "segment": self.segment,
+            "obs_mode": self.obs_mode,
+            "algorithm": self.config.algorithm,
+            "library": self.config.library,
+            "total_steps": self.config.total_steps,
+            "learning_aids": learning_aids(self.config),
+        }
+
+
+def trial_id(spec: dict[str, Any]) -> str:
+    """12 hex digits of the SHA-256 of `spec` as canonical JSON (sorted keys, no spaces)."""
+    text = json.dumps(spec, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
+
+
+def _recipe(configs: Path, name: str) -> TrainConfig:
+    path = Path(configs) / name
+    if not path.is_file():
+        raise ConfigError(f"configs: {path} not found (run from the repository root or set it)")
+    return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+
+
+def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
+    """Every trial of `scale`, in a fixed order: label, then seed, then arm."""
+    if scale not in SCALES:
+        raise ConfigError(f"scale: {scale!r} is not one of {', '.join(SCALES)}")
+    s = SCALES[scale]
+    ete = _recipe(configs, s.ete_recipe)
+    trials = []
+    for label, (segment, obs_mode) in LABELS.items():
+        state = _recipe(configs, f"cfrs_{segment}.toml")
+        if obs_mode == "state":
+            base = state
+            steps = state.total_steps if s.bs_steps is None else s.bs_steps[segment]
+            seeds, episodes = s.bs_seeds, s.eval_episodes
+        else:
+            # the segment's env, with the state recipe's episode length (the full task's
+            # route is three segments long); paper scale: Table 5's 2000
+            max_steps = None if scale == "paper" else state.max_episode_steps
+            base = dataclasses.replace(
+                ete, env_id=SEGMENT_ENVS[segment], max_episode_steps=max_steps
+            )
+            steps = s.ete_steps or ete.total_steps
+            seeds, episodes = s.ete_seeds, s.ete_eval_episodes
+        changes = {k: v for k, v in s.changes.items() if obs_mode == "rgbd" or k != "image_size"}
+        arms = ARMS if obs_mode == "state" else s.ete_arms
+        for seed in seeds:
+            for arm in arms:
+                config = arm_config(
+                    base,
+                    arm,
+                    **changes,
+                    total_steps=steps,
+                    seed=seed,
+                    final_eval_episodes=0,  # the trial's own evaluation covers 3-7 obstacles
+                    progress_bar=False,
+                    torch_threads=1,
+                    n_envs=1,
+                )
+                trials.append(Trial(label, arm, scale, config, episodes))
+    return trials
+
+
+# ---- time estimates -------------------------------------------------------------------------
+
+TRAIN_RATE = {"state": 60.0, "rgbd16": 35.0, "rgbd": 2.5}
+"""Env steps/s of one training process on a shared 2-core CPU (benchmarks/RESULTS.md: SBX TD3
+47-136 steps/s on the state; SB3 TD3 on RGB-D 39-49 steps/s at 16 x 16 pixels in the cpu
+sweep's end-to-end trials, beside one state run; 2.9 at 64 x 64)."""
+ENV_RATE = {"state": 800.0, "rgbd16": 80.0, "rgbd": 30.0}
+"""Env steps/s before learning_starts (uniform random actions, no gradient steps)."""
+EVAL_RATE = {"state": 500.0, "rgbd16": 60.0, "rgbd": 25.0}
+"""Env steps/s of a deterministic evaluation (policy + env; RGB-D renders three cameras)."""
+STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0}
+"""Per-trial fixed cost: building the env and learner, JIT compiling SBX (measured: 11 s)."""
+EVAL_LENGTH_FRACTION = 0.5
+"""Assumed mean evaluation episode length as a fraction of its step limit."""
+
+
+def _rate_key(trial: Trial) -> str:
+    if trial.obs_mode == "state":
+        return "state"
+    return "rgbd16" if trial.config.image_size <= 32 else "rgbd"
+
+
+def estimate_seconds(trial: Trial, steps_done: int = 0) -> float:
+    """Wall time left to the trial on one core of a shared 2-core CPU (constants above) once
+    `steps_done` env steps are trained (0: the whole trial)."""
+    key = _rate_key(trial)
+    limit = trial.eval_max_steps or 2000
+    eval_s = trial.eval_episodes * limit * EVAL_LENGTH_FRACTION / EVAL_RATE[key]
+    random_steps = max(min(trial.config.learning_starts, trial.config.total_steps) - steps_done, 0)
+    learned_steps = max(trial.config.total_steps - max(steps_done, trial.config.learning_starts), 0)
+    train_s = random_steps / ENV_RATE[key] + learned_steps / TRAIN_RATE[key]
+    return (STARTUP_S[key] if steps_done == 0 else 0.0) + train_s + eval_s
+
+
+def makespan(seconds: list[float], workers: int) -> float:
+    """Wall time of running jobs of these lengths on `workers` slots, longest first (LPT)."""
+    slots = [0.0] * max(workers, 1)
+    for s in sorted(seconds, reverse=True):
+        slots[slots.index(min(slots))] += s
+    return max(slots)

@@ -1,0 +1,363 @@
+"""`cfrs distill`: the DAgger buffer, collection, regression, checkpoints, resume, eval."""
+
+import json
+import shutil
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+
+import cfrs.envs  # noqa: F401  (registers the ids)
+from cfrs import cli
+from cfrs.agents.checkpoints import CheckpointError
+from cfrs.agents.student import STUDENT_KEYS
+from cfrs.configuration import ConfigError
+from cfrs.distillation import distill as D
+from cfrs.envs.scripted import RouteFollower
+from cfrs.saved_runs.distill_config import (
+    DistillConfig,
+    layout_seed,
+    student_env_kwargs,
+    teacher_env_config,
+)
+from cfrs.saved_runs.envs import make_env
+from cfrs.saved_runs.folder import read_jsonl
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE
+from tests.agents.fakes import rgbd_space
+
+SEED = 11
+
+
+@pytest.fixture(autouse=True)
+def one_torch_thread():
+    """The runs' default (torch_threads = 1): two threads on a shared CPU are many times
+    slower for these small batches."""
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(threads)
+
+
+def _route_env(max_steps: int, image: int = 8):
+    config = DistillConfig(renderer="raycast", image_size=image, max_episode_steps=max_steps)
+    kwargs = student_env_kwargs(config, teacher_env_config(config))
+    return make_env(config.env_id, kwargs)
+
+
+class ScriptedStudent:
+    """A student that always sends `action` and counts its calls (reads only its keys)."""
+
+    keys = tuple(k for k in STUDENT_KEYS if k != "rgb")
+
+    def __init__(self, action=None):
+        self.action, self.calls = action, 0
+
+    def predict(self, obs, deterministic=True):
+        if self.action is None:
+            raise AssertionError("the student must not act with beta = 1")
+        assert set(obs) >= set(self.keys)
+        self.calls += 1
+        return np.asarray(self.action, np.float32), None
+
+
+# ---- buffer ------------------------------------------------------------------------------------
+
+
+def test_buffer_is_a_ring_of_the_newest_samples():
+    space = gym.spaces.Dict({"joints": gym.spaces.Box(-7, 7, (6,), np.float32)})
+    buffer = D.Buffer(space, capacity=5)
+
+    def part(start, n):
+        values = np.arange(start, start + n, dtype=np.float32)[:, None].repeat(6, 1)
+        return {"joints": values}, values
+
+    buffer.extend(*part(0, 3))
+    assert len(buffer) == 3 and buffer.pos == 3
+    buffer.extend(*part(3, 4))  # 7 samples in 5 slots: 0 and 1 are gone
+    assert len(buffer) == 5 and buffer.pos == 2
+    assert sorted(buffer.labels[:, 0].tolist()) == [2, 3, 4, 5, 6]
+    obs, labels = buffer.batch(np.arange(5))
+    np.testing.assert_array_equal(obs["joints"], labels)
+    buffer.extend(*part(10, 12))  # more than fits at once: the newest 5
+    assert sorted(buffer.labels[:, 0].tolist()) == [17, 18, 19, 20, 21]
+
+
+def test_buffer_capacity_by_ram():
+    space = gym.spaces.Dict(
+        {**rgbd_space(64, 64).spaces, "route": gym.spaces.Box(-1, 1, (7,), np.float32)}
+    )
+    # rgb 3*64*64*3 + depth 3*64*64*2 + joints 24 + stage 12 + route 28 + label 24 bytes
+    assert D.sample_bytes(space) == 36864 + 24576 + 24 + 12 + 28 + 24 == 61528
+    assert D.buffer_capacity(space, 0.5, available_bytes=10**9) == 5 * 10**8 // 61528
+    assert D.buffer_capacity(space, 1.0, available_bytes=10**12) == D.MAX_BUFFER_SIZE
+    with pytest.raises(ConfigError, match="buffer_size"):
+        D.buffer_capacity(space, 0.5, available_bytes=1000)
+
+
+# ---- collection --------------------------------------------------------------------------------
+
+
+def test_beta_one_executes_the_teacher_and_grows_the_buffer_by_its_steps():
+    env = _route_env(max_steps=80)
+    seed = layout_seed(SEED, 0)
+    rollouts = D.collect(
+        env, D.RouteTeacher(env), ScriptedStudent(), 1.0, [seed], np.random.default_rng(0)
+    )
+    # The teacher's own episode on the same layout, without DAgger.
+    alone = _route_env(max_steps=80)
+    obs, _ = alone.reset(seed=seed)
+    follower = RouteFollower(alone)
+    joints, actions = [], []
+    while True:
+        joints.append(obs["joints"])
+        actions.append(follower())
+        obs, _, terminated, truncated, info = alone.step(actions[-1])
+        if terminated or truncated:
+            break
+    assert info["is_success"] and rollouts.episodes[0]["success"]
+    assert len(rollouts.labels) == len(joints) == rollouts.episodes[0]["length"]
+    assert rollouts.student_steps == 0
+    np.testing.assert_array_equal(rollouts.obs["joints"], np.stack(joints))
+    np.testing.assert_array_equal(rollouts.labels, np.stack(actions))
+    assert set(rollouts.obs) == {"depth", "joints", "stage", "route"}  # never the state
+
+
+def test_the_labels_are_the_teachers_actions_in_the_students_states():
+    """beta = 0: the student drives (upwards, away from the route), yet every label is
+    the route follower's action in the state reached: by hand from the stored route vector,
+    a TCP step of (vector / 2 cm) scaled into [-1, 1] and no tilt (tcp_task)."""
+    env = _route_env(max_steps=12)
+    student = ScriptedStudent([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    rollouts = D.collect(env, D.RouteTeacher(env), student, 0.0, [5], np.random.default_rng(0))
+    assert student.calls == rollouts.student_steps == len(rollouts.labels) == 12
+    step = rollouts.obs["route"][:, 4:7] / 0.02
+    expected = step / np.maximum(1.0, np.abs(step).max(axis=1, keepdims=True))
+    np.testing.assert_allclose(rollouts.labels[:, :3], expected, atol=1e-4)
+    np.testing.assert_array_equal(rollouts.labels[:, 3:], 0.0)
+    heights = rollouts.obs["route"][:, 6]  # the goal is below and falls further behind
+    assert heights[-1] < heights[0]
+
+
+def test_the_mixture_draws_once_a_step():
+    env = _route_env(max_steps=20)
+    student = ScriptedStudent(np.zeros(6))
+    rollouts = D.collect(env, D.RouteTeacher(env), student, 0.5, [3], np.random.default_rng(42))
+    draws = np.random.default_rng(42).random(len(rollouts.labels))
+    assert rollouts.student_steps == student.calls == int((draws >= 0.5).sum())
+
+
+# ---- regression and checkpoints ----------------------------------------------------------------
+
+
+def _space():
+    return gym.spaces.Dict(
+        {**rgbd_space(8, 8, rgb=False).spaces, "route": gym.spaces.Box(-1, 1, (7,), np.float32)}
+    )
+
+
+def _filled(space, n=24):
+    buffer = D.Buffer(space, 100)
+    space.seed(0)
+    samples = [space.sample() for _ in range(n)]
+    obs = {k: np.stack([s[k] for s in samples]) for k in buffer.obs}
+    labels = np.tile(np.array([0.5, -0.5, 0.2, 0.0, 0.1, -0.1], np.float32), (n, 1))
+    buffer.extend(obs, labels)
+    return buffer
+
+
+def test_regression_fits_the_labels():
+    space = _space()
+    config = DistillConfig(features_dim=16, net_arch=(16,))
+    student = D.make_student(space, config)
+    optimizer = th.optim.Adam(student.parameters(), lr=3e-3)
+    buffer = _filled(space)
+    first = D.fit(student, optimizer, buffer, 1, 8, th.Generator().manual_seed(0))
+    later = D.fit(student, optimizer, buffer, 40, 8, th.Generator().manual_seed(0))
+    assert later < 0.1 * first
+
+
+def test_student_file_round_trip(tmp_path):
+    space = _space()
+    config = DistillConfig(features_dim=16, net_arch=(16,))
+    student = D.make_student(space, config)
+    optimizer = th.optim.Adam(student.parameters(), lr=1e-3)
+    D.fit(student, optimizer, _filled(space), 2, 8, th.Generator().manual_seed(0))
+    D.save_student(tmp_path / "s.npz", student, optimizer, {"iterations_done": 3})
+    tree, meta = D.read_student(tmp_path / "s.npz")
+    assert meta == {"iterations_done": 3}
+    fresh = D.make_student(space, DistillConfig(features_dim=16, net_arch=(16,), seed=9))
+    fresh_opt = th.optim.Adam(fresh.parameters(), lr=1e-3)
+    fresh.load_state_dict(tree["student"])
+    fresh_opt.load_state_dict(tree["optimizer"])
+    for key, value in student.state_dict().items():
+        assert th.equal(value, fresh.state_dict()[key]), key
+    for i, state in optimizer.state_dict()["state"].items():
+        for key, value in state.items():
+            assert th.equal(value, fresh_opt.state_dict()["state"][i][key]), (i, key)
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(CheckpointError, match=r"bad\.npz"):
+        D.read_student(tmp_path / "bad.npz")
+
+
+# ---- end to end ----------------------------------------------------------------------------------
+
+TINY = [
+    "--renderer", "raycast", "--image-size", "16", "--iterations", "2",
+    "--episodes-per-iteration", "1", "--max-episode-steps", "25", "--epochs", "2",
+    "--batch-size", "16", "--net-arch", "16", "--features-dim", "16", "--buffer-size", "500",
+    "--eval-every", "1", "--eval-episodes", "1", "--final-eval-episodes", "1",
+    "--seed", "3",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("distill")
+    assert cli.main(["distill", *TINY, "--out", str(out)]) == 0
+    (run,) = out.iterdir()
+    return run
+
+
+def _weights(run: Path):
+    tree, meta = D.read_student(run / "student.npz")
+    return tree["student"], meta
+
+
+def test_cli_run_writes_the_run_folder_and_eval(tiny_run):
+    assert tiny_run.name.startswith("TextileReach-v0__distill_route__3__")
+    metrics = read_jsonl(tiny_run / "metrics.jsonl")
+    assert [m["iteration"] for m in metrics] == [1, 2]
+    assert [m["beta"] for m in metrics] == [1.0, 0.5]
+    sizes = [m["buffer_size"] for m in metrics]
+    assert sizes == [metrics[0]["new_samples"], sum(m["new_samples"] for m in metrics)] == [25, 50]
+    assert all(m["env_steps_per_s"] > 0 and m["train_samples_per_s"] > 0 for m in metrics)
+    assert [r["iteration"] for r in read_jsonl(tiny_run / "eval_history.jsonl")] == [1, 2]
+    result = json.loads((tiny_run / "eval.json").read_text())
+    assert result["learning_aids"] == ["distilled", "teacher_route"]
+    assert result["algorithm"] == "dagger" and result["obs_mode"] == "rgbd"
+    assert result["seed_start"] == EVAL_SEED_BASE and result["records"][0]["seed"] == EVAL_SEED_BASE
+    assert result["episodes"] == 1 and result["env_steps"] == 50
+    assert [p.name for p in sorted((tiny_run / "checkpoints").iterdir())] == [
+        "iter_000001.npz",
+        "iter_000002.npz",
+    ]
+    assert list((tiny_run).glob("events.out.tfevents.*"))
+    config = (tiny_run / "config.toml").read_text()
+    assert config.startswith("# DistillConfig") and "buffer_size = 500" in config
+
+
+def test_resume_after_a_kill_repeats_the_lost_iteration(tiny_run, tmp_path):
+    """Killed after collecting iteration 2's episodes, before its checkpoint: the resume
+    drops the chunk, redoes the iteration and ends with the same weights and buffer."""
+    run = Path(shutil.copytree(tiny_run, tmp_path / tiny_run.name))
+    weights, meta = _weights(run)
+    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
+        (run / name).unlink()
+    metrics = read_jsonl(run / "metrics.jsonl")
+    D.distill(DistillConfig(resume=run))
+    again, meta_again = _weights(run)
+    assert meta_again["buffer_size"] == meta["buffer_size"] == 50
+    for key, value in weights.items():
+        assert th.equal(value, again[key]), key
+    assert [m["iteration"] for m in read_jsonl(run / "metrics.jsonl")] == [1, 2]
+    assert read_jsonl(run / "metrics.jsonl")[1]["loss"] == metrics[1]["loss"]
+    assert (run / "eval.json").is_file()
+    with pytest.raises(ConfigError, match="beta"):
+        D.distill(DistillConfig(resume=run, beta=0.2), given=("beta",))
+
+
+def test_resume_with_more_iterations_continues(tiny_run, tmp_path):
+    run = Path(shutil.copytree(tiny_run, tmp_path / tiny_run.name))
+    D.distill(
+        DistillConfig(resume=run, iterations=3, final_eval_episodes=0),
+        given=("iterations", "final_eval_episodes"),
+    )
+    metrics = read_jsonl(run / "metrics.jsonl")
+    assert [m["iteration"] for m in metrics] == [1, 2, 3]
+    assert metrics[2]["beta"] == 0.25 and metrics[2]["buffer_size"] == 75
+    assert _weights(run)[1]["iterations_done"] == 3
+
+
+def test_cfrs_eval_runs_a_distilled_student(tiny_run, tmp_path):
+    from cfrs.evaluation import evaluate
+
+    result = evaluate.evaluate(
+        evaluate.EvalConfig(policy=str(tiny_run), episodes=1, max_steps=3, n_obstacles=(3,))
+    )
+    assert result["env_id"] == "cfrs/TextileReach-v0" and result["records"][0]["steps"] == 3
+    assert result["learning_aids"] == ["distilled", "teacher_route"]
+    assert result["trained"][0]["algorithm"] == "dagger"
+    assert result["records"][0]["seed"] == EVAL_SEED_BASE
+    student, config, _ = D.load_student(tiny_run)
+    assert config.iterations == 2 and student.keys == ("depth", "joints", "stage", "route")
+
+
+def test_cfrs_eval_perturbs_the_students_cameras_when_asked(tiny_run):
+    from cfrs.evaluation import evaluate
+
+    def env_of(**changes):
+        config = evaluate.EvalConfig(policy=str(tiny_run), **changes)
+        return evaluate.factories(config)[0](3).unwrapped
+
+    plain = env_of()
+    assert plain.camera_jitter == (0.0, 0.0) and not plain.depth_noise
+    shaken = env_of(camera_jitter=(0.02, 2.0), depth_noise=True)
+    assert shaken.camera_jitter == (0.02, 2.0) and shaken.depth_noise
+    # Everything else is the env the student was distilled in.
+    assert (shaken.camera_width, shaken.obs_mode, shaken.action_mode) == (
+        plain.camera_width,
+        plain.obs_mode,
+        plain.action_mode,
+    )
+    result = evaluate.evaluate(
+        evaluate.EvalConfig(
+            policy=str(tiny_run), episodes=1, max_steps=3, n_obstacles=(3,),
+            camera_jitter=(0.02, 2.0), depth_noise=True,
+        )
+    )  # fmt: skip
+    assert result["config"]["camera_jitter"] == [0.02, 2.0]
+    assert result["config"]["depth_noise"] is True and result["records"][0]["steps"] == 3
+
+
+# ---- a trained teacher ---------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_a_trained_state_teacher_labels_the_state_of_the_image_env(tmp_path):
+    """A tiny `cfrs train` state run as the teacher: every label is its action on the state
+    vector of the state the student's image env is in (replayed in a state env)."""
+    from cfrs.saved_runs.models import load_model
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.training import train
+
+    run = train.train(
+        TrainConfig(
+            phase_goals=True,
+            action_mode="tcp_leg",
+            total_steps=20,
+            learning_starts=10,
+            batch_size=8,
+            net_arch=(16, 16),
+            max_episode_steps=10,
+            buffer_size=100,
+            checkpoint_every=0,
+            eval_every=0,
+            final_eval_episodes=0,
+            progress_bar=False,
+            out=tmp_path,
+        )
+    )
+    config = DistillConfig(teacher=str(run), renderer="raycast", image_size=8)
+    taught = teacher_env_config(config)
+    env = make_env(config.env_id, student_env_kwargs(config, taught))
+    teacher = D.make_teacher(config, env)
+    rollouts = D.collect(env, teacher, ScriptedStudent(), 1.0, [4], np.random.default_rng(0))
+    model, _ = load_model(run)
+    state_env = gym.make(config.env_id, phase_goals=True, action_mode="tcp_leg")
+    obs, _ = state_env.reset(seed=4)
+    for label in rollouts.labels:
+        np.testing.assert_allclose(label, model.predict(obs, deterministic=True)[0], atol=1e-6)
+        obs, *_ = state_env.step(label)
+    assert len(rollouts.labels) == 10

@@ -1,0 +1,194 @@
+"""`cfrs reproduce` with stand-in trials (tests/sweeps/reproduce_fakes.py): skipping,
+resuming, failures, locks, the dry run and the CLI. The real-training sweeps are slow tests
+(test_reproduce_slow.py)."""
+
+import json
+import os
+from pathlib import Path
+
+from cfrs.cli import main as cli_main
+from cfrs.sweeps import reproduce as R
+from cfrs.sweeps import trial_runner as runner
+from tests.sweeps import reproduce_fakes as fakes
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+
+
+def config(tmp_path, **kw):
+    kw.setdefault("labels", ("BS1", "BS3"))
+    kw.setdefault("arms", ("urs", "cfrs"))
+    return R.ReproduceConfig(out=tmp_path / "out", configs=CONFIGS, workers=2, **kw)
+
+
+def calls(folder: Path) -> list[dict]:
+    path = folder / "calls.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def test_a_sweep_trains_each_trial_once_and_a_rerun_skips_them(tmp_path, capsys):
+    cfg = config(tmp_path)
+    assert R.run(cfg, fakes.train, fakes.evaluate) == 0  # the spawn-context process pool
+    trials = R.selected_plan(cfg)
+    assert len(trials) == 4
+    out = capsys.readouterr().out
+    for t in trials:
+        folder = runner.trial_folder(cfg.storage_path(), t)
+        assert runner.trial_state(folder) == "done"
+        assert len(calls(folder)) == 1
+        assert calls(folder)[0]["pid"] != os.getpid()  # a worker process trained it
+        assert f"queued   {t.label}" in out and t.trial_id in out
+    assert out.count("done     ") == 4
+    report = (cfg.out / "report.md").read_text()
+    for name in ("fig9.png", "table6.png", "fig10_convergence.png", "fig11_collisions.png"):
+        assert (cfg.out / name).stat().st_size > 1000
+    assert "4 planned, 4 done, 0 failed" in report
+
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    assert "skipped  4 trials" in capsys.readouterr().out
+    assert all(len(calls(runner.trial_folder(cfg.storage_path(), t))) == 1 for t in trials)
+    assert (cfg.out / "report.md").read_text().split("Wall time")[0] == report.split("Wall time")[0]
+
+
+def test_report_only_writes_an_interim_report_and_trains_nothing(tmp_path, capsys):
+    assert R.run(config(tmp_path, labels=("BS1",)), fakes.train, fakes.evaluate,
+                 R.InProcessBackend(2)) == 0  # fmt: skip
+    capsys.readouterr()
+    cfg = config(tmp_path, report_only=True)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    out = capsys.readouterr().out
+    assert "queued" not in out and "wrote" in out and "2/4 trials done" in out
+    counts = {t.label: len(calls(runner.trial_folder(cfg.storage_path(), t)))
+              for t in R.selected_plan(cfg)}  # fmt: skip
+    assert counts == {"BS1": 1, "BS3": 0}
+    interim = (cfg.out / "report.md").read_text()
+    assert "4 planned, 2 done, 0 failed" in interim
+    assert "Wall time" not in interim  # a report-only run timed no training
+
+
+def test_a_failed_trial_is_reported_and_stops_no_other(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv(fakes.FAIL_LABEL_ENV, "BS3")  # inherited by the spawned workers
+    cfg = config(tmp_path)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 1
+    out = capsys.readouterr().out
+    assert out.count("failed   BS3") == 2 and "fake divergence" in out
+    report = (cfg.out / "report.md").read_text()
+    assert "2 done, 2 failed" in report
+    assert "## Failed trials" in report and "RuntimeError: fake divergence" in report
+    states = {t.label: runner.trial_state(runner.trial_folder(cfg.storage_path(), t))
+              for t in R.selected_plan(cfg)}  # fmt: skip
+    assert states == {"BS1": "done", "BS3": "failed"}
+
+    monkeypatch.delenv(fakes.FAIL_LABEL_ENV)  # fixed: a rerun retries only the failed ones
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    for t in R.selected_plan(cfg):
+        folder = runner.trial_folder(cfg.storage_path(), t)
+        assert len(calls(folder)) == (2 if t.label == "BS3" else 1)
+        assert not (folder / runner.FAILURE).exists()
+
+
+def test_a_partial_trial_resumes_its_own_run_folder(tmp_path):
+    cfg = config(tmp_path, labels=("BS1",), arms=("cfrs",))
+    (trial,) = R.selected_plan(cfg)
+    folder = runner.trial_folder(cfg.storage_path(), trial)
+    folder.mkdir(parents=True)
+    run = fakes.train(trial.config.__class__(**{**trial.config.__dict__, "out": folder}))
+    (folder / "calls.jsonl").unlink()
+    ckpt = run / "checkpoints"
+    ckpt.mkdir()
+    (ckpt / "step_0000000100.npz").write_bytes(b"")  # killed after its checkpoint at 100
+    stale = folder / "Fake__cfrs__0__later"  # killed before writing its config.toml
+    stale.mkdir()
+    assert runner.run_trial(trial, cfg.storage_path(), fakes.train, fakes.evaluate)["status"] == (
+        "done"
+    )
+    assert calls(folder) == [{"resume": str(run), "pid": calls(folder)[0]["pid"]}]
+    attempts = [json.loads(x) for x in (folder / runner.ATTEMPTS).read_text().splitlines()]
+    assert [a["start_step"] for a in attempts] == [100]
+    assert not stale.exists()
+    assert runner.run_trial(trial, cfg.storage_path(), fakes.train, fakes.evaluate) == {
+        "trial_id": trial.trial_id, "status": "skipped", "reason": ""
+    }  # fmt: skip
+
+
+def test_an_interim_report_says_how_far_a_partial_trial_got(tmp_path):
+    cfg = config(tmp_path, labels=("BS1",), report_only=True)
+    urs, cfrs = R.selected_plan(cfg)
+    folder = runner.trial_folder(cfg.storage_path(), cfrs)
+    folder.mkdir(parents=True)
+    run = fakes.train(cfrs.config.__class__(**{**cfrs.config.__dict__, "out": folder}))
+    (run / "checkpoints").mkdir()
+    for step in (5000, 15000):  # the newest checkpoint is where a restart resumes
+        (run / "checkpoints" / f"step_{step:010d}.npz").write_bytes(b"")
+    assert R.partial_steps([urs, cfrs], cfg.storage_path()) == {cfrs.trial_id: 15000}
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    report = (cfg.out / "report.md").read_text()
+    assert "2 planned, 0 done, 0 failed, 2 not run (1 of them partial)." in report
+    row = next(x for x in report.splitlines() if x.startswith(f"| `{cfrs.trial_id}`"))
+    assert f"| partial (step 15000 of {cfrs.config.total_steps}) |" in row
+    row = next(x for x in report.splitlines() if x.startswith(f"| `{urs.trial_id}`"))
+    assert "| not run |" in row
+
+
+def test_a_locked_trial_is_left_to_its_holder(tmp_path):
+    cfg = config(tmp_path, labels=("BS1",), arms=("cfrs",))
+    (trial,) = R.selected_plan(cfg)
+    folder = runner.trial_folder(cfg.storage_path(), trial)
+    with runner.trial_lock(folder) as held:
+        assert held
+        outcome = runner.run_trial(trial, cfg.storage_path(), fakes.train, fakes.evaluate)
+    assert outcome["status"] == "busy" and calls(folder) == []
+    assert runner.run_trial(trial, cfg.storage_path(), fakes.train, fakes.evaluate)["status"] == (
+        "done"
+    )
+
+
+def test_dry_run_lists_every_trial_with_state_and_estimate(tmp_path, capsys):
+    cfg = config(tmp_path)
+    R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2))
+    capsys.readouterr()
+    rc = cli_main(["reproduce", "--scale", "cpu", "--dry-run", "--workers", "2",
+                   "--configs", str(CONFIGS), "--out", str(cfg.out)])  # fmt: skip
+    lines = capsys.readouterr().out.splitlines()
+    assert rc == 0 and len(lines) == 62 + 1
+    assert all(" est. " in line for line in lines[:-1])
+    assert lines[-1].startswith("62 trials, 62 to run:") and "on 2 workers" in lines[-1]
+    assert not (
+        cfg.out
+        / "trials"
+        / R.selected_plan(R.ReproduceConfig(scale="cpu", configs=CONFIGS))[0].folder_name
+    ).exists()  # fmt: skip  (nothing ran)
+    smoke = R.dry_run_lines(R.selected_plan(cfg), cfg.storage_path(), 2)
+    assert all(" done " in line and "est. 0 s" in line for line in smoke[:-1])
+    assert smoke[-1].startswith("4 trials, 0 to run")
+
+
+def test_a_changed_config_makes_a_new_trial_beside_the_old(tmp_path):
+    cfg = config(tmp_path, labels=("BS1",), arms=("cfrs",))
+    R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2))
+    (old,) = R.selected_plan(cfg)
+    old_result = (runner.trial_folder(cfg.storage_path(), old) / runner.RESULT).read_bytes()
+    configs = tmp_path / "configs"
+    import shutil
+
+    shutil.copytree(CONFIGS, configs)
+    path = configs / "cfrs_reach.toml"
+    path.write_text(path.read_text().replace("learning_rate = 0.0003", "learning_rate = 0.0005"))
+    new_cfg = R.ReproduceConfig(**{**cfg.__dict__, "configs": configs})
+    R.run(new_cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2))
+    (new,) = R.selected_plan(new_cfg)
+    assert new.trial_id != old.trial_id
+    assert (runner.trial_folder(cfg.storage_path(), old) / runner.RESULT).read_bytes() == (
+        old_result
+    )
+    assert runner.trial_state(runner.trial_folder(cfg.storage_path(), new)) == "done"
+
+
+def test_bool_flags_alone_mean_true_and_bad_values_are_refused(capsys):
+    from cfrs.cli import make_parser
+
+    args = make_parser().parse_args(["reproduce", "--dry-run"])
+    assert args.dry_run == "true"
+    assert cli_main(["reproduce", "--scale", "huge"]) == 2
+    assert "'huge' is not one of smoke, cpu, paper" in capsys.readouterr().err
+    assert cli_main(["reproduce", "--storage", "s3://bucket/trials", "--dry-run"]) == 2
+    assert "object stores are not supported" in capsys.readouterr().err
