@@ -101,7 +101,7 @@ def make_policy(name: str, env, seed: int):
         from cfrs.planning.ompl_planner import OmplParams, OmplPolicy
 
         return OmplPolicy(env, OmplParams(time_limit=1.0))
-    from cfrs.evaluation.evaluate import RandomPolicy
+    from cfrs.policies.builtin import RandomPolicy
 
     return RandomPolicy(env, seed)
 

@@ -15,8 +15,8 @@ Run (the learned run's folder is in runs/, which git ignores, so it is an argume
 Layouts: `cfrs eval`'s for trained policies: episode k has seed TRAINED_SEED_BASE + k and
 3 + (k mod 5) obstacles, so 200 episodes are 40 per count at 3-7 obstacles, and every row of
 a segment sees the same 200 scenes. Each episode runs through ``env.step`` until success,
-collision, a failed skill or the step limit (`evaluate.run_episode`). One process, BLAS and
-XLA pinned to one thread. Prints one markdown table for benchmarks/RESULTS.md:
+collision, a failed skill or the step limit (`cfrs.evaluation.episodes.run_episode`). One
+process, BLAS and XLA pinned to one thread. Prints one markdown table for benchmarks/RESULTS.md:
 
     success, collisions      counts of 200, the success rate's 95 % Wilson interval
     TCP path                 mean TCP path length of the successful episodes (m)
@@ -49,13 +49,17 @@ import numpy as np  # noqa: E402
 
 from cfrs.atomic import atomic_write_text  # noqa: E402
 from cfrs.evaluation import evaluate as ev  # noqa: E402
+from cfrs.evaluation.episodes import run_episode  # noqa: E402
 from cfrs.evaluation.stats import wilson_interval  # noqa: E402
+from cfrs.policies import make_policy  # noqa: E402
+from cfrs.policies.builtin import ompl_policy  # noqa: E402
+from cfrs.saved_runs.envs import env_segments  # noqa: E402
 
 OBSTACLES = (3, 4, 5, 6, 7)
 
 
 class Timed:
-    """A `cfrs.evaluation.evaluate.Policy` that times its own calls: ``reset`` (where the
+    """A `cfrs.policies.Policy` that times its own calls: ``reset`` (where the
     scripted controller plans its first stage) and every action."""
 
     def __init__(self, policy: Any) -> None:
@@ -84,8 +88,9 @@ class Timed:
 def factories(kind: str, segment: str, learned: Path | None, planner: str, budget: float):
     """(env factory n -> env, policy factory env -> policy) of one row."""
     if kind == "learned":
+        from cfrs.policies.trained import TrainedPolicy
         from cfrs.saved_runs.envs import env_kwargs, make_env
-        from cfrs.saved_runs.models import TrainedPolicy, load_model
+        from cfrs.saved_runs.models import load_model
 
         model, config = load_model(learned)
         kwargs = env_kwargs(config)
@@ -95,10 +100,8 @@ def factories(kind: str, segment: str, learned: Path | None, planner: str, budge
         )
     config = ev.EvalConfig(env=segment, policy=kind)
     if kind == "ompl":
-        return (lambda n: ev.make_env(config, n)), (
-            lambda env: ev.ompl_policy(env, planner, budget)
-        )
-    return (lambda n: ev.make_env(config, n)), (lambda env: ev.make_policy(kind, env))
+        return (lambda n: ev.make_env(config, n)), (lambda env: ompl_policy(env, planner, budget))
+    return (lambda n: ev.make_env(config, n)), (lambda env: make_policy(kind, env))
 
 
 def run_row(kind: str, segment: str, episodes: int, args: argparse.Namespace) -> dict[str, Any]:
@@ -116,7 +119,7 @@ def run_row(kind: str, segment: str, episodes: int, args: argparse.Namespace) ->
             envs[n] = env_factory(n)
             policies[n] = Timed(policy_factory(envs[n]))
         seed = ev.TRAINED_SEED_BASE + k
-        records.append(ev.run_episode(envs[n], policies[n], k, seed, n))
+        records.append(run_episode(envs[n], policies[n], k, seed, n))
         queries += [{"episode": k, **q.as_dict()} for q in policies[n].queries]
     for env in envs.values():
         env.close()
@@ -218,7 +221,7 @@ def main() -> None:
                 from cfrs.saved_runs.train_config import read_run_config
 
                 env_id = read_run_config(args.learned).env_id
-                if ev.env_segments()[env_id] != segment:
+                if env_segments()[env_id] != segment:
                     continue
             rows.append(run_row(kind, segment, args.episodes, args))
             print(f"{segment} {kind}: {rows[-1]['wall_s']:.0f} s", flush=True)

@@ -25,8 +25,8 @@ import numpy as np
 
 import cfrs.envs  # noqa: F401  (registers the envs)
 from cfrs.atomic import atomic_write_text
-from cfrs.distillation.distill import distilled_factory
-from cfrs.evaluation.evaluate import run_episode
+from cfrs.evaluation.episodes import run_episode
+from cfrs.evaluation.evaluate import EvalConfig, factories
 from cfrs.evaluation.stats import outcome_rates
 from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 
@@ -57,7 +57,7 @@ class BlankedPolicy:
 
 
 def probe(run: str, episodes: int, groups: list[str]) -> dict:
-    env_factory, policy_factory, env_id = distilled_factory(run, None)
+    env_factory, policy_factory, env_id = factories(EvalConfig(policy=run))
     envs = {n: env_factory(n) for n in OBSTACLES}
     out = {"run": run, "env_id": env_id, "episodes": episodes, "conditions": {}}
     try:

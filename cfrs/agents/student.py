@@ -18,8 +18,8 @@ route      (7,)          `route_inputs`: the policy's own latched phase (one-hot
 Nothing of the privileged state (obstacle distances, the goal pose, velocities) is read: the
 forward pass looks up these keys and no others. The head maps ``[features, route inputs]``
 through ``net_arch`` ReLU layers to six tanh outputs, the env's normalised action.
-`predict` has SB3's signature, so `cfrs.saved_runs.models.run_episodes` and `TrainedPolicy`
-drive a student as they drive a trained model.
+`predict` has SB3's signature, so `cfrs.saved_runs.models.run_episodes` and
+`cfrs.policies.trained.TrainedPolicy` drive a student as they drive a trained model.
 """
 
 from __future__ import annotations

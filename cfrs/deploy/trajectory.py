@@ -328,6 +328,8 @@ def _events(data: np.ndarray, reached: dict[int, str]) -> list[dict]:
 def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
     """Run one episode of ``config`` and record it: (`Trajectory`, its `EpisodeRecord`)."""
     from cfrs.evaluation import evaluate as ev
+    from cfrs.evaluation.episodes import run_episode
+    from cfrs.policies import is_trained
 
     eval_config = ev.EvalConfig(
         env=config.env,
@@ -366,7 +368,7 @@ def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
                 recorder.sample()
 
         with recorder:
-            record = ev.run_episode(env, policy, 0, config.seed, config.n_obstacles, capture)
+            record = run_episode(env, policy, 0, config.seed, config.n_obstacles, capture)
         cell = env.unwrapped
         data = np.array(recorder.rows)
         outcome = "success" if record.success else (record.failure or "unfinished")
@@ -374,8 +376,8 @@ def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
             **versions(env.unwrapped.layout.spec),
             "env_id": env_id,
             "segment": cell.segment,
-            "policy": config.policy if not ev.is_trained(config.policy) else "trained run",
-            "run": Path(config.policy).name if ev.is_trained(config.policy) else "",
+            "policy": config.policy if not is_trained(config.policy) else "trained run",
+            "run": Path(config.policy).name if is_trained(config.policy) else "",
             "seed": config.seed,
             "n_obstacles": config.n_obstacles,
             "frame_skip": cell.frame_skip,

@@ -54,7 +54,7 @@ import gymnasium as gym
 import numpy as np
 
 from cfrs.atomic import atomic_write_text
-from cfrs.configuration import ConfigError, from_dict, to_toml
+from cfrs.configuration import ConfigError, to_toml
 from cfrs.evaluation.stats import rates_line, summarise
 from cfrs.saved_runs.distill_config import (
     ROUTE_TEACHER,
@@ -71,19 +71,26 @@ from cfrs.saved_runs.distill_config import (
 )
 from cfrs.saved_runs.folder import (
     KEEP_CHECKPOINTS,
+    list_checkpoints,
     new_run_dir,
     read_jsonl,
     read_or_set_aside,
+    truncate_jsonl,
+)
+from cfrs.saved_runs.students import (
+    ACTION_DIM,
+    CHECKPOINT_PREFIX,
+    make_student,
+    read_student,
+    save_student,
+    student_checkpoints,
 )
 from cfrs.saved_runs.train_config import EVAL_SEED_BASE, VALIDATION_SEED_BASE, config_dict
 
-STUDENT_FORMAT = "cfrs-student-v1"
-"""Format tag of student.npz and the checkpoints: weights, Adam state, meta."""
 DATASET_FORMAT = "cfrs-distill-dataset-v1"
 """Format tag of a dataset chunk: one iteration's observations and teacher labels."""
 MAX_BUFFER_SIZE = 1_000_000
 """Upper bound of the automatic buffer size."""
-ACTION_DIM = 6
 
 Teacher = Callable[[Any], np.ndarray]
 """``teacher(cell) -> action``: the teacher's action in the current state of the unwrapped
@@ -274,19 +281,6 @@ def _generator(seed: int, iteration: int):
     return th.Generator().manual_seed(int(state % 2**63))
 
 
-def make_student(space: gym.spaces.Dict, config: DistillConfig, device: str = "cpu"):
-    """A freshly initialised student for `config` (weights from `config.seed`)."""
-    import torch as th
-
-    from cfrs.agents.student import Student
-
-    th.manual_seed(config.seed)
-    student = Student(
-        space, ACTION_DIM, config.features_dim, config.net_arch, route_vector=config.route_vector
-    )
-    return student.to(device).eval()
-
-
 def _device(name: str) -> str:
     import torch as th
 
@@ -306,35 +300,6 @@ def _chunk_path(run_dir: Path, iteration: int) -> Path:
     return run_dir / "dataset" / f"iter_{iteration:06d}.npz"
 
 
-def _numbered(folder: Path) -> list[tuple[int, Path]]:
-    """(number, path) of the iter_<N>.npz files in `folder`, in order."""
-    if not folder.is_dir():
-        return []
-    found = []
-    for p in folder.glob("iter_*.npz"):
-        stem = p.stem.removeprefix("iter_")
-        if stem.isdigit():
-            found.append((int(stem), p))
-    return sorted(found)
-
-
-def save_student(path: Path, student, optimizer, meta: dict[str, Any]) -> None:
-    """Weights and Adam state of `student` with `meta` (atomic, no pickle)."""
-    from cfrs.agents.checkpoints import save_record
-
-    tree = {"student": student.state_dict()}
-    if optimizer is not None:
-        tree["optimizer"] = optimizer.state_dict()
-    save_record(path, STUDENT_FORMAT, tree, meta)
-
-
-def read_student(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(tree, meta) of a student file."""
-    from cfrs.agents.checkpoints import read_record
-
-    return read_record(path, STUDENT_FORMAT)
-
-
 def _resume_point(run_dir: Path, iterations: int) -> tuple[int, dict[str, Any] | None]:
     """(iterations done, student tree) to continue from: student.npz when it holds
     `iterations`, else the newest readable checkpoint; (0, None) to start afresh."""
@@ -343,25 +308,18 @@ def _resume_point(run_dir: Path, iterations: int) -> tuple[int, dict[str, Any] |
         read = read_or_set_aside(final, read_student)
         if read is not None and read[1]["iterations_done"] >= iterations:
             return read[1]["iterations_done"], read[0]
-    for done, path in reversed(_numbered(run_dir / "checkpoints")):
+    for done, path in reversed(student_checkpoints(run_dir)):
         read = read_or_set_aside(path, read_student)
         if read is not None:
             return done, read[0]
     return 0, None
 
 
-def _truncate(path: Path, done: int) -> None:
-    """Keep the records of `path` of iterations <= `done`."""
-    if path.exists():
-        kept = [r for r in read_jsonl(path) if r.get("iteration", 0) <= done]
-        atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
-
-
 def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
     """Drop the dataset chunks of iterations >= `done`; add the others to `buffer` in order."""
     from cfrs.agents.checkpoints import read_record
 
-    for iteration, path in _numbered(run_dir / "dataset"):
+    for iteration, path in list_checkpoints(run_dir / "dataset", CHECKPOINT_PREFIX):
         if iteration >= done:
             path.unlink()
             continue
@@ -428,8 +386,8 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 f"iterations: {config.iterations} is below the {done} iterations {run_dir} "
                 "has already run"
             )
-        _truncate(run_dir / "metrics.jsonl", done)
-        _truncate(run_dir / "eval_history.jsonl", done)
+        truncate_jsonl(run_dir / "metrics.jsonl", done, "iteration")
+        truncate_jsonl(run_dir / "eval_history.jsonl", done, "iteration")
         student = make_student(space, config, device)
         optimizer = th.optim.Adam(student.parameters(), lr=config.learning_rate)
         if tree is not None:
@@ -514,7 +472,7 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                     "buffer_size": len(buffer),
                 }
                 save_student(_checkpoint_path(run_dir, it + 1), student, optimizer, state)
-                for _, path in _numbered(run_dir / "checkpoints")[:-KEEP_CHECKPOINTS]:
+                for _, path in student_checkpoints(run_dir)[:-KEEP_CHECKPOINTS]:
                     path.unlink(missing_ok=True)
         if writer is not None:
             writer.close()
@@ -583,82 +541,6 @@ def _print_progress(record: dict[str, Any], iterations: int) -> None:
     )
 
 
-# ---- a trained student ----------------------------------------------------------------------
-
-
-def student_file(path: Path) -> Path:
-    """A distill run's student.npz, else its newest checkpoint; a file as it is."""
-    from cfrs.agents.checkpoints import CheckpointError
-
-    if not path.is_dir():
-        return path
-    candidates = [path / "student.npz"]
-    candidates += [p for _, p in reversed(_numbered(path / "checkpoints"))]
-    found = next((p for p in candidates if p.is_file()), None)
-    if found is None:
-        raise CheckpointError(f"{path}: no student.npz or checkpoint")
-    return found
-
-
-def load_student(path: str | Path, env: gym.Env | None = None, device: str = "cpu"):
-    """(student, config, meta) of a distill run folder or student file; the student is built
-    from the file's record on `env`'s space (default: a probe of the run's env) and its
-    weights copied in. Nothing is unpickled."""
-    import cfrs.envs  # noqa: F401
-
-    file = student_file(Path(path))
-    tree, meta = read_student(file)
-    config = from_dict(DistillConfig, {**meta["config"], "resume": None}, source=str(file))
-    probe = env if env is not None else gym.make(meta["env_id"], **meta["env_kwargs"])
-    try:
-        student = make_student(probe.observation_space, config, device)
-    finally:
-        if env is None:
-            probe.close()
-    student.load_state_dict(tree["student"])
-    return student, config, meta
-
-
-def distilled_factory(
-    policy: str,
-    max_steps: int | None,
-    change_env: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
-):
-    """(env factory ``n_obstacles -> env``, policy factory, env id) of a distill run for
-    `cfrs eval`: the student in the env it was distilled in, as `change_env` changes its
-    keyword arguments (the eval's camera perturbations)."""
-    from cfrs.saved_runs.envs import make_env
-    from cfrs.saved_runs.models import TrainedPolicy
-
-    student, _, meta = load_student(policy)
-    kwargs = dict(meta["env_kwargs"])
-    if change_env is not None:
-        kwargs = change_env(kwargs)
-    if max_steps is not None:
-        kwargs["max_episode_steps"] = max_steps
-
-    def env_factory(n: int) -> gym.Env:
-        return make_env(meta["env_id"], {**kwargs, "n_obstacles": n})
-
-    return env_factory, (lambda env, seed: TrainedPolicy(student)), meta["env_id"]
-
-
-def trained_record(path: str | Path) -> dict[str, Any]:
-    """How a distilled student was trained, as `cfrs eval`'s ``trained`` entries say it."""
-    _, meta = read_student(student_file(Path(path)))
-    config = meta["config"]
-    return {
-        "run": str(path),
-        "env_id": meta["env_id"],
-        "algorithm": "dagger",
-        "reward": config["reward"],
-        "obs_mode": "rgbd",
-        "finisher": "none",
-        "learning_aids": list(meta["learning_aids"]),
-        "teacher": config["teacher"],
-    }
-
-
 def main(config: DistillConfig, given: Sequence[str] = ()) -> int:
     """`cfrs distill`: distil, then print the run folder and the evaluation summary."""
     run_dir = distill(config, given=given)
@@ -677,11 +559,8 @@ __all__ = [
     "buffer_capacity",
     "collect",
     "distill",
-    "distilled_factory",
     "fit",
-    "load_student",
     "main",
     "read_distill_config",
     "run_folder_of",
-    "trained_record",
 ]

@@ -31,8 +31,9 @@ physics) or truncates (its step limit). The result is one JSON file (written ato
                         `cfrs.planning.Query` per planning query (planning time, joint and
                         TCP path length, clearance), with its episode and seed
 
-and optionally a CSV with one row per `EpisodeRecord`. Policies come from `make_policy`
-(`POLICIES`; `register_policy` adds more, e.g. trained agents).
+and optionally a CSV with one row per `EpisodeRecord`. Policies come from the registry of
+policy kinds (`cfrs.policies`): the eval hands every kind the same `PolicySettings` and runs
+the `PolicySetup` it returns, so nothing here depends on how a kind is built.
 """
 
 from __future__ import annotations
@@ -45,36 +46,46 @@ import math
 import os
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, Protocol, get_args
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
+from cfrs.evaluation.episodes import (
+    EpisodeRecord,
+    failure_kind,
+    run_episode,
+    run_filmed_episode,
+)
 from cfrs.evaluation.stats import outcome_rates
-from cfrs.saved_runs.train_config import EVAL_SEED_BASE, learning_aids
+from cfrs.policies import (
+    POLICIES,
+    Policy,
+    PolicySettings,
+    PolicySetup,
+    is_chain,
+    is_trained,
+    kind_of,
+    policy_setup,
+)
+from cfrs.saved_runs.envs import env_segments, in_cell, resolve_env_id
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 from cfrs.viz.render import CameraChoice
 
 __all__ = [
-    "POLICIES",
     "EpisodeRecord",
     "EvalConfig",
-    "Policy",
-    "env_segments",
     "evaluate",
     "factories",
     "main",
     "make_env",
-    "make_policy",
-    "register_policy",
-    "resolve_env_id",
+    "policy_settings",
+    "setup",
 ]
-
-VIDEO_WIDTH, VIDEO_HEIGHT = 640, 480
-"""Size of a video camera's image (the Kinect's, as ``env.render()``)."""
 
 
 @dataclass(frozen=True)
@@ -147,173 +158,7 @@ class EvalConfig:
     """Planning-time budget per query of the ompl policy (s)."""
 
 
-@dataclass(frozen=True)
-class EpisodeRecord:
-    """What one episode did."""
-
-    episode: int
-    """Index in the run (0-based)."""
-    seed: int
-    """Reset seed."""
-    n_obstacles: int
-    """Box obstacles in the scene."""
-    success: bool
-    """The episode ended with info["is_success"]."""
-    collision: bool
-    """The episode ended with info["collision"]."""
-    steps: int
-    """Env steps taken."""
-    episode_return: float
-    """Undiscounted return."""
-    path_length_m: float
-    """TCP path length (m)."""
-    wall_s: float
-    """Wall time (s: policy + env; filming excluded)."""
-    min_distance_m: float
-    """Least info["d_min"] over the episode: the closest approach of the arm (claw, carried
-    spool) to the obstacles and the cell (m, capped at 0.5; negative when penetrating)."""
-    failure: str
-    """Why it did not succeed: 'collision', 'step limit', 'skill: ...', 'physics: ...',
-    'planning: ...' ('' on success)."""
-    nearest: str
-    """Nearest object at the end (at a collision: what was hit), e.g. 'beam', 'obstacle_2'."""
-    collision_pairs: str
-    """Contact geom pairs of a collision, 'arm_geom-other_geom' joined by ';'."""
-    stage: str
-    """Stage at the end (reach, transfer, return)."""
-    e_pos: float
-    """Final TCP position error (m)."""
-    e_rot: float
-    """Final largest Euler-angle error (deg)."""
-    video: str = ""
-    """Video file of the episode ('' when it was not filmed)."""
-
-
-# ---- policies -------------------------------------------------------------------------------
-
-
-class Policy(Protocol):
-    """What `evaluate` drives: ``reset(seed)`` after every ``env.reset``, then
-    ``policy(obs) -> action`` each step."""
-
-    def reset(self, seed: int | None = None) -> None: ...
-
-    def __call__(self, obs: Any) -> np.ndarray: ...
-
-
-class RandomPolicy:
-    """Uniform random actions in [-1, 1]^6, reseeded by every ``reset(seed)``."""
-
-    def __init__(self, env: Any, seed: int = 0) -> None:
-        self.shape = env.action_space.shape
-        self.rng = np.random.default_rng(seed)
-
-    def reset(self, seed: int | None = None) -> None:
-        if seed is not None:
-            self.rng = np.random.default_rng(seed)
-
-    def __call__(self, obs: Any) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, self.shape).astype(np.float32)
-
-
-class ZeroPolicy:
-    """Zero actions: the arm holds its servo targets."""
-
-    def __init__(self, env: Any, seed: int = 0) -> None:
-        self.shape = env.action_space.shape
-
-    def reset(self, seed: int | None = None) -> None:
-        pass
-
-    def __call__(self, obs: Any) -> np.ndarray:
-        return np.zeros(self.shape, np.float32)
-
-
-def _scripted(env: Any, seed: int = 0) -> Policy:
-    from cfrs.envs.scripted import ScriptedPolicy
-
-    return ScriptedPolicy(env)
-
-
-def _route(env: Any, seed: int = 0) -> Policy:
-    from cfrs.envs.scripted import RouteFollower
-
-    return RouteFollower(env)
-
-
-def _straight(env: Any, seed: int = 0) -> Policy:
-    from cfrs.envs.scripted import StraightLinePolicy
-
-    return StraightLinePolicy(env)
-
-
-def ompl_policy(env: Any, planner: str = "rrtconnect", planning_time: float = 1.0) -> Policy:
-    """`cfrs.planning.OmplPolicy` with that planner and per-query time budget."""
-    from cfrs.planning.ompl_planner import OmplParams, OmplPolicy
-
-    return OmplPolicy(env, OmplParams(planner=planner, time_limit=planning_time))
-
-
-POLICIES: dict[str, Callable[[Any, int], Policy]] = {
-    "scripted": _scripted,
-    "straight": _straight,
-    "route": _route,
-    "random": RandomPolicy,
-    "zero": ZeroPolicy,
-    "ompl": lambda env, seed=0: ompl_policy(env),
-}
-"""Policy factories by name: ``factory(env, seed) -> Policy``."""
-
-
-def register_policy(name: str, factory: Callable[[Any, int], Policy]) -> None:
-    """Add a policy factory ``factory(env, seed) -> Policy`` under ``name``."""
-    if not name or name in POLICIES:
-        raise ValueError(f"policy name {name!r} is empty or already registered")
-    POLICIES[name] = factory
-
-
-def make_policy(name: str, env: Any, seed: int = 0) -> Policy:
-    """The policy called ``name`` for ``env`` (see `POLICIES`)."""
-    factory = POLICIES.get(name)
-    if factory is None:
-        raise ConfigError(f"unknown policy {name!r}; one of {', '.join(POLICIES)}")
-    return factory(env, seed)
-
-
 # ---- envs -----------------------------------------------------------------------------------
-
-
-def env_segments() -> dict[str, str]:
-    """The segment of every registered cell env id (from its registered kwargs)."""
-    import gymnasium as gym
-
-    from cfrs.envs import ENV_IDS
-
-    return {env_id: gym.spec(env_id).kwargs["segment"] for env_id in ENV_IDS}
-
-
-def resolve_env_id(env: str) -> str:
-    """The registered env id of an id or a segment name ('reach' -> 'cfrs/TextileReach-v0')."""
-    from cfrs.envs import ENV_IDS
-
-    if env in ENV_IDS:
-        return env
-    by_segment: dict[str, str] = {}
-    for env_id, segment in env_segments().items():  # the paper cell's ids come first
-        by_segment.setdefault(segment, env_id)
-    if env in by_segment:
-        return by_segment[env]
-    known = f"{', '.join(ENV_IDS)} or {', '.join(by_segment)}"
-    raise ConfigError(f"unknown env {env!r}; one of {known}")
-
-
-def in_cell(env_id: str, cell: str | None) -> str:
-    """The id of ``env_id``'s segment in ``cell`` (None: ``env_id`` itself)."""
-    if cell is None:
-        return env_id
-    prefix = "cfrs/Cluttered" if cell == "cluttered" else "cfrs/Textile"
-    name = env_id.removeprefix("cfrs/Textile").removeprefix("cfrs/Cluttered")
-    return prefix + name
 
 
 def eval_cell(config: EvalConfig) -> str | None:
@@ -379,15 +224,7 @@ def _validate(config: EvalConfig) -> None:
     from cfrs.envs.layout import MAX_OBSTACLES
 
     resolve_env_id(config.env)
-    if is_chain(config.policy):
-        runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
-        missing = [r for r in runs if not Path(r).exists()]
-        if len(runs) != 3 or missing:
-            raise ConfigError(
-                f"policy {config.policy!r}: chain: takes three run folders (reach, transfer, "
-                f"return) separated by commas; missing: {missing or 'none'}"
-            )
-    elif config.policy not in POLICIES and not is_trained(config.policy):
+    if kind_of(config.policy) is None:
         if "/" in config.policy and not Path(config.policy).exists():
             raise ConfigError(f"policy {config.policy!r}: no such file or folder")
         raise ConfigError(
@@ -419,139 +256,7 @@ def _validate(config: EvalConfig) -> None:
         check_camera_jitter(config.camera_jitter, "rgbd")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    if config.policy == "ompl":
-        from cfrs.planning.ompl_planner import OmplParams
-
-        try:
-            OmplParams(planner=config.planner, time_limit=config.planning_time)
-        except ValueError as exc:
-            raise ConfigError(str(exc)) from None
-
-
-# ---- episodes -------------------------------------------------------------------------------
-
-
-def run_episode(
-    env: Any,
-    policy: Policy,
-    episode: int,
-    seed: int,
-    n_obstacles: int,
-    capture: Callable[[], None] | None = None,
-) -> EpisodeRecord:
-    """One seeded episode of ``policy`` in ``env``; its `EpisodeRecord`.
-
-    ``capture()`` (e.g. filming) is called after the reset and after every env step; it must
-    leave the simulation as it is, and its time is not counted in ``wall_s``.
-    """
-    from cfrs.envs.scripted import PlanningError
-
-    capture_s = 0.0
-
-    def observe() -> None:
-        nonlocal capture_s
-        if capture is not None:
-            t = time.perf_counter()
-            capture()
-            capture_s += time.perf_counter() - t
-
-    start = time.perf_counter()
-    obs, info = env.reset(seed=seed)
-    observe()
-    sim = env.unwrapped.sim
-    tcp = sim.tcp_pose()[0]
-    steps, ret, length = 0, 0.0, 0.0
-    closest = float(info.get("d_min", math.inf))
-    terminated = truncated = False
-    failure = ""
-    try:
-        policy.reset(seed=seed)
-        while not (terminated or truncated):
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            observe()
-            steps += 1
-            ret += float(reward)
-            closest = min(closest, float(info.get("d_min", math.inf)))
-            new_tcp = sim.tcp_pose()[0]
-            length += float(np.linalg.norm(new_tcp - tcp))
-            tcp = new_tcp
-    except PlanningError as exc:
-        failure = f"planning: {exc}"
-    success = bool(info.get("is_success", False)) and not failure
-    collision = bool(info.get("collision", False))
-    if not success and not failure:
-        if collision:
-            failure = "collision"
-        elif "failure" in info:
-            failure = str(info["failure"])
-            if "skill" in info:
-                failure = f"skill: {failure}"
-        elif truncated:
-            failure = "step limit"
-        else:
-            failure = "ended without success"
-    pairs = ";".join(f"{a}-{b}" for a, b in info.get("collision_pairs", ()))
-    layout = getattr(env.unwrapped, "layout", None)  # a scene fixes its own count
-    return EpisodeRecord(
-        episode=episode,
-        seed=seed,
-        n_obstacles=layout.n_obstacles if layout is not None else n_obstacles,
-        success=success,
-        collision=collision,
-        steps=steps,
-        episode_return=ret,
-        path_length_m=length,
-        wall_s=time.perf_counter() - start - capture_s,
-        min_distance_m=closest,
-        failure=failure,
-        nearest=str(info.get("nearest", "")),
-        collision_pairs=pairs,
-        stage=str(info.get("stage", "")),
-        e_pos=float(info.get("e_pos", math.nan)),
-        e_rot=float(info.get("e_rot", math.nan)),
-    )
-
-
-def _failure_kind(failure: str) -> str:
-    return failure.split(":", 1)[0] if failure else ""
-
-
-def _real_time_fps(env: Any) -> int:
-    """Frames per second that play one frame per env step in simulated real time."""
-    cell = env.unwrapped
-    return max(1, round(1.0 / (cell.frame_skip * cell.sim.model.opt.timestep)))
-
-
-def run_filmed_episode(
-    env: Any, policy: Policy, episode: int, seed: int, n_obstacles: int, config: EvalConfig
-) -> EpisodeRecord:
-    """`run_episode`, filmed into ``config.video`` (see `EvalConfig.video`); the record
-    names the file. The outcome is known only at the end, so the finished (atomically
-    written) video is renamed to carry it."""
-    from cfrs.viz.render import camera_frame, camera_indices, caption, video_writer
-
-    cell = env.unwrapped
-    cameras = camera_indices(cell.sim, config.video_camera)
-    folder, fmt = Path(config.video), config.video_format
-    stem = f"ep{episode:04d}_seed{seed}"
-    recording = folder / f"{stem}.{fmt}"
-    frames = 0
-    with video_writer(recording, fmt, _real_time_fps(env)) as append:
-
-        def capture() -> None:
-            nonlocal frames
-            frame = camera_frame(cell.sim, VIDEO_WIDTH, VIDEO_HEIGHT, cameras)
-            text = f"episode {episode}  seed {seed}  step {frames}  {cell.stage}"
-            append(caption(frame, f"{text}  t = {cell.sim.time:5.2f} s"))
-            frames += 1
-
-        record = run_episode(env, policy, episode, seed, n_obstacles, capture)
-    outcome = "success" if record.success else _failure_kind(record.failure).replace(" ", "-")
-    path = folder / f"{stem}_{outcome}.{fmt}"
-    for earlier in folder.glob(f"{stem}_*.{fmt}"):
-        earlier.unlink()
-    os.replace(recording, path)
-    return dataclasses.replace(record, video=str(path))
+    kind_of(config.policy).check(config.policy, policy_settings(config))
 
 
 TRAINED_SEED_BASE = EVAL_SEED_BASE
@@ -559,119 +264,35 @@ TRAINED_SEED_BASE = EVAL_SEED_BASE
 its final evaluation)."""
 
 
-def is_trained(policy: str) -> bool:
-    """Whether ``policy`` names a training run folder or model file rather than a builtin."""
-    return policy not in POLICIES and Path(policy).exists()
-
-
-CHAIN_PREFIX = "chain:"
-"""``chain:REACH_RUN,TRANSFER_RUN,RETURN_RUN``: three segment runs driving the full task."""
-
-
-def is_chain(policy: str) -> bool:
-    """Whether ``policy`` chains three segment runs through the full task."""
-    return policy.startswith(CHAIN_PREFIX)
-
-
-class ChainedPolicy:
-    """The full task by three segment policies: each stage is driven by the run trained on
-    it; the scripted grasp and placement run between them, as in any full episode."""
-
-    def __init__(self, models: dict[str, tuple[Any, str]], env: Any) -> None:
-        self.models, self.env = models, env.unwrapped
-        """stage -> (model, the action mode it was trained in)."""
-
-    def reset(self, seed: int | None = None) -> None:
-        pass
-
-    def __call__(self, obs: Any) -> np.ndarray:
-        model, mode = self.models[self.env.stage]
-        if mode != self.env.action_mode:  # tcp_task <-> tcp_leg: the same step, two frames
-            obs = self.env.switch_action_mode(mode)
-        action, _ = model.predict(obs, deterministic=True)
-        return action
-
-
-def _chain_factory(config: EvalConfig):
-    """(env factory, policy factory, env id) for a ``chain:`` policy on the full task."""
-    from cfrs.envs.cell_env import TCP_STEP_MODES
-    from cfrs.saved_runs.envs import env_kwargs, make_env
-    from cfrs.saved_runs.models import load_model
-
-    runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
-    loaded = [load_model(r) for r in runs]
-    segments = [env_segments()[c.env_id] for _, c in loaded]
-    if segments != ["reach", "transfer", "return"]:
-        raise ConfigError(f"chain: needs runs of reach, transfer, return in order, got {segments}")
-    kwargs = [env_kwargs(c) for _, c in loaded]
-    # Each run acts in the frame it was trained in on its own segment (leg_frame_stages).
-    modes = [
-        "tcp_leg" if segment in c.leg_frame_stages else c.action_mode
-        for segment, (_, c) in zip(segments, loaded, strict=True)
-    ]
-    # tcp_task and tcp_leg are one action space in two frames: the chain switches per stage.
-    free = {"max_episode_steps", "leg_frame_stages"}
-    free |= {"action_mode"} if set(modes) <= set(TCP_STEP_MODES) else set()
-    shared = {k: v for k, v in kwargs[0].items() if k not in free}
-    if any({k: v for k, v in kw.items() if k not in free} != shared for kw in kwargs):
-        raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
-    if "action_mode" in free:
-        shared["action_mode"] = modes[0]
-    shared["max_episode_steps"] = config.max_steps or sum(
-        kw.get("max_episode_steps", 2000) for kw in kwargs
+def policy_settings(config: EvalConfig) -> PolicySettings:
+    """What the eval asks of its policy, whatever the policy's kind (`cfrs.policies`)."""
+    return PolicySettings(
+        env_id=in_cell(resolve_env_id(config.env), eval_cell(config)),
+        make_env=lambda n: make_env(config, n),
+        cell=eval_cell(config),
+        change_env=lambda kwargs: with_sensor_changes(kwargs, config),
+        max_steps=config.max_steps,
+        planner=config.planner,
+        planning_time=config.planning_time,
     )
-    shared = with_sensor_changes(shared, config)
-    stage_models = [(model, mode) for (model, _), mode in zip(loaded, modes, strict=True)]
-    models = dict(zip(segments, stage_models, strict=True))
-    env_id = resolve_env_id("full")
-
-    def env_factory(n: int) -> Any:
-        return make_env(env_id, {**shared, "n_obstacles": n})
-
-    return env_factory, (lambda env, seed: ChainedPolicy(models, env)), env_id
 
 
-def _trained_factory(config: EvalConfig):
-    """(env factory, policy factory, env id) for a trained run, built from its own config."""
-    from cfrs.saved_runs.distill_config import is_distill_run
-    from cfrs.saved_runs.envs import env_kwargs, make_env
-    from cfrs.saved_runs.models import TrainedPolicy, load_model
-
-    if is_distill_run(config.policy):  # a student of `cfrs distill`, in its own env
-        from cfrs.distillation.distill import distilled_factory
-
-        return distilled_factory(
-            config.policy, config.max_steps, lambda kwargs: with_sensor_changes(kwargs, config)
-        )
-    model, run_config = load_model(config.policy)
-    kwargs = with_sensor_changes(env_kwargs(run_config), config)
-    if config.max_steps is not None:
-        kwargs["max_episode_steps"] = config.max_steps
-
-    def env_factory(n: int) -> Any:
-        return make_env(run_config.env_id, {**kwargs, "n_obstacles": n}, run_config.finisher)
-
-    env_id = in_cell(run_config.env_id, eval_cell(config))
-    return env_factory, (lambda env, seed: TrainedPolicy(model)), env_id
+def setup(config: EvalConfig) -> PolicySetup:
+    """The env and policy of ``config``'s policy, whatever its kind."""
+    return policy_setup(config.policy, policy_settings(config))
 
 
 def factories(config: EvalConfig):
     """(env factory ``n_obstacles -> env``, policy factory ``(env, seed) -> Policy``, env id)
-    of ``config``'s policy: a built-in, a trained run (in its own env) or a chain."""
-    if is_chain(config.policy):
-        return _chain_factory(config)
-    if is_trained(config.policy):
-        return _trained_factory(config)
+    of ``config``'s policy (`setup` as a tuple)."""
+    found = setup(config)
+    return found.make_env, found.make_policy, found.env_id
 
-    def env_factory(n: int) -> Any:
-        return make_env(config, n)
 
-    def policy_factory(env: Any, seed: int) -> Policy:
-        if config.policy == "ompl":
-            return ompl_policy(env, config.planner, config.planning_time)
-        return make_policy(config.policy, env, seed)
-
-    return env_factory, policy_factory, in_cell(resolve_env_id(config.env), eval_cell(config))
+def _runs_own_env(config: EvalConfig) -> bool:
+    """Whether the policy is of a trained kind: it runs in its runs' own env."""
+    kind = kind_of(config.policy)
+    return kind is not None and kind.trained
 
 
 def first_layout_seed(config: EvalConfig) -> int:
@@ -679,13 +300,14 @@ def first_layout_seed(config: EvalConfig) -> int:
     chains (never drawn in training) and 0 for the built-in policies."""
     if config.seed is not None:
         return config.seed
-    return TRAINED_SEED_BASE if is_trained(config.policy) or is_chain(config.policy) else 0
+    return TRAINED_SEED_BASE if _runs_own_env(config) else 0
 
 
 def evaluate(config: EvalConfig) -> dict[str, Any]:
     """Run the episodes of ``config``; the result dict (module docstring) without writing."""
     _validate(config)
-    env_factory, policy_factory, env_id = factories(config)
+    found = setup(config)
+    env_factory, policy_factory, env_id = found.make_env, found.make_policy, found.env_id
     first_seed = first_layout_seed(config)
     if config.video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless; a no-op once mujoco is imported
@@ -714,14 +336,14 @@ def evaluate(config: EvalConfig) -> dict[str, Any]:
         "config": _config_dict(config),
         "env_id": env_id,
         "policy": config.policy,
-        **training_settings(config),
+        **training_settings(found.trained),
         **outcome_rates(rows),
         "mean_steps": float(np.mean([r.steps for r in records])),
         "mean_return": float(np.mean([r.episode_return for r in records])),
         "mean_path_length_m": float(np.mean([r.path_length_m for r in records])),
         "mean_episode_wall_s": float(np.mean([r.wall_s for r in records])),
         "mean_min_distance_m": float(np.mean([r.min_distance_m for r in records])),
-        "failures": dict(Counter(_failure_kind(r.failure) for r in records if r.failure)),
+        "failures": dict(Counter(failure_kind(r.failure) for r in records if r.failure)),
         "records": rows,
         "videos": [r.video for r in records if r.video],
         **({"planning": planning_summary(queries), "queries": queries} if queries else {}),
@@ -751,43 +373,17 @@ def planning_summary(queries: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def training_settings(config: EvalConfig) -> dict[str, Any]:
+def training_settings(trained: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """How a trained policy was trained (result keys learning_aids, finisher, trained; none
-    for a built-in policy), so that its result never reads as pure RL when it is not."""
-    from cfrs.saved_runs.models import trained_config
-
-    if is_chain(config.policy):
-        runs = config.policy.removeprefix(CHAIN_PREFIX).split(",")
-    elif is_trained(config.policy):
-        runs = [config.policy]
-    else:
+    for a built-in policy), so that its result never reads as pure RL when it is not.
+    ``trained``: the records of its runs (`PolicySetup.trained`), read when they were loaded."""
+    if not trained:
         return {}
-    from cfrs.saved_runs.distill_config import is_distill_run
-
-    trained = []
-    for run in runs:
-        if is_distill_run(run):
-            from cfrs.distillation.distill import trained_record
-
-            trained.append(trained_record(run))
-            continue
-        c = trained_config(run)
-        trained.append(
-            {
-                "run": run,
-                "env_id": c.env_id,
-                "algorithm": c.algorithm,
-                "reward": c.reward,
-                "obs_mode": c.obs_mode,
-                "finisher": c.finisher,
-                "learning_aids": learning_aids(c),
-            }
-        )
     finishers = {t["finisher"] for t in trained}
     return {
         "learning_aids": sorted({aid for t in trained for aid in t["learning_aids"]}),
         "finisher": finishers.pop() if len(finishers) == 1 else sorted(finishers),
-        "trained": trained,
+        "trained": list(trained),
     }
 
 
@@ -798,7 +394,7 @@ rebuilt as trained): null in the result's config block, whose `trained` block ha
 
 def _config_dict(config: EvalConfig) -> dict[str, Any]:
     """The eval settings as JSON values; those a trained policy ignores are null."""
-    ignored = RUN_DECIDES if is_trained(config.policy) or is_chain(config.policy) else ()
+    ignored = RUN_DECIDES if _runs_own_env(config) else ()
     out = {}
     for f in dataclasses.fields(config):
         if f.name in ignored:

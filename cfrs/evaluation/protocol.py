@@ -29,8 +29,9 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, UsageError
-from cfrs.evaluation.evaluate import POLICIES, env_segments
 from cfrs.evaluation.stats import outcome_rates
+from cfrs.policies import POLICIES
+from cfrs.saved_runs.envs import env_segments
 
 LABELS: dict[str, tuple[str, str]] = {
     "BS1": ("reach", "state"),

@@ -1,4 +1,5 @@
-"""The envs of a training run, built from its `TrainConfig`: training, evaluation, vectorised.
+"""The envs of a run, built from its `TrainConfig`: training, evaluation, vectorised; and the
+names of the cell env ids (`resolve_env_id`, `env_segments`, `in_cell`).
 
 Training, the periodic and final evaluations, `cfrs eval` of a run and the loaded models all
 build their env here, so a run is always evaluated in the env it was trained in.
@@ -12,8 +13,40 @@ from typing import Any
 
 import gymnasium as gym
 
+from cfrs.configuration import ConfigError
 from cfrs.fuzzy import PHASES
 from cfrs.saved_runs.train_config import STAGES, TrainConfig
+
+
+def env_segments() -> dict[str, str]:
+    """The segment of every registered cell env id (from its registered kwargs)."""
+    from cfrs.envs import ENV_IDS
+
+    return {env_id: gym.spec(env_id).kwargs["segment"] for env_id in ENV_IDS}
+
+
+def resolve_env_id(env: str) -> str:
+    """The registered env id of an id or a segment name ('reach' -> 'cfrs/TextileReach-v0')."""
+    from cfrs.envs import ENV_IDS
+
+    if env in ENV_IDS:
+        return env
+    by_segment: dict[str, str] = {}
+    for env_id, segment in env_segments().items():  # the paper cell's ids come first
+        by_segment.setdefault(segment, env_id)
+    if env in by_segment:
+        return by_segment[env]
+    known = f"{', '.join(ENV_IDS)} or {', '.join(by_segment)}"
+    raise ConfigError(f"unknown env {env!r}; one of {known}")
+
+
+def in_cell(env_id: str, cell: str | None) -> str:
+    """The id of ``env_id``'s segment in ``cell`` (None: ``env_id`` itself)."""
+    if cell is None:
+        return env_id
+    prefix = "cfrs/Cluttered" if cell == "cluttered" else "cfrs/Textile"
+    name = env_id.removeprefix("cfrs/Textile").removeprefix("cfrs/Cluttered")
+    return prefix + name
 
 
 class EpisodeStats(gym.Wrapper):

@@ -76,21 +76,21 @@ def read_jsonl(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def truncate_jsonl(path: Path, step: int) -> None:
-    """Keep the records of `path` logged at env steps <= `step`."""
+def truncate_jsonl(path: Path, step: int, key: str = "step") -> None:
+    """Keep the records of `path` logged at env steps <= `step` (or, with `key`, at
+    iterations: a distill run's records count iterations)."""
     if path.exists():
-        kept = [r for r in read_jsonl(path) if r.get("step", 0) <= step]
+        kept = [r for r in read_jsonl(path) if r.get(key, 0) <= step]
         atomic_write_text(path, "".join(json.dumps(r) + "\n" for r in kept))
 
 
-_CKPT = re.compile(r"step_(\d+)\.npz")
-
-
-def list_checkpoints(folder: Path) -> list[tuple[int, Path]]:
-    """(step, path) of the checkpoints in `folder`, oldest first."""
+def list_checkpoints(folder: Path, prefix: str = "step") -> list[tuple[int, Path]]:
+    """(step, path) of the checkpoints ``<prefix>_<N>.npz`` in `folder`, oldest first (a
+    distill run numbers its checkpoints and dataset chunks by iteration: ``iter``)."""
     if not folder.is_dir():
         return []
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _CKPT.fullmatch(p.name))]
+    pattern = re.compile(rf"{re.escape(prefix)}_(\d+)\.npz")
+    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := pattern.fullmatch(p.name))]
     return sorted(found)
 
 

@@ -1,4 +1,4 @@
-"""Trained models: load one from a run folder, run it, drive `cfrs eval` with it.
+"""Trained models: load one from a run folder, run it (`cfrs.policies` drives `cfrs eval` with it).
 
 Checkpoints and ``model.zip`` are `cfrs.agents.checkpoints` archives: NumPy arrays and JSON
 only, read with ``allow_pickle=False``, so loading one never executes code from the file
@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
 
 from cfrs.configuration import from_dict
 from cfrs.saved_runs.envs import env_factory
@@ -77,20 +76,6 @@ def _stored_config(checkpoint) -> TrainConfig:
     if not isinstance(stored, dict):
         raise CheckpointError(f"{checkpoint.path}: no config in the checkpoint")
     return from_dict(TrainConfig, {**stored, "resume": None}, source=str(checkpoint.path))
-
-
-class TrainedPolicy:
-    """A trained model as a `cfrs.evaluation.evaluate.Policy` (deterministic actions)."""
-
-    def __init__(self, model) -> None:
-        self.model = model
-
-    def reset(self, seed: int | None = None) -> None:
-        pass
-
-    def __call__(self, obs: Any) -> np.ndarray:
-        action, _ = self.model.predict(obs, deterministic=True)
-        return action
 
 
 def run_episodes(model, env: gym.Env, seeds: Sequence[int]) -> list[dict[str, Any]]:

@@ -24,6 +24,7 @@ from cfrs.saved_runs.distill_config import (
 )
 from cfrs.saved_runs.envs import make_env
 from cfrs.saved_runs.folder import read_jsonl
+from cfrs.saved_runs.students import load_student
 from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 from tests.agents.fakes import rgbd_space
 
@@ -290,7 +291,7 @@ def test_cfrs_eval_runs_a_distilled_student(tiny_run, tmp_path):
     assert result["learning_aids"] == ["distilled", "teacher_route"]
     assert result["trained"][0]["algorithm"] == "dagger"
     assert result["records"][0]["seed"] == EVAL_SEED_BASE
-    student, config, _ = D.load_student(tiny_run)
+    student, config, _ = load_student(tiny_run)
     assert config.iterations == 2 and student.keys == ("depth", "joints", "stage", "route")
 
 

@@ -19,8 +19,11 @@ import pytest
 from cfrs.cli import main as cli_main
 from cfrs.configuration import field_docs
 from cfrs.evaluation import evaluate
-from cfrs.evaluation.evaluate import EvalConfig, main, make_policy
+from cfrs.evaluation.evaluate import EvalConfig, main
 from cfrs.evaluation.stats import wilson_interval
+from cfrs.policies import make_policy, register_policy
+from cfrs.policies.builtin import ZeroPolicy
+from cfrs.policies.trained import ChainedPolicy
 
 
 def test_every_config_field_is_documented():
@@ -123,7 +126,7 @@ def test_make_policy_registry():
     with pytest.raises(ValueError, match="one of scripted, straight, route, random, zero"):
         make_policy("td3", None)
     with pytest.raises(ValueError, match="already registered"):
-        evaluate.register_policy("zero", evaluate.ZeroPolicy)
+        register_policy("zero", ZeroPolicy)
 
 
 def test_cli(tmp_path, capsys):
@@ -247,7 +250,7 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
     env.reset(seed=5)
     models = {stage: (None, "tcp_task") for stage in ("reach", "transfer", "return")}
     models["reach"] = (_Recorder(), "tcp_leg")
-    action = evaluate.ChainedPolicy(models, env)(np.zeros(63, np.float32))
+    action = ChainedPolicy(models, env)(np.zeros(63, np.float32))
     fresh = gym.make("cfrs/TextileFull-v0", phase_goals=True, action_mode="tcp_leg")
     np.testing.assert_array_equal(models["reach"][0].seen, fresh.reset(seed=5)[0])
     assert env.unwrapped.action_mode == "tcp_leg" and action.shape == (6,)

@@ -13,6 +13,7 @@ from cfrs.envs import kinematics as kin
 from cfrs.envs import tasks
 from cfrs.envs.scripted import SceneChecker
 from cfrs.evaluation import evaluate as ev
+from cfrs.evaluation.episodes import failure_kind, run_episode
 from cfrs.planning.ompl_planner import (
     OmplParams,
     OmplPlanner,
@@ -23,6 +24,7 @@ from cfrs.planning.ompl_planner import (
     on_reference_branch,
     phase_goals_of_plan,
 )
+from cfrs.policies import make_policy
 
 SEED = ev.TRAINED_SEED_BASE
 
@@ -116,10 +118,10 @@ def test_planner_failure_is_the_outcome_planning():
     with failure 'planning: ...', nothing crashes, and the failed query is reported."""
     env = gym.make("cfrs/TextileReach-v0", n_obstacles=3)
     policy = OmplPolicy(env, OmplParams(clearance=0.3, time_limit=0.2, attempts=1))
-    record = ev.run_episode(env, policy, 0, SEED, 3)
+    record = run_episode(env, policy, 0, SEED, 3)
     assert not record.success and not record.collision and record.steps == 0
     assert record.failure.startswith("planning: rrtconnect")
-    assert ev._failure_kind(record.failure) == "planning"
+    assert failure_kind(record.failure) == "planning"
     (query,) = policy.queries
     assert not query.solved and query.planning_time_s >= 0.15
     with pytest.raises(PlanningFailed, match="rrtconnect"):
@@ -169,7 +171,7 @@ def test_phase_goals_from_an_ompl_plan():
     assert goals[0].phase == "start" and goals[-1].phase == "align" and len(goals) >= 3
     np.testing.assert_allclose(goals[-1].position, e.goal.pos)
     assert route.fallbacks == 0 and route.queries[0].solved
-    record = ev.run_episode(env, ev.make_policy("route", env), 0, SEED + 3, 5)
+    record = run_episode(env, make_policy("route", env), 0, SEED + 3, 5)
     assert record.success and not record.collision
     with pytest.raises(ValueError, match="shape"):
         phase_goals_of_plan(np.zeros((3, 5)), e.goal.pos)

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from cfrs.configuration import ConfigError, build
+from cfrs.policies.trained import TrainedPolicy
 from cfrs.saved_runs.envs import env_kwargs, make_env
 from cfrs.saved_runs.folder import KEEP_CHECKPOINTS, list_checkpoints, read_jsonl
-from cfrs.saved_runs.models import TrainedPolicy, load_model
+from cfrs.saved_runs.models import load_model
 from cfrs.saved_runs.train_config import (
     EVAL_SEED_BASE,
     TrainConfig,
@@ -202,7 +203,7 @@ def test_state_train_kill_resume_eval(tmp_path):
     assert expected <= tags
     terms = read_jsonl(run / "metrics.jsonl")[-1]["reward_terms"]
     assert terms and {f"reward/{k}" for k in terms} <= tags  # every reward term is logged
-    # a trained model as an evaluate.Policy
+    # a trained model as a cfrs.policies.Policy
     model, config = load_model(run)
     env = make_env(config.env_id, env_kwargs(config))
     obs, _ = env.reset(seed=EVAL_SEED_BASE)
