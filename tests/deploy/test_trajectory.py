@@ -2,7 +2,6 @@
 episodes are refused or marked, bad files give one clear error naming the problem."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +9,6 @@ import pytest
 from cfrs.cli import main
 from cfrs.deploy import trajectory as tj
 from cfrs.evaluation.evaluate import TRAINED_SEED_BASE
-
-LEARNED = Path("runs/cfrs/TextileReach-v0__td3_cfrs_state_pg_tcptask__0__20261215-140054")
 
 
 def _export(tmp_path, fmt="json", **kwargs):
@@ -53,14 +50,41 @@ def test_round_trip_ompl_full_task_with_gripper_events(tmp_path):
     assert set(traj.stages) == {"reach", "transfer", "return"}
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not LEARNED.is_dir(), reason="needs the trained reach run in runs/")
-def test_round_trip_learned_reach(tmp_path):
-    path = _export(tmp_path, "json", policy=str(LEARNED), seed=TRAINED_SEED_BASE)
+@pytest.fixture(scope="module")
+def tiny_reach_run(tmp_path_factory):
+    """A trained reach run of 60 steps, built here (runs/ is not in the repository)."""
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.training.train import train
+
+    out = tmp_path_factory.mktemp("learned")
+    config = TrainConfig(
+        env_id="cfrs/TextileReach-v0",
+        algorithm="td3",
+        action_mode="tcp_task",
+        phase_goals=True,
+        total_steps=60,
+        learning_starts=30,
+        batch_size=16,
+        net_arch=(16, 16),
+        max_episode_steps=20,
+        checkpoint_every=0,
+        eval_every=0,
+        final_eval_episodes=0,
+        out=out,
+    )
+    return train(config)
+
+
+def test_round_trip_learned_reach(tmp_path, tiny_reach_run):
+    """A trained run exports as one (the file says so) and replays its recorded path; a run
+    this short does not reach B, so the export is allowed to have failed."""
+    path = _export(
+        tmp_path, "json", policy=str(tiny_reach_run), seed=TRAINED_SEED_BASE, allow_failed=True
+    )
     traj = tj.read_trajectory(path)
-    assert traj.meta["policy"] == "trained run" and traj.meta["run"] == LEARNED.name
+    assert traj.meta["policy"] == "trained run" and traj.meta["run"] == tiny_reach_run.name
     result = tj.replay(traj)
-    assert result.success and result.max_deviation_m < 1e-3
+    assert result.max_deviation_m < 1e-3
 
 
 def test_failed_episode_is_refused_unless_allowed(tmp_path):
