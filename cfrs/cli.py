@@ -84,13 +84,13 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from cfrs.deploy import trajectory
+    from cfrs.deploy import export
 
-    return trajectory.export_main(build(trajectory.ExportConfig, args))
+    return export.export_main(build(export.ExportConfig, args))
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from cfrs.deploy import trajectory
+    from cfrs.deploy import replay, trajectory
 
     positional = vars(args).pop("trajectory", None)
     if positional is not None:
@@ -98,12 +98,13 @@ def _replay(args: argparse.Namespace) -> int:
             message = f"two trajectory files: {positional} and --file {args.file}"
             raise trajectory.TrajectoryError(message)
         args.file = positional
-    return trajectory.replay_main(build(trajectory.ReplayConfig, args))
+    return replay.replay_main(build(replay.ReplayConfig, args))
 
 
 def _commands() -> dict[str, tuple[str, type, Callable[[argparse.Namespace], int]]]:
     # The config modules import neither MuJoCo nor torch at module level: --help stays fast.
-    from cfrs.deploy.trajectory import ExportConfig, ReplayConfig
+    from cfrs.deploy.export import ExportConfig
+    from cfrs.deploy.replay import ReplayConfig
     from cfrs.evaluation.evaluate import EvalConfig
     from cfrs.evaluation.protocol import ProtocolConfig
     from cfrs.saved_runs.distill_config import DistillConfig

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from cfrs.cli import main
+from cfrs.deploy import export
 from cfrs.deploy import trajectory as tj
+from cfrs.deploy.replay import replay
 from cfrs.envs.scene_file import load_scene
 from cfrs.saved_runs.train_config import TrainConfig, learning_aids, run_exp_name
 
@@ -59,14 +61,14 @@ def test_a_bad_scene_is_one_line(tmp_path, capsys):
 
 
 def test_export_and_replay_in_the_cluttered_cell(scene, tmp_path):
-    config = tj.ExportConfig(
+    config = export.ExportConfig(
         policy="scripted", env="transfer", scene=scene, out=tmp_path / "t.json", format="json"
     )
-    assert tj.export_main(config) == 0
+    assert export.export_main(config) == 0
     traj = tj.read_trajectory(config.out)
     assert traj.layout.spec.name == "cluttered"
     np.testing.assert_allclose(traj.layout.obstacle_sizes, load_scene(scene).obstacle_sizes)
-    result = tj.replay(traj)
+    result = replay(traj)
     assert result.success and result.collisions == 0 and result.max_deviation_m < 1e-3
 
 

@@ -1,12 +1,11 @@
-"""`cfrs export` and `cfrs replay`: one episode as a trajectory file, and that file replayed.
+"""The trajectory file of `cfrs export` and `cfrs replay`: one recorded episode
+(`Trajectory`), its formats, writing and reading it.
 
-`record_episode` runs one seeded episode of a policy (a built-in such as scripted or ompl, or
-a trained run) through ``env.step`` and samples the simulation after the reset and after every
-control step of 40 ms, the scripted grasp and placement included (they run inside one env
-step): the time, the measured joint angles, the servo targets, the TCP pose, the claw target
-and whether the spool is welded to the claw. Changes of the claw and of the weld, and the
-stages the env counted as reached, are the episode's events. The layout is stored with the
-cell's digest, so the scene can be rebuilt exactly.
+A trajectory samples the simulation after the reset and after every control step of 40 ms
+(`cfrs.deploy.export`): the time, the measured joint angles, the servo targets, the TCP pose,
+the claw target and whether the spool is welded to the claw, and the episode's events (claw,
+weld, stages reached). The layout is stored with the cell's digest, so the scene can be
+rebuilt exactly (`cfrs.deploy.replay`).
 
 Formats (`write_trajectory`, `read_trajectory`; units in every column name)
     json      ``{"format", "version", "meta", "layout", "columns", "rows", "events"}``
@@ -18,12 +17,6 @@ Formats (`write_trajectory`, `read_trajectory`; units in every column name)
 Both text formats name the versions of cfrs, MuJoCo and the layout format. A failed episode
 (collision, step limit, failed skill, planning) is refused unless ``allow_failed``; then the
 file says so (``meta.outcome``, and a NOTE line).
-
-`replay` rebuilds the layout in a fresh simulation, starts the first stage as the env does
-(`tasks.start_state`), re-applies the weld where the recording attached or released the
-spool, and steps the recorded servo targets and claw targets. It reports the TCP's deviation
-from the recording at every sample, collisions, and whether every stage the recording
-reached is reached again (TCP within 10 mm / 3 deg of the stage goal at that sample).
 
 Bad files raise `TrajectoryError` (one line from `cfrs`) naming the problem:
 a missing or unreadable file, a corrupt one, a wrong format or version, missing columns,
@@ -38,11 +31,10 @@ import hashlib
 import io
 import json
 import math
-import os
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
@@ -51,17 +43,10 @@ from cfrs.configuration import ConfigError
 
 __all__ = [
     "COLUMNS",
-    "ExportConfig",
-    "ReplayConfig",
-    "ReplayResult",
     "Trajectory",
     "TrajectoryError",
     "cell_digest",
-    "export_main",
     "read_trajectory",
-    "record_episode",
-    "replay",
-    "replay_main",
     "trajectory_text",
     "write_trajectory",
 ]
@@ -96,57 +81,6 @@ the claw's radial finger target; 1 while the spool is welded to the claw. A text
 class TrajectoryError(ConfigError):
     """A trajectory file that cannot be used (names the file and the problem); `cfrs`
     reports it in one line, as a bad config value."""
-
-
-# ---- configs ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """Record one episode of a policy and write it as a trajectory file (CSV, JSON or
-    URScript)."""
-
-    policy: str = "scripted"
-    """scripted, ompl (or another built-in of cfrs eval), or the folder of a cfrs train run
-    (it then runs in the env it was trained in, and --env is ignored)."""
-    env: str = "cfrs/TextileReach-v0"
-    """Env id or segment name: full, reach, transfer, return."""
-    seed: int = 0
-    """Reset seed of the episode (the layout); cfrs eval's held-out layouts start at
-    10000000."""
-    n_obstacles: int = 5
-    """Box obstacles of the scene (0-10)."""
-    cell: Literal["paper", "cluttered"] | None = None
-    """The work cell (paper or cluttered); unset: the env id's, or the run's."""
-    scene: Path | None = None
-    """A scene file (`cfrs scene`): the episode runs on that layout."""
-    format: Literal["csv", "json", "urscript"] = "json"
-    """File format: csv, json (both replayable) or urscript (a UR controller program)."""
-    out: Path = Path("runs/export/trajectory.json")
-    """Output file (written atomically)."""
-    allow_failed: bool = False
-    """Export an episode that collided or did not finish too (the file then says so)."""
-    planner: str = "rrtconnect"
-    """OMPL planner of the ompl policy."""
-    planning_time: float = 1.0
-    """Planning-time budget per query of the ompl policy (s)."""
-    max_steps: int | None = None
-    """Step limit of the episode; unset: the env's own (2000)."""
-
-
-@dataclass(frozen=True)
-class ReplayConfig:
-    """Rebuild a trajectory file's layout, replay its joint trajectory in the simulator, and
-    report whether it still succeeds and how far the TCP deviates from the recording."""
-
-    file: Path | None = None
-    """The trajectory file (CSV or JSON from cfrs export); also the positional FILE."""
-    tolerance: float = 0.001
-    """Largest TCP deviation from the recording (m) a faithful replay keeps."""
-    video: Path | None = None
-    """Also write a video of the replay (mp4 or gif by the suffix; MUJOCO_GL=egl)."""
-    video_camera: Literal["kinect_0", "kinect_1", "kinect_2", "all"] = "kinect_0"
-    """Camera of the video, or all three side by side."""
 
 
 # ---- the trajectory -------------------------------------------------------------------------
@@ -262,139 +196,6 @@ def layout_from_dict(data: Any, source: str, spec: Any = None) -> Any:
     return Layout(
         arrays["spool_xy"], arrays["place_xy"], arrays["start_tcp"], obstacles, spec, sizes, bottoms
     )
-
-
-# ---- recording ------------------------------------------------------------------------------
-
-
-def _quat(R: np.ndarray) -> np.ndarray:
-    """`kinematics.quat_from_matrix`, imported on first use (`cfrs.envs` imports gymnasium)."""
-    from cfrs.envs.kinematics import quat_from_matrix
-
-    return quat_from_matrix(R)
-
-
-class _Recorder:
-    """Samples the simulation after every `Simulation.step` while it is entered."""
-
-    def __init__(self, env: Any) -> None:
-        self.env = env.unwrapped
-        self.rows: list[list[float]] = []
-        self.stages: list[str] = []
-        self.env_step = 0
-
-    def sample(self) -> None:
-        sim = self.env.sim
-        pos, rot = sim.tcp_pose()
-        row = [sim.time, float(self.env_step), *sim.qpos_arm()]
-        row += [*sim.data.ctrl[sim.arm_actuators], *pos, *_quat(rot)]
-        row += [float(sim.data.ctrl[sim.claw_actuator[0]]), float(sim.spool_attached)]
-        self.rows.append([float(v) for v in row])
-        self.stages.append(self.env.stage)
-
-    def __enter__(self) -> _Recorder:
-        self._hook = self.env.sim.after_each_step(self.sample)
-        self._hook.__enter__()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        self._hook.__exit__(*exc)
-
-
-def _events(data: np.ndarray, reached: dict[int, str]) -> list[dict]:
-    """Claw ramps, weld changes and reached stages, in sample order."""
-    names = [c for c, _ in COLUMNS]
-    t, claw, attached = (data[:, names.index(c)] for c in ("t", "claw", "attached"))
-    env_step = data[:, names.index("env_step")]
-    events: list[dict[str, Any]] = []
-    moving = 0
-    for k in range(1, len(data)):
-        direction = int(np.sign(claw[k] - claw[k - 1]))
-        if direction and direction != moving:
-            kind = "claw_open" if direction > 0 else "claw_close"
-            events.append({"sample": k, "t": float(t[k]), "kind": kind})
-        moving = direction
-        if attached[k] != attached[k - 1]:
-            kind = "attach" if attached[k] else "release"
-            events.append({"sample": k, "t": float(t[k]), "kind": kind})
-    for step, stage in reached.items():
-        first = int(np.flatnonzero(env_step == step)[0])
-        events.append(
-            {"sample": first, "t": float(t[first]), "kind": "stage_reached", "stage": stage}
-        )
-    return sorted(events, key=lambda e: (e["sample"], e["kind"] != "stage_reached"))
-
-
-def record_episode(config: ExportConfig) -> tuple[Trajectory, Any]:
-    """Run one episode of ``config`` and record it: (`Trajectory`, its `EpisodeRecord`)."""
-    from cfrs.evaluation import evaluate as ev
-    from cfrs.evaluation.episodes import run_episode
-    from cfrs.policies import is_trained
-
-    eval_config = ev.EvalConfig(
-        env=config.env,
-        policy=config.policy,
-        episodes=1,
-        n_obstacles=(config.n_obstacles,),
-        seed=config.seed,
-        max_steps=config.max_steps,
-        planner=config.planner,
-        planning_time=config.planning_time,
-        cell=config.cell,
-        scene=config.scene,
-    )
-    ev._validate(eval_config)
-    env_factory, policy_factory, env_id = ev.factories(eval_config)
-    env = env_factory(config.n_obstacles)
-    recorder = _Recorder(env)
-    reached: dict[int, str] = {}
-    step = env.step
-
-    def counting_step(action):
-        recorder.env_step += 1
-        out = step(action)
-        if "stage_completed" in out[4]:
-            reached[recorder.env_step] = out[4]["stage_completed"]
-        return out
-
-    try:
-        policy = policy_factory(env, config.seed)
-        env.step = counting_step
-        started = []
-
-        def capture() -> None:  # after the reset: the first sample
-            if not started:
-                started.append(True)
-                recorder.sample()
-
-        with recorder:
-            record = run_episode(env, policy, 0, config.seed, config.n_obstacles, capture)
-        cell = env.unwrapped
-        data = np.array(recorder.rows)
-        outcome = "success" if record.success else (record.failure or "unfinished")
-        meta = {
-            **versions(env.unwrapped.layout.spec),
-            "env_id": env_id,
-            "segment": cell.segment,
-            "policy": config.policy if not is_trained(config.policy) else "trained run",
-            "run": Path(config.policy).name if is_trained(config.policy) else "",
-            "seed": config.seed,
-            "n_obstacles": config.n_obstacles,
-            "frame_skip": cell.frame_skip,
-            "physics_dt": float(cell.sim.model.opt.timestep),
-            "max_joint_step": cell.max_joint_step,
-            "outcome": outcome,
-            "success": bool(record.success),
-            "collision": bool(record.collision),
-            "allow_failed": bool(config.allow_failed),
-            "env_steps": record.steps,
-            "units": dict(COLUMNS),
-        }
-        layout = cell.layout
-        events = _events(data, reached)
-    finally:
-        env.close()
-    return Trajectory(meta, layout, data, tuple(recorder.stages), tuple(events)), record
 
 
 # ---- files ----------------------------------------------------------------------------------
@@ -575,167 +376,3 @@ def _check_format(fmt: Any, version: Any, source: str) -> None:
         raise TrajectoryError(
             f"{source}: format version {version!r}; this cfrs reads version {FORMAT_VERSION}"
         )
-
-
-# ---- replay ---------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ReplayResult:
-    """What a replay found."""
-
-    samples: int
-    success: bool
-    """No collision and every stage the recording reached reached again at its sample
-    (and the last stage of the segment among them)."""
-    recorded_success: bool
-    collisions: int
-    """Samples with a penetrating contact."""
-    max_deviation_m: float
-    """Largest TCP position deviation from the recording over all samples."""
-    mean_deviation_m: float
-    stages_reached: tuple[str, ...]
-    problems: tuple[str, ...]
-    """What went differently (a weld that failed, a stage not reached, ...)."""
-
-
-def replay(traj: Trajectory, video: Path | None = None, camera: str = "kinect_0") -> ReplayResult:
-    """Replay ``traj`` in a fresh simulation (module docstring)."""
-    from cfrs.envs import kinematics as kin
-    from cfrs.envs import tasks
-    from cfrs.envs.cell_env import SUCCESS_ANGLE_DEG, SUCCESS_DISTANCE
-    from cfrs.envs.simulation import Simulation
-
-    meta = traj.meta
-    sim = Simulation(traj.layout.spec)
-    sim.model.opt.timestep = float(meta["physics_dt"])
-    frame_skip = int(meta["frame_skip"])
-    tasks.start_state(sim, traj.layout, traj.stages[0])
-    q_cmd = traj.columns("q_cmd_")
-    tcp = np.stack([traj.column(c) for c in ("tcp_x", "tcp_y", "tcp_z")], axis=1)
-    claw, attached = traj.column("claw"), traj.column("attached")
-    reached_at = {e["sample"]: e["stage"] for e in traj.events if e.get("kind") == "stage_reached"}
-    deviations = [float(np.linalg.norm(sim.tcp_pose()[0] - tcp[0]))]
-    problems: list[str] = []
-    collisions, reached = 0, []
-    frame = None
-    if video is not None:
-        os.environ.setdefault("MUJOCO_GL", "egl")
-    writer = _video(video, frame_skip * sim.model.opt.timestep) if video is not None else None
-    try:
-        if writer is not None:
-            frame = writer.__enter__()
-            frame(sim, camera, 0)
-        for k in range(1, len(q_cmd)):
-            if bool(attached[k]) != sim.spool_attached:
-                result = sim.attach_spool() if attached[k] else sim.release_spool()
-                if not result.ok:
-                    problems.append(f"sample {k}: weld {result.reason}")
-            status = sim.step(q_cmd[k], frame_skip, claw=float(claw[k]))
-            if status.unstable:
-                problems.append(f"sample {k}: physics {status.reason}")
-                break
-            if sim.collisions().in_collision:
-                collisions += 1
-            pos, rot = sim.tcp_pose()
-            deviations.append(float(np.linalg.norm(pos - tcp[k])))
-            if k in reached_at:
-                stage = reached_at[k]
-                goal = tasks.goal_pose(traj.layout, stage)
-                e_pos = float(np.linalg.norm(goal.pos - pos))
-                e_rot = float(kin.max_euler_error_deg(rot, goal.rot))
-                if e_pos < SUCCESS_DISTANCE and e_rot < SUCCESS_ANGLE_DEG:
-                    reached.append(stage)
-                else:
-                    problems.append(
-                        f"sample {k}: {stage} goal missed by {e_pos * 1000:.1f} mm, {e_rot:.2f} deg"
-                    )
-            if frame is not None:
-                frame(sim, camera, k)
-    finally:
-        if writer is not None:
-            writer.__exit__(None, None, None)
-        sim.close()
-    last = tasks.STAGES[-1] if meta["segment"] == "full" else meta["segment"]
-    success = collisions == 0 and not problems and last in reached
-    return ReplayResult(
-        samples=len(q_cmd),
-        success=success,
-        recorded_success=bool(meta.get("success", False)),
-        collisions=collisions,
-        max_deviation_m=max(deviations),
-        mean_deviation_m=float(np.mean(deviations)),
-        stages_reached=tuple(reached),
-        problems=tuple(problems),
-    )
-
-
-class _video:
-    """A video of the replay: one frame per sample (`render.video_writer`)."""
-
-    def __init__(self, path: Path, dt: float) -> None:
-        self.path, self.fps = Path(path), max(1, round(1.0 / dt))
-
-    def __enter__(self):
-        from cfrs.viz.render import camera_frame, camera_indices, caption, video_writer
-
-        fmt = "gif" if self.path.suffix == ".gif" else "mp4"
-        self._context = video_writer(self.path, fmt, self.fps)
-        append = self._context.__enter__()
-
-        def frame(sim: Any, camera: str, k: int) -> None:
-            image = camera_frame(sim, 640, 480, camera_indices(sim, camera))
-            append(caption(image, f"replay  sample {k}  t = {sim.time:5.2f} s"))
-
-        return frame
-
-    def __exit__(self, *exc: Any) -> None:
-        self._context.__exit__(*exc)
-
-
-# ---- commands -------------------------------------------------------------------------------
-
-
-def export_main(config: ExportConfig) -> int:
-    """`cfrs export`: record, refuse a failed episode unless allowed, write. Returns 0."""
-    if config.format not in ("csv", "json", "urscript"):
-        raise ConfigError(f"format must be csv, json or urscript, got {config.format!r}")
-    traj, record = record_episode(config)
-    if not record.success and not config.allow_failed:
-        raise ConfigError(
-            f"the episode did not succeed ({traj.meta['outcome']}); not exported "
-            "(--allow-failed true exports it, marked as failed)"
-        )
-    write_trajectory(traj, config.out, config.format)
-    samples = len(traj.data)
-    duration = float(traj.column("t")[-1] - traj.column("t")[0])
-    print(
-        f"{traj.meta['env_id']} {config.policy} seed {config.seed}: {traj.meta['outcome']}, "
-        f"{record.steps} env steps, {samples} samples over {duration:.2f} s, "
-        f"{len(traj.events)} events"
-    )
-    print(f"wrote {config.out}")
-    return 0
-
-
-def replay_main(config: ReplayConfig) -> int:
-    """`cfrs replay`: replay and report; 0 when the replay reproduces the recording (same
-    outcome, TCP within the tolerance), 1 otherwise."""
-    if config.file is None:
-        raise ConfigError("replay needs a trajectory FILE")
-    traj = read_trajectory(config.file)
-    result = replay(traj, config.video, config.video_camera)
-    same = result.success == result.recorded_success
-    faithful = result.max_deviation_m <= config.tolerance
-    print(
-        f"{config.file}: {result.samples} samples; replay "
-        f"{'succeeds' if result.success else 'fails'} (recorded: "
-        f"{traj.meta.get('outcome', '?')}), {result.collisions} samples in collision, TCP "
-        f"deviation max {result.max_deviation_m * 1000:.3f} mm, mean "
-        f"{result.mean_deviation_m * 1000:.3f} mm (tolerance {config.tolerance * 1000:.1f} mm)"
-    )
-    for problem in result.problems:
-        print(f"  {problem}")
-    if config.video is not None:
-        print(f"wrote {config.video}")
-    return 0 if same and faithful else 1

@@ -43,7 +43,7 @@ MOVED: dict[str, tuple[str, ...]] = {
     "train": ("cfrs.training.train",),
     "train_config": ("cfrs.saved_runs.train_config",),
     "train_envs": ("cfrs.saved_runs.envs",),
-    "trajectory": ("cfrs.deploy.trajectory",),
+    "trajectory": ("cfrs.deploy.trajectory", "cfrs.deploy.export", "cfrs.deploy.replay"),
     "trial_runner": ("cfrs.sweeps.trial_runner",),
     "trials": ("cfrs.sweeps.trials",),
     "urscript": ("cfrs.deploy.urscript",),

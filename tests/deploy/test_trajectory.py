@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 
 from cfrs.cli import main
+from cfrs.deploy import export
 from cfrs.deploy import trajectory as tj
+from cfrs.deploy.replay import replay
 from cfrs.evaluation.evaluate import TRAINED_SEED_BASE
 
 
 def _export(tmp_path, fmt="json", **kwargs):
-    config = tj.ExportConfig(format=fmt, out=tmp_path / f"t.{fmt}", **kwargs)
-    assert tj.export_main(config) == 0
+    config = export.ExportConfig(format=fmt, out=tmp_path / f"t.{fmt}", **kwargs)
+    assert export.export_main(config) == 0
     return config.out
 
 
@@ -28,7 +30,7 @@ def test_round_trip_scripted_reach(tmp_path, fmt):
     traj = tj.read_trajectory(path)
     assert traj.meta["success"] and traj.meta["cfrs"] and traj.meta["mujoco"]
     assert traj.meta["layout_version"] == tj.LAYOUT_VERSION
-    result = tj.replay(traj)
+    result = replay(traj)
     assert result.success and result.recorded_success and result.collisions == 0
     assert result.max_deviation_m < 1e-3
     assert result.stages_reached == ("reach",)
@@ -44,7 +46,7 @@ def test_round_trip_ompl_full_task_with_gripper_events(tmp_path):
     assert kinds.count("stage_reached") == 3
     order = [k for k in kinds if k != "stage_reached"]
     assert order == ["claw_open", "attach", "claw_close", "release"]
-    result = tj.replay(traj)
+    result = replay(traj)
     assert result.success and result.max_deviation_m < 1e-3
     assert result.stages_reached == ("reach", "transfer", "return")
     assert set(traj.stages) == {"reach", "transfer", "return"}
@@ -83,7 +85,7 @@ def test_round_trip_learned_reach(tmp_path, tiny_reach_run):
     )
     traj = tj.read_trajectory(path)
     assert traj.meta["policy"] == "trained run" and traj.meta["run"] == tiny_reach_run.name
-    result = tj.replay(traj)
+    result = replay(traj)
     assert result.max_deviation_m < 1e-3
 
 
@@ -95,7 +97,7 @@ def test_failed_episode_is_refused_unless_allowed(tmp_path):
     assert doc["meta"]["outcome"] == "collision" and "did not succeed" in doc["note"]
     csv_path = _export(tmp_path, "csv", policy="straight", seed=1, allow_failed=True)
     assert "# NOTE: this episode did not succeed (collision)" in csv_path.read_text()
-    result = tj.replay(tj.read_trajectory(path))
+    result = replay(tj.read_trajectory(path))
     assert not result.success and not result.recorded_success and result.collisions >= 1
 
 

@@ -7,6 +7,7 @@ import re
 import numpy as np
 import pytest
 
+from cfrs.deploy import export
 from cfrs.deploy import trajectory as tj
 from cfrs.deploy.urscript import UR5_JOINT_SPEED, UrLimits, time_scale, urscript_program
 
@@ -133,7 +134,7 @@ def check_calls(calls, limits, dt_sim):
 @pytest.fixture(scope="module")
 def full_task(tmp_path_factory):
     out = tmp_path_factory.mktemp("ur") / "full.json"
-    tj.export_main(tj.ExportConfig(policy="scripted", env="full", seed=2, out=out))
+    export.export_main(export.ExportConfig(policy="scripted", env="full", seed=2, out=out))
     return tj.read_trajectory(out)
 
 
