@@ -28,7 +28,7 @@ the spaces' dtypes. So one transition costs
 
     2 * obs_bytes + action_bytes + 3 * 4 bytes
 
-e.g. 2 * 188 + 24 + 12 = 412 B for the 47-float state, and for rgbd at 64 x 64 with three
+e.g. 2 * 252 + 24 + 12 = 540 B for the 63-float state, and for rgbd at 64 x 64 with three
 cameras 2 * (3*64*64*3 + 2*3*64*64 + 24 + 12) + 36 = 122 988 B (~123 kB; ~211 kB at 84 x 84).
 `replay_capacity` gives ``min(max_size, ram_fraction * available RAM / bytes_per_transition)``
 (available RAM from psutil when installed, else ``MemAvailable`` of /proc/meminfo): 1e6 for

@@ -22,6 +22,7 @@ import math
 import os
 import sys
 import tempfile
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -203,7 +204,7 @@ def video_writer(path: Path, fmt: str, fps: int) -> Iterator[Callable[[np.ndarra
                 tmp, format="FFMPEG", mode="I", fps=fps, macro_block_size=2, quality=8
             )
             try:
-                yield writer.append_data
+                yield _without_fork_warning(writer.append_data)
             finally:
                 writer.close()
     else:
@@ -214,6 +215,22 @@ def video_writer(path: Path, fmt: str, fps: int) -> Iterator[Callable[[np.ndarra
                 yield writer.append_data
             finally:
                 writer.close()
+
+
+def _without_fork_warning(append: Callable[[np.ndarray], None]) -> Callable[[np.ndarray], None]:
+    """``append`` with JAX's "os.fork() was called ... deadlock" warning silenced.
+
+    The first frame starts ffmpeg through ``subprocess`` (fork, then exec at once), and JAX,
+    when an SBX run has loaded it, warns at every fork. The child runs no Python and no JAX
+    before it becomes ffmpeg, so the deadlock the warning is about cannot happen here; any
+    other fork still warns."""
+
+    def quiet(frame: np.ndarray) -> None:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", r"os\.fork\(\) was called", RuntimeWarning)
+            append(frame)
+
+    return quiet
 
 
 def camera_indices(sim: Any, camera: str) -> list[int]:
