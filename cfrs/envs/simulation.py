@@ -54,7 +54,7 @@ import numpy as np
 
 from cfrs.envs.cameras import CAMERAS, Intrinsics, intrinsics, kinect_depth, pixel_rays
 from cfrs.envs.kinematics import JOINT_NAMES  # the arm's joints and their servos
-from cfrs.envs.layout import CELL, MAX_OBSTACLES, TOOL_DOWN, CellSpec, Layout
+from cfrs.envs.layout import CELL, MAX_OBSTACLES, CellSpec, Layout
 
 __all__ = [
     "ARM_BODIES",
@@ -64,7 +64,6 @@ __all__ = [
     "JOINT_NAMES",
     "CollisionReport",
     "GraspResult",
-    "IKResult",
     "Proximity",
     "Simulation",
     "StepInfo",
@@ -163,30 +162,6 @@ class GraspResult(NamedTuple):
     ok: bool
     reason: str
     """Why it failed ('' on success)."""
-
-
-class IKResult(NamedTuple):
-    """Result of ``Simulation.solve_ik``."""
-
-    q: np.ndarray
-    """Arm joint angles (6,), rad."""
-    converged: bool
-    pos_error: float
-    """TCP position error (m)."""
-    rot_error: float
-    """TCP orientation error (rad, rotation angle)."""
-    iterations: int
-
-
-def _rotation_vector(R: np.ndarray) -> np.ndarray:
-    """Rotation vector (axis times angle, angle in [0, pi]) of a rotation matrix."""
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R).ravel())
-    if quat[0] < 0.0:
-        quat = -quat
-    vec = np.empty(3)
-    mujoco.mju_quat2Vel(vec, quat, 1.0)
-    return vec
 
 
 class _RgbdRenderer:
@@ -354,9 +329,6 @@ class Simulation:
         self._obb_half = self._bounding_box_half_sizes()
         self._fromto = np.zeros(6)
 
-        self._ik_data = mujoco.MjData(m)
-        self._jacp = np.zeros((3, m.nv))
-        self._jacr = np.zeros((3, m.nv))
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._scene_option = mujoco.MjvOption()
         self._ray_cache: dict[tuple[int, int, int], np.ndarray] = {}
@@ -757,49 +729,6 @@ class Simulation:
                 g1, g2 = g2, g1
             pairs.append((self._geom_names[g1], self._geom_names[g2]))
         return CollisionReport(True, tuple(pairs))
-
-    # ---- inverse kinematics -----------------------------------------------------------------
-
-    def solve_ik(
-        self,
-        pos: np.ndarray,
-        rot: np.ndarray = TOOL_DOWN,
-        q0: np.ndarray | None = None,
-        *,
-        max_iter: int = 200,
-        pos_tol: float = 1e-6,
-        rot_tol: float = 1e-5,
-        damping: float = 1e-3,
-        max_step: float = 0.2,
-    ) -> IKResult:
-        """Damped-least-squares IK of the TCP pose on a scratch copy of the model (the
-        simulation state is untouched), from ``q0`` (default: the current arm angles).
-        Each iteration's joint step is scaled to at most ``max_step`` (rad); joint limits
-        are enforced by clipping."""
-        m, d = self.model, self._ik_data
-        q = self.qpos_arm() if q0 is None else np.array(q0, dtype=float)
-        pos = np.asarray(pos, dtype=float)
-        rot = np.asarray(rot, dtype=float)
-        dofs = self.arm_dof_adr
-        J = np.empty((6, 6))
-        for it in range(1, max_iter + 1):
-            d.qpos[self.arm_qpos_adr] = q
-            mujoco.mj_kinematics(m, d)
-            e_p = pos - d.site_xpos[self.tcp_site]
-            e_r = _rotation_vector(rot @ d.site_xmat[self.tcp_site].reshape(3, 3).T)
-            ep, er = float(np.linalg.norm(e_p)), float(np.linalg.norm(e_r))
-            if ep < pos_tol and er < rot_tol:
-                return IKResult(q, True, ep, er, it)
-            mujoco.mj_comPos(m, d)
-            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.tcp_site)
-            J[:3], J[3:] = self._jacp[:, dofs], self._jacr[:, dofs]
-            e = np.concatenate([e_p, e_r])
-            dq = J.T @ np.linalg.solve(J @ J.T + damping**2 * np.eye(6), e)
-            step = float(np.max(np.abs(dq)))
-            if step > max_step:
-                dq *= max_step / step
-            q = np.clip(q + dq, self.joint_low, self.joint_high)
-        return IKResult(q, False, ep, er, max_iter)
 
     # ---- cameras ----------------------------------------------------------------------------
 

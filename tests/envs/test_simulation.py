@@ -17,6 +17,7 @@ from cfrs.envs.simulation import (
     JOINT_NAMES,
     Simulation,
 )
+from tests.envs.mujoco_ik import scratch, solve_ik
 
 DH_A = [0.0, -0.425, -0.39225, 0.0, 0.0, 0.0]
 DH_ALPHA = [math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0]
@@ -57,7 +58,7 @@ def layout():
 
 
 def ik(sim, pose, q0=HOME_Q):
-    r = sim.solve_ik(pose.pos, pose.rot, q0)
+    r = solve_ik(sim, pose.pos, pose.rot, q0)
     assert r.converged, r
     return r.q
 
@@ -250,7 +251,7 @@ def test_min_distance_hand_computed_fingers_over_the_beam(sim):
     sim.reset(lay)
     for gap in (0.02, 0.035):
         target = np.array([0.30, 0.5 * (CELL.beam.lo[1] + CELL.beam.hi[1]), CELL.beam.hi[2] + gap])
-        r = sim.solve_ik(target, TOOL_DOWN, HOME_Q, pos_tol=1e-10, rot_tol=1e-9)
+        r = solve_ik(sim, target, TOOL_DOWN, HOME_Q, pos_tol=1e-10, rot_tol=1e-9)
         assert r.converged
         sim.set_arm(r.q)
         p = sim.min_distance()
@@ -318,7 +319,7 @@ def test_collision_with_the_table(sim):
     sim.reset(lay)
     assert not sim.collisions().in_collision
     # TCP 3 cm into the table top, well away from the spool.
-    r = sim.solve_ik(np.array([0.65, -0.45, CELL.table_z - 0.03]), TOOL_DOWN, HOME_Q)
+    r = solve_ik(sim, np.array([0.65, -0.45, CELL.table_z - 0.03]), TOOL_DOWN, HOME_Q)
     assert r.converged
     sim.set_arm(r.q)
     report = sim.collisions()
@@ -356,7 +357,7 @@ def test_grasp_attach_release(sim):
     assert sim.release_spool() == (False, "no spool attached")
     # Beside the core, at grasp height.
     off = lay.grasp_pose().pos + np.array([0.05, 0.0, 0.0])
-    sim.set_arm(sim.solve_ik(off, TOOL_DOWN, q_g).q)
+    sim.set_arm(solve_ik(sim, off, TOOL_DOWN, q_g).q)
     ok, reason = sim.attach_spool()
     assert not ok and "from the spool axis" in reason
     # In the core: attach, the spool keeps its pose, and lifting carries it.
@@ -372,8 +373,8 @@ def test_grasp_attach_release(sim):
     lifted = lay.grasp_pose().pos + np.array([0.0, 0.0, 0.15])
     q = sim.qpos_arm()
     for k in range(1, 11):
-        q = sim.solve_ik(
-            lay.grasp_pose().pos + (lifted - lay.grasp_pose().pos) * k / 10, TOOL_DOWN, q
+        q = solve_ik(
+            sim, lay.grasp_pose().pos + (lifted - lay.grasp_pose().pos) * k / 10, TOOL_DOWN, q
         ).q
         assert not sim.step(q, 20).unstable
     for _ in range(5):
@@ -396,7 +397,9 @@ def test_claw_contact_with_spool_counts_only_when_not_grasped(sim):
     # TCP in the core but 14 mm off the axis: a closed finger (outer radius 18 mm) presses
     # 2 mm into the core wall.
     g = lay.grasp_pose()
-    q = sim.solve_ik(g.pos + np.array([0.014, 0.0, 0.0]), TOOL_DOWN, ik(sim, lay.pregrasp_pose())).q
+    q = solve_ik(
+        sim, g.pos + np.array([0.014, 0.0, 0.0]), TOOL_DOWN, ik(sim, lay.pregrasp_pose())
+    ).q
     sim.set_arm(q)
     report = sim.collisions()
     assert report.in_collision
@@ -432,14 +435,14 @@ def test_reachability_of_b_grasp_and_c(sim):
 def test_solve_ik_recovers_random_poses(sim):
     sim.reset_to_qpos0()
     rng = np.random.default_rng(12)
-    d = sim._ik_data
+    d = scratch(sim)
     for _ in range(20):
         q_true = HOME_Q + rng.uniform(-0.6, 0.6, 6)
         d.qpos[sim.arm_qpos_adr] = q_true
         mujoco.mj_kinematics(sim.model, d)
         pos = d.site_xpos[sim.tcp_site].copy()
         rot = d.site_xmat[sim.tcp_site].reshape(3, 3).copy()
-        r = sim.solve_ik(pos, rot, q_true + rng.normal(0, 0.1, 6))
+        r = solve_ik(sim, pos, rot, q_true + rng.normal(0, 0.1, 6))
         assert r.converged and r.pos_error < 1e-6 and r.rot_error < 1e-5
         d.qpos[sim.arm_qpos_adr] = r.q
         mujoco.mj_kinematics(sim.model, d)
