@@ -2,17 +2,12 @@
 
 The pieces, in the order a scripted episode uses them:
 
-* `detour_waypoints`: TCP via points that lift, cross at a safe height and descend (the
-  direct line from A to B crosses the beam above the table).
 * `plan_via_points`: one IK configuration per TCP via point, all on the IK branch of the
   start configuration, each nearest its predecessor, so consecutive configurations never jump
   between shoulder, wrist or elbow branches.
 * `joint_path`: joint-space linear interpolation of configurations with at most ``max_step``
   rad per joint between rows; `cartesian_path`: a straight TCP line (vertical descents into
   the spool core, or showing that the straight path A -> B hits the beam), IK-tracked.
-  `waypoint_path` chains either kind through a list of via points.
-* `PathFollower`: turns a precomputed joint path and the measured configuration into the
-  normalised action of an env whose action is a joint delta of at most ``max_step`` rad.
 
 Unreachable via points raise `cfrs.envs.kinematics.UnreachableError`.
 """
@@ -36,12 +31,9 @@ from cfrs.envs.kinematics import (
 )
 
 __all__ = [
-    "PathFollower",
     "cartesian_path",
-    "detour_waypoints",
     "joint_path",
     "plan_via_points",
-    "waypoint_path",
 ]
 
 Pose = tuple[np.ndarray, np.ndarray]
@@ -178,122 +170,3 @@ def cartesian_path(
         rows.append(q)
     path = np.stack(rows)
     return path if max_step is None else joint_path(path, max_step)
-
-
-def waypoint_path(
-    q_start: np.ndarray,
-    waypoints: Sequence[Pose],
-    max_step: float,
-    *,
-    step_m: float | None = None,
-    is_free: Callable[[np.ndarray], bool] | None = None,
-    keep_branch: bool = True,
-) -> np.ndarray:
-    """A ``(T, 6)`` joint path from ``q_start`` through TCP via points.
-
-    With ``step_m=None`` the via points are solved by `plan_via_points` and joined in joint
-    space (the TCP curves between them); with ``step_m`` every leg is a straight TCP line
-    (`cartesian_path`), which is what keeps a lift-cross-descend detour clear of the beam.
-    Either way no joint moves more than ``max_step`` rad between rows.
-    """
-    if step_m is None:
-        plan = plan_via_points(q_start, waypoints, is_free=is_free, keep_branch=keep_branch)
-        return joint_path(plan, max_step)
-    legs = [np.asarray(q_start, dtype=float)[None]]
-    for pos, R in waypoints:
-        leg = cartesian_path(
-            legs[-1][-1],
-            pos,
-            R,
-            step_m,
-            max_step=max_step,
-            is_free=is_free,
-            keep_branch=keep_branch,
-        )
-        legs.append(leg[1:])
-    return np.concatenate(legs, axis=0)
-
-
-def detour_waypoints(
-    start_pos: np.ndarray, goal_pos: np.ndarray, clearance_height: float
-) -> np.ndarray:
-    """TCP via points that lift to ``clearance_height``, cross there, and descend to the goal.
-
-    Args:
-        start_pos: (3,) TCP start position in the world (not part of the output).
-        goal_pos: (3,) TCP goal position in the world.
-        clearance_height: world z of the crossing; at least the start and goal heights.
-
-    Returns:
-        ``(k, 3)`` via points after the start: above the start, above the goal, the goal
-        (k = 3; the lift or the descent is left out when the start or goal is already at
-        ``clearance_height``).
-    """
-    start_pos = np.asarray(start_pos, dtype=float)
-    goal_pos = np.asarray(goal_pos, dtype=float)
-    if clearance_height < max(start_pos[2], goal_pos[2]) - 1e-12:
-        raise ValueError(
-            f"clearance_height {clearance_height} is below the start ({start_pos[2]}) "
-            f"or goal ({goal_pos[2]}) height"
-        )
-    above_start = np.array([start_pos[0], start_pos[1], clearance_height])
-    above_goal = np.array([goal_pos[0], goal_pos[1], clearance_height])
-    points = []
-    if not np.isclose(start_pos[2], clearance_height, rtol=0.0, atol=1e-12):
-        points.append(above_start)
-    points.append(above_goal)
-    if not np.isclose(goal_pos[2], clearance_height, rtol=0.0, atol=1e-12):
-        points.append(goal_pos)
-    return np.stack(points)
-
-
-class PathFollower:
-    """Tracks a joint path with normalised joint-delta actions in [-1, 1]^6.
-
-    The action is ``a = d / max(1, max|d|)`` with ``d = (q_target - q) / max_step``: equal to
-    ``clip(d, -1, 1)`` whenever no joint is more than ``max_step`` from the target, and
-    otherwise scaled uniformly so the commanded move stays on the path's direction. An env
-    that moves each joint by ``a * max_step`` then follows the path one row per step. The
-    target row advances while the measured ``q`` is within ``advance_tol`` rad (max norm) of
-    it, so a lagging arm is waited for rather than cut across.
-
-    Args:
-        path: ``(T, 6)`` joint path, e.g. from `joint_path` with the same ``max_step``.
-        max_step: the env's largest joint move per step (rad), the action scale.
-        advance_tol: rad; default ``max_step / 2``.
-    """
-
-    def __init__(self, path: np.ndarray, max_step: float, *, advance_tol: float | None = None):
-        path = np.asarray(path, dtype=float)
-        if path.ndim != 2 or path.shape[1] != 6 or len(path) == 0:
-            raise ValueError(f"path must have shape (T, 6), got {path.shape}")
-        if max_step <= 0.0:
-            raise ValueError(f"max_step must be positive, got {max_step}")
-        self.path = path
-        self.max_step = float(max_step)
-        self.advance_tol = self.max_step / 2 if advance_tol is None else float(advance_tol)
-        self.index = 0
-
-    def reset(self) -> None:
-        """Restart from the first row."""
-        self.index = 0
-
-    @property
-    def target(self) -> np.ndarray:
-        """The row currently tracked."""
-        return self.path[self.index]
-
-    def done(self, q: np.ndarray, tol: float | None = None) -> bool:
-        """Whether the last row is the target and ``q`` is within ``tol`` of it."""
-        tol = self.advance_tol if tol is None else tol
-        last = self.index == len(self.path) - 1
-        return bool(last and np.max(np.abs(self.path[-1] - np.asarray(q))) <= tol)
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        """Normalised action for the measured configuration ``q`` (6,)."""
-        q = np.asarray(q, dtype=float)
-        last = len(self.path) - 1
-        while self.index < last and np.max(np.abs(self.path[self.index] - q)) <= self.advance_tol:
-            self.index += 1
-        delta = (self.path[self.index] - q) / self.max_step
-        return delta / max(1.0, float(np.max(np.abs(delta))))

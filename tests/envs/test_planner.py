@@ -1,5 +1,5 @@
 """The scripted planner's building blocks: step bounds, straight TCP lines, IK branch
-consistency, the beam detour, and path following with a simulated joint-delta env."""
+consistency, and the straight line that hits the beam."""
 
 from __future__ import annotations
 
@@ -116,12 +116,13 @@ def test_cartesian_path_unreachable_raises(q_a):
 
 
 # ---------------------------------------------------------------------------------------------
-# plan_via_points and the beam detour
+# plan_via_points and the beam
 # ---------------------------------------------------------------------------------------------
 
 
 def test_plan_via_points_keeps_the_start_branch(q_a):
-    points = planner.detour_waypoints(A, B, clearance_height=1.05)
+    # Lift above A, cross above B, descend to B.
+    points = [np.array([*A[:2], 1.05]), np.array([*B[:2], 1.05]), B]
     waypoints = [(p, DOWN) for p in points]
     plan = planner.plan_via_points(q_a, waypoints)
     assert len(plan) == len(waypoints) + 1
@@ -155,67 +156,6 @@ def test_plan_via_points_other_branch_when_allowed(q_a):
         planner.plan_via_points(q_a, [(B, DOWN)], q_ref="nearest")
 
 
-def test_straight_path_hits_the_beam_and_the_detour_clears_it(q_a):
+def test_straight_path_hits_the_beam(q_a):
     straight = planner.cartesian_path(q_a, B, DOWN, step_m=0.01, max_step=0.02)
     assert in_beam(kin.forward(straight)[0]).any()
-    points = planner.detour_waypoints(A, B, clearance_height=BEAM_TOP + 0.05)
-    detour = planner.waypoint_path(q_a, [(p, DOWN) for p in points], 0.02, step_m=0.01)
-    pos, _ = kin.forward(detour)
-    assert not in_beam(pos).any()
-    np.testing.assert_allclose(pos[-1], B, atol=1e-10)
-    assert np.abs(np.diff(detour, axis=0)).max() <= 0.02 + 1e-15
-    assert pos[:, 2].max() == pytest.approx(BEAM_TOP + 0.05, abs=1e-9)
-    # Joined in joint space instead, the path still reaches the goal within the step bound.
-    joint = planner.waypoint_path(q_a, [(p, DOWN) for p in points], 0.02)
-    np.testing.assert_allclose(kin.forward(joint[-1])[0], B, atol=1e-10)
-    assert np.abs(np.diff(joint, axis=0)).max() <= 0.02 + 1e-15
-
-
-def test_detour_waypoints():
-    start, goal = np.array([0.1, 0.2, 0.9]), np.array([-0.3, 0.4, 0.85])
-    points = planner.detour_waypoints(start, goal, 1.1)
-    np.testing.assert_allclose(points, [[0.1, 0.2, 1.1], [-0.3, 0.4, 1.1], [-0.3, 0.4, 0.85]])
-    assert len(planner.detour_waypoints(start, goal, 0.9)) == 2  # already at the height
-    with pytest.raises(ValueError):
-        planner.detour_waypoints(start, goal, 0.88)
-
-
-# ---------------------------------------------------------------------------------------------
-# PathFollower
-# ---------------------------------------------------------------------------------------------
-
-
-def test_path_follower_tracks_the_path_one_row_per_step(q_a):
-    max_step = 0.02
-    path = planner.waypoint_path(
-        q_a, [(p, DOWN) for p in planner.detour_waypoints(A, B, 1.0)], max_step
-    )
-    follower = planner.PathFollower(path, max_step)
-    q = path[0].copy()
-    for t in range(1, len(path)):
-        action = follower(q)
-        assert np.abs(action).max() <= 1.0
-        q = q + action * max_step  # an ideal joint-delta env
-        np.testing.assert_allclose(q, path[t], atol=1e-12)
-    assert follower.done(q)
-    np.testing.assert_allclose(follower(q), 0.0, atol=1e-10)
-
-
-def test_path_follower_waits_for_a_lagging_arm_and_scales_large_moves():
-    max_step = 0.05
-    path = planner.joint_path([np.zeros(6), np.array([1.0, -0.5, 0.2, 0, 0, 0])], max_step)
-    follower = planner.PathFollower(path, max_step)
-    q = np.zeros(6)
-    for _ in range(200):
-        action = follower(q)
-        assert np.abs(action).max() <= 1.0 + 1e-12
-        q = q + 0.5 * action * max_step  # the arm achieves half of each command
-        if follower.done(q, tol=1e-6):
-            break
-    assert follower.done(q, tol=1e-6)
-    # A target far away: the action is scaled uniformly, keeping the direction.
-    far = planner.PathFollower(np.array([np.zeros(6), np.array([1.0, 0.5, 0, 0, 0, 0])]), 0.1)
-    action = far(np.zeros(6))
-    np.testing.assert_allclose(action, [1.0, 0.5, 0, 0, 0, 0])
-    far.reset()
-    assert far.index == 0
