@@ -29,7 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from cfrs.envs import kinematics as kin
-from cfrs.envs.layout import Box, Layout, obstacle_boxes
+from cfrs.envs.layout import Box, Layout, fixture_boxes, obstacle_boxes
 
 RESOLUTION = 0.04
 """Grid spacing (m): 36 ms a field on one core, and the excess is interpolated between nodes."""
@@ -106,7 +106,7 @@ def blocked_nodes(nodes: np.ndarray, layout: Layout, clearance: Clearance) -> np
     s = layout.spec
     side, top = clearance.side, clearance.top
     blocked = np.zeros(nodes.shape[:-1], bool)
-    boxes = [_floor_to(b) for b in (s.beam, *s.beam_posts, s.table_top, s.platform)]
+    boxes = [_floor_to(b) for b in fixture_boxes(s)]
     for lo, hi in boxes:
         inside = (nodes > lo - side) & (nodes < hi + np.array([side, side, top]))
         blocked |= inside.all(-1)

@@ -89,9 +89,11 @@ __all__ = [
     "Pose",
     "Rect",
     "draw_targets",
+    "fixture_boxes",
     "obstacle_boxes",
     "obstacle_corners",
     "points_in_obstacles",
+    "points_in_solids",
     "rectangles_overlap",
     "sample_layout",
 ]
@@ -371,6 +373,24 @@ def points_in_obstacles(layout: Layout, points: np.ndarray, margin: float = 0.0)
     c, s = np.cos(yaw), np.sin(yaw)
     local = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], -1)
     return np.all(np.abs(local) < half[None] + margin, axis=-1)
+
+
+def fixture_boxes(spec: CellSpec) -> tuple[Box, ...]:
+    """The cell's fixed solids: the beam, its posts, the table top and the platform."""
+    return (spec.beam, *spec.beam_posts, spec.table_top, spec.platform)
+
+
+def points_in_solids(layout: Layout, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """Mask (k,) of which points (k, 3) lie inside a solid of the cell grown by ``margin``:
+    a fixture (`fixture_boxes`) or an obstacle box (`points_in_obstacles`)."""
+    points = np.asarray(points, dtype=float)
+    inside = np.zeros(len(points), dtype=bool)
+    for box in fixture_boxes(layout.spec):
+        lo, hi = np.asarray(box.lo) - margin, np.asarray(box.hi) + margin
+        inside |= np.all((points > lo) & (points < hi), axis=-1)
+    if layout.n_obstacles:
+        inside |= points_in_obstacles(layout, points, margin).any(axis=-1)
+    return inside
 
 
 # ---------------------------------------------------------------------------------------------

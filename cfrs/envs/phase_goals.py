@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cfrs.envs.layout import Box, Layout, points_in_obstacles
+from cfrs.envs.layout import Layout, points_in_solids
 
 PHASES: tuple[str, ...] = ("start", "avoid", "align")
 DEFAULT_TOLERANCE = 0.03
@@ -82,21 +82,11 @@ class PhaseGoal:
 RouteSource = str | Mapping[str, Sequence[PhaseGoal]] | Callable[[Any], Sequence[PhaseGoal]]
 
 
-def _inside_box(p: np.ndarray, box: Box, margin: float) -> bool:
-    return bool(np.all(p > np.asarray(box.lo) - margin) and np.all(p < np.asarray(box.hi) + margin))
-
-
 def point_is_free(layout: Layout, p: np.ndarray, margin: float = 0.01) -> bool:
     """Whether TCP point `p` lies outside every solid of the cell (grown by `margin`): the
-    beam and its posts, the table top, the platform and the obstacle boxes (stacks too)."""
-    s = layout.spec
-    p = np.asarray(p, dtype=float)
-    for box in (s.beam, *s.beam_posts, s.table_top, s.platform):
-        if _inside_box(p, box, margin):
-            return False
-    if layout.n_obstacles and points_in_obstacles(layout, p[None], margin)[0].any():
-        return False
-    return True
+    beam and its posts, the table top, the platform and the obstacle boxes (stacks too);
+    `cfrs.envs.layout.points_in_solids` of one point."""
+    return not points_in_solids(layout, np.asarray(p, dtype=float)[None], margin)[0]
 
 
 def validate_route(

@@ -9,7 +9,14 @@ import pytest
 import cfrs.envs  # noqa: F401  (registers the ids)
 from cfrs.envs import phase_goals as pg
 from cfrs.envs.cell_env import STATE_DIM, state_layout
-from cfrs.envs.layout import CELL, sample_layout
+from cfrs.envs.layout import (
+    CELL,
+    CLUTTERED,
+    fixture_boxes,
+    obstacle_boxes,
+    points_in_solids,
+    sample_layout,
+)
 from cfrs.envs.scripted import RouteFollower
 
 SEGMENT_IDS = {
@@ -119,6 +126,27 @@ def test_point_is_free_sees_the_obstacles():
     assert pg.point_is_free(layout, [x, y, CELL.table_z + 0.20])
     assert not pg.point_is_free(layout, [0.3, -0.2, 1.0])  # the beam
     assert pg.point_is_free(layout, [0.3, -0.2, 1.12])  # above it
+
+
+@pytest.mark.parametrize("spec", [CELL, CLUTTERED], ids=["paper", "cluttered"])
+def test_point_is_free_agrees_with_the_solids_point_test(spec):
+    # The route check and the cell's one point test of its solids give the same verdict.
+    rng = np.random.default_rng(7)
+    layout = sample_layout(rng, 5, spec)
+    points = rng.uniform([-0.8, -1.3, 0.55], [1.3, 1.0, 1.2], size=(4000, 3))
+    # Points just inside and just outside the faces of the fixtures and obstacles.
+    centres, half, _ = obstacle_boxes(layout)
+    solids = [(b.center, b.half_size) for b in fixture_boxes(spec)] + list(
+        zip(centres, half, strict=True)
+    )
+    for centre, h in solids:
+        for scale in (0.999, 1.001):
+            points = np.vstack([points, centre + scale * h * rng.choice([-1.0, 1.0], (40, 3))])
+    for margin in (0.0, 0.01, 0.05):
+        inside = points_in_solids(layout, points, margin)
+        free = np.array([pg.point_is_free(layout, p, margin) for p in points])
+        np.testing.assert_array_equal(free, ~inside)
+        assert 0 < inside.sum() < len(points)
 
 
 def test_routes_from_toml_round_trip_and_errors(tmp_path):
