@@ -39,7 +39,7 @@ def angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def test_kinematics_and_planner_do_not_import_mujoco():
     # Only the simulator wrapper imports mujoco; checked on the source, since importing the
     # package may pull in the simulator through cfrs.envs.__init__.
-    for name in ("kinematics.py", "planner.py"):
+    for name in ("kinematics.py", "rotations.py", "planner.py"):
         tree = ast.parse((Path(kin.__file__).parent / name).read_text())
         imported = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         imported += [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
