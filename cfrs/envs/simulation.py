@@ -12,21 +12,10 @@ Geom sets (resolved once)
     ``env``       floor, table, platform, beam and posts, humanoid (distances and contacts)
     ``mount``     pedestal and UR5 base housing (contacts only: the arm stands on them)
 
-Distances (``min_distance``)
-    From arm + claw (+ the spool's contact hull while attached) to the active obstacles and
-    ``env``. Left out: the free spool (the grasp target, not an obstacle), the mount, and the
-    shoulder link (a cylinder about the pan axis, at a fixed distance from everything).
-    Exact distances come from ``mj_geomDistance``. A NumPy lower bound per pair (the arm
-    geom's bounding sphere against the other geom's oriented bounding box, one matrix
-    product for all pairs) orders the pairs, which are evaluated in that order until the
-    bound exceeds the best distance so far (branch and bound: the result is the exact
-    minimum over all pairs, capped at ``cutoff``); typically 2-6 exact evaluations.
-
-Contacts (``collisions``)
-    A contact counts when it involves an arm or claw geom (or the attached spool) and
-    penetrates (``dist < 0``). Adjacent links and the fingers among themselves are excluded in
-    the MJCF; contacts between the claw and the attached spool are not counted. Self-contacts
-    between non-adjacent links count.
+Distances and contacts (``min_distance``, ``collisions``)
+    Exact distances (``mj_geomDistance``, branch and bound over NumPy lower bounds) and
+    penetrating contacts of the arm, claw and carried spool; which pairs count, the bounds
+    and the result types are in `cfrs.envs.proximity` (its docstring has the rules).
 
 Stepping
     ``step`` sets the six position-servo targets (and the claw), runs ``n_substeps`` physics
@@ -55,6 +44,16 @@ import numpy as np
 from cfrs.envs.cameras import CAMERAS, Intrinsics, intrinsics, kinect_depth, pixel_rays
 from cfrs.envs.kinematics import JOINT_NAMES  # the arm's joints and their servos
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, CellSpec, Layout
+from cfrs.envs.proximity import (
+    CollisionReport,
+    ContactRules,
+    Proximity,
+    bounding_box_half_sizes,
+    nearest_pair,
+    nothing_near,
+    oriented_boxes,
+    sphere_box_lower_bounds,
+)
 
 __all__ = [
     "ARM_BODIES",
@@ -124,36 +123,6 @@ class StepInfo(NamedTuple):
     """The physics diverged (NaN/inf state or a MuJoCo bad-qacc/qpos/qvel warning)."""
     reason: str
     """Why it counts as unstable ('' when stable)."""
-
-
-class Proximity(NamedTuple):
-    """Nearest approach of the arm (+ claw, + carried spool) to the rest of the cell."""
-
-    distance: float
-    """Signed distance (m; negative when penetrating), capped at the cutoff."""
-    object: str
-    """What is nearest: 'obstacle_3', 'beam', 'table', 'platform', 'humanoid', 'floor';
-    '' when nothing is within the cutoff."""
-    arm_geom: str
-    """Name of the arm-side geom of the nearest pair ('' when none)."""
-    env_geom: str
-    """Name of the other geom of the nearest pair ('' when none)."""
-    direction: np.ndarray
-    """Unit vector from the arm point towards the object point: moving the arm point along
-    it decreases the signed distance fastest (when penetrating, the opposite of the way
-    out). Zeros when nothing is within the cutoff or the two points coincide."""
-    arm_point: np.ndarray
-    """Nearest point on the arm side (nan when none)."""
-    object_point: np.ndarray
-    """Nearest point on the object (nan when none)."""
-
-
-class CollisionReport(NamedTuple):
-    """Penetrating contacts of the arm, claw or carried spool."""
-
-    in_collision: bool
-    pairs: tuple[tuple[str, str], ...]
-    """Geom-name pairs, the arm-side geom first."""
 
 
 class GraspResult(NamedTuple):
@@ -297,36 +266,24 @@ class Simulation:
         self._geom_label = tuple(labels)
         self._geom_names = tuple(m.geom(i).name for i in range(m.ngeom))
 
-        # Contacts that count, with and without an attached spool (ngeom x ngeom, symmetric).
-        ng = m.ngeom
-        robot = np.zeros(ng, bool)
-        robot[self.arm_geoms] = True
-        robot[self.claw_geoms] = True
-        free = np.zeros((ng, ng), bool)
-        free[robot, :] = True
-        free[:, robot] = True
-        attached = free.copy()
-        attached[self.spool_geoms, :] = True
-        attached[:, self.spool_geoms] = True
-        attached[np.ix_(self.claw_geoms, self.spool_geoms)] = False
-        attached[np.ix_(self.spool_geoms, self.claw_geoms)] = False
-        attached[np.ix_(self.spool_geoms, self.spool_geoms)] = False
-        self._counts_free, self._counts_attached = free, attached
-        self._robot_geom = robot
-        # Penetration (m) a contact must exceed to count. A carried spool resting on the
-        # surface it is lifted from or set down on sits in MuJoCo's soft contact (~0.1 mm):
-        # that is not a collision; pressing it 1 mm into the table or platform is.
-        self._depth_tolerance = np.zeros((ng, ng))
-        support = body_geoms(("table", "platform"))
-        self._depth_tolerance[np.ix_(self.spool_geoms, support)] = SPOOL_REST_TOLERANCE
-        self._depth_tolerance[np.ix_(support, self.spool_geoms)] = SPOOL_REST_TOLERANCE
+        # Contacts that count, with and without an attached spool.
+        self._contacts = ContactRules(
+            m.ngeom,
+            np.concatenate([self.arm_geoms, self.claw_geoms]),
+            self.claw_geoms,
+            self.spool_geoms,
+            body_geoms(("table", "platform")),
+            SPOOL_REST_TOLERANCE,
+            self._geom_names,
+        )
 
         # Distance pruning: robot side as bounding spheres, the other side as oriented boxes.
         self._robot_free = np.concatenate([self.distance_arm_geoms, self.claw_geoms])
         self._robot_attached = np.concatenate([self._robot_free, self.spool_hull_geoms])
         self._rbound_free = m.geom_rbound[self._robot_free].copy()
         self._rbound_attached = m.geom_rbound[self._robot_attached].copy()
-        self._obb_half = self._bounding_box_half_sizes()
+        shapes = [mujoco.mjtGeom(t).name.removeprefix("mjGEOM_").lower() for t in m.geom_type]
+        self._obb_half = bounding_box_half_sizes(shapes, m.geom_size, m.geom_rbound)
         self._fromto = np.zeros(6)
 
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
@@ -353,27 +310,6 @@ class Simulation:
         self._n_active = n
         self._env_active = np.concatenate([self.env_geoms, self.obstacle_geoms[:n]])
 
-    def _bounding_box_half_sizes(self) -> np.ndarray:
-        """Half sizes (ngeom, 3) of each geom's bounding box in its own frame (planes: a
-        slab 1 m thick under the surface, 2 km wide)."""
-        m = self.model
-        size = m.geom_size
-        half = np.empty((m.ngeom, 3))
-        for g in range(m.ngeom):
-            t, (a, b, c) = m.geom_type[g], size[g]
-            if t == mujoco.mjtGeom.mjGEOM_BOX:
-                half[g] = (a, b, c)
-            elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
-                half[g] = (a, a, b + a)
-            elif t == mujoco.mjtGeom.mjGEOM_CYLINDER:
-                half[g] = (a, a, b)
-            elif t == mujoco.mjtGeom.mjGEOM_PLANE:
-                half[g] = (1e3, 1e3, 0.5)
-            else:
-                r = m.geom_rbound[g]
-                half[g] = (r, r, r)
-        return half
-
     def _cache_obstacle_boxes(self) -> None:
         """World boxes of the active "other" geoms (static between resets), arranged for
         ``distance_lower_bounds``: one matrix product takes every robot point into every
@@ -381,14 +317,8 @@ class Simulation:
         m, d = self.model, self.data
         other = self._env_active
         R = d.geom_xmat[other].reshape(-1, 3, 3).copy()
-        c = d.geom_xpos[other].copy()
         plane = m.geom_type[other] == mujoco.mjtGeom.mjGEOM_PLANE
-        c[plane] -= 0.5 * R[plane, :, 2]  # the slab's centre lies under the surface
-        # local = R^T (p - c): rows of RT stacked, offsets R^T c.
-        self._obb_RT = np.ascontiguousarray(R.transpose(0, 2, 1).reshape(-1, 3).T)
-        self._obb_off = np.einsum("bji,bj->bi", R, c).ravel()
-        self._obb_h = self._obb_half[other].ravel()
-        self._n_other = len(other)
+        self._obb = oriented_boxes(R, d.geom_xpos[other], self._obb_half[other], plane)
 
     def _set_eq(self, active: bool) -> None:
         self.data.eq_active[self.grasp_eq] = active
@@ -642,16 +572,7 @@ class Simulation:
         ``min_distance`` considers: the robot geom's bounding sphere against the other
         geom's bounding box (exact for boxes, conservative otherwise)."""
         robot, r = self._robot_side(carried)
-        local = self.data.geom_xpos[robot] @ self._obb_RT
-        local -= self._obb_off
-        np.abs(local, out=local)
-        local -= self._obb_h
-        np.maximum(local, 0.0, out=local)
-        local *= local
-        out = local.reshape(len(robot), self._n_other, 3).sum(axis=2)
-        np.sqrt(out, out=out)
-        out -= r[:, None]
-        return out
+        return sphere_box_lower_bounds(self.data.geom_xpos[robot], r, self._obb)
 
     def static_labels(self) -> tuple[str, ...]:
         """The labels `min_distance` reports and can ``ignore`` ("beam", "obstacle_0", ...)."""
@@ -674,7 +595,7 @@ class Simulation:
         lb = lb.ravel()
         fromto = self._fromto
         best, pair, best_ft = cutoff, None, None
-        n_other = self._n_other
+        n_other = self._obb.n
         cand = np.flatnonzero(lb < cutoff)
         for k in cand[np.argsort(lb[cand])].tolist():
             if lb[k] >= best:
@@ -684,22 +605,10 @@ class Simulation:
             if dist < best:
                 best, pair, best_ft = dist, (g1, g2), fromto.copy()
         if pair is None:
-            nan = np.full(3, np.nan)
-            return Proximity(float(cutoff), "", "", "", np.zeros(3), nan, nan)
-        a, b = best_ft[:3], best_ft[3:]
-        v = b - a
-        norm = math.sqrt(float(v @ v))
-        direction = v / norm if norm > 1e-12 else np.zeros(3)
-        if best < 0.0:
-            direction = -direction  # penetrating: the arm point lies inside the object
-        return Proximity(
-            float(best),
-            self._geom_label[pair[1]],
-            self._geom_names[pair[0]],
-            self._geom_names[pair[1]],
-            direction,
-            a,
-            b,
+            return nothing_near(cutoff)
+        names = self._geom_names
+        return nearest_pair(
+            best, best_ft, self._geom_label[pair[1]], names[pair[0]], names[pair[1]]
         )
 
     def brute_force_min_distance(self, cutoff: float = 0.5) -> tuple[float, str, str]:
@@ -717,25 +626,7 @@ class Simulation:
         """Penetrating contacts of the arm, claw or carried spool (see module docstring)."""
         d = self.data
         n = d.ncon
-        if n == 0:
-            return CollisionReport(False, ())
-        geom = d.contact.geom[:n]
-        dist = d.contact.dist[:n]
-        counts = self._counts_attached if self._attached else self._counts_free
-        hit = counts[geom[:, 0], geom[:, 1]] & (
-            dist < -self._depth_tolerance[geom[:, 0], geom[:, 1]]
-        )
-        if not hit.any():
-            return CollisionReport(False, ())
-        carried = self._robot_geom.copy()
-        if self._attached:
-            carried[self.spool_geoms] = True
-        pairs = []
-        for g1, g2 in geom[hit]:
-            if not carried[g1]:
-                g1, g2 = g2, g1
-            pairs.append((self._geom_names[g1], self._geom_names[g2]))
-        return CollisionReport(True, tuple(pairs))
+        return self._contacts.report(d.contact.geom[:n], d.contact.dist[:n], self._attached)
 
     # ---- cameras ----------------------------------------------------------------------------
 
