@@ -12,11 +12,12 @@ from gymnasium import spaces
 
 from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
-from cfrs.envs import tasks
+from cfrs.envs import tasks, tcp_actions
 from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.cameras import jittered_poses
 from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout, obstacle_boxes, sample_layout
 from cfrs.envs.simulation import HOME_Q, Simulation
+from cfrs.envs.tcp_actions import TASK_TILT, leg_frame
 from cfrs.fuzzy import PHASES, PhaseSchedule
 from cfrs.rewards import (
     CostModel,
@@ -71,35 +72,11 @@ SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
-TASK_TILT = 0.04
-"""Default largest tool tilt (rad, 2.3 deg) a tcp_task action commands about each axis away
-from the goal orientation. The bound is per component, so a corner of the action cube tilts by
-sqrt(3) x 2.3 = 3.97 deg, past the 3 deg success test; learned policies held 2.0-2.5 deg
-(RESULTS.md item 34), and a ball bound would change every trained policy's dynamics. With
-0.25 rad learners drove the tilt to its bound (benchmarks/RESULTS.md): a tilt costs little
-shaping, and only the success bonus, which they had not yet found, depends on it."""
 DEPTH_SCALE = 1000.0
 """rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
 CRITIC_STATE_KEY = "critic_state"
 """The rgbd observation's key for the state vector (``critic_state=True``): privileged, read
 only by an asymmetric critic in training (`cfrs.agents.asymmetric`), never by the actor."""
-
-
-def leg_frame(direction: np.ndarray) -> np.ndarray:
-    """Rotation (columns: the leg's axes in the world) whose x axis is `direction`.
-
-    y is horizontal (world z x the leg, or for a near-vertical leg the leg x world x) and z
-    completes the right-handed frame, so a horizontal leg keeps z up. A zero direction gives
-    the world frame.
-    """
-    d = np.asarray(direction, dtype=float)
-    n = float(np.linalg.norm(d))
-    if n < 1e-9:
-        return np.eye(3)
-    x = d / n
-    side = np.cross([0.0, 0.0, 1.0], x) if abs(x[2]) < 0.95 else np.cross(x, [1.0, 0.0, 0.0])
-    y = side / np.linalg.norm(side)
-    return np.column_stack([x, y, np.cross(x, y)])
 
 
 MAX_CAMERA_JITTER = (0.10, 10.0)
@@ -787,55 +764,26 @@ class TextileCellEnv(gym.Env):
             raise ValueError(
                 f"task_action needs a tcp_task or tcp_leg env, not {self.action_mode!r}"
             )
-        step = np.asarray(step, dtype=float)
-        if self.action_mode == "tcp_leg":
-            step = self.active_leg_frame.T @ step
-        step = step / max(1.0, float(np.max(np.abs(step))))
-        return np.concatenate([step, np.zeros(3)]).astype(np.float32)
+        frame = self.active_leg_frame if self.action_mode == "tcp_leg" else None
+        return tcp_actions.task_action(step, frame)
 
     def _clamp_at_goal(self, action: np.ndarray) -> np.ndarray:
-        """A world-frame tcp_task action whose TCP step is shortened, direction kept, to end
-        no farther than the goal: a full step then lands on it instead of passing it.
-
-        Why: a deterministic actor near the goal dithers 1.5-3 cm off it in steps of 1-2 cm
-        (benchmarks/RESULTS.md, the reach's fall after success); landing inside the 10 mm
-        ball needs a step of the right length as well as the right direction. With the
-        clamp, pointing at the goal is enough. It is a reparametrisation of the policy, not
-        a controller: the goal vector is in the observation, so some unclamped policy acts
-        the same; the step's direction is still the actor's alone.
-        """
-        step = action[:3] * self.twist_scale[:3]
-        length = float(np.linalg.norm(step))
-        commanded, _ = kin.forward(self._target)
-        room = float(np.linalg.norm(np.asarray(self.goal.pos) - commanded))
-        if length <= room:
-            return action
-        return np.concatenate([action[:3] * (room / length), action[3:]])
+        """`tcp_actions.clamp_at_goal` at the commanded pose: the align phase's step ends
+        no farther than the goal."""
+        return tcp_actions.clamp_at_goal(action, self._target, self.goal.pos, self.twist_scale)
 
     def _twist_of_task_action(self, action: np.ndarray) -> np.ndarray:
-        """tcp_task: the normalised twist of a (translation step, tilt) action.
-
-        The translation is a step as in tcp mode; the rotation part names the commanded
-        tool orientation itself, `exp(action[3:] * TASK_TILT) R_goal`: zero holds the goal's
-        orientation, and the tilt is bounded whatever the policy outputs. The commanded
-        tool turns towards it by at most `max_tcp_rotation` a step.
-        """
-        _, rot_cmd = kin.forward(self._target)
-        wanted = kin.rotation_exp(action[3:] * self.max_task_tilt) @ self.goal.rot
-        turn = kin.rotation_log(wanted @ rot_cmd.T) / self.twist_scale[3:]
-        turn /= max(1.0, float(np.max(np.abs(turn))))
-        return np.concatenate([action[:3], turn])
+        """`tcp_actions.twist_of_task_action` from the commanded pose: the tilt is about the
+        goal orientation, bounded by `max_task_tilt`."""
+        return tcp_actions.twist_of_task_action(
+            action, self._target, self.goal.rot, self.max_task_tilt, self.twist_scale
+        )
 
     def _joint_action_of_twist(self, action: np.ndarray) -> np.ndarray:
-        """The joint-space action that moves the commanded TCP by `action` x the twist scale.
-
-        Damped least squares at the servo target (the commanded pose, so gravity sag is not
-        fed back twice), scaled down as a whole when a joint would exceed `max_joint_step`.
-        """
-        twist = action * self.twist_scale
-        J = kin.jacobian(self._target)
-        dq = np.linalg.solve(J.T @ J + 1e-4 * np.eye(6), J.T @ twist) / self.max_joint_step
-        return dq / max(1.0, float(np.max(np.abs(dq))))
+        """`tcp_actions.joint_action_of_twist` at the servo target (the commanded pose)."""
+        return tcp_actions.joint_action_of_twist(
+            action, self._target, self.twist_scale, self.max_joint_step
+        )
 
     def step_joints(self, action):
         """`step` with a joint-space action in [-1, 1]^6 whatever `action_mode` is.
