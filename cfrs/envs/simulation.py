@@ -2,7 +2,9 @@
 
 ``Simulation`` owns one ``MjModel`` (``assets/cell.xml``, loaded from package data) and one
 ``MjData``. Every name is resolved to an id once, in the constructor. The task and the env
-classes talk to the simulator only through this class.
+classes talk to the simulator only through this class. What it reads by name and the
+plain arithmetic round it (body groups, `HOME_Q`, obstacle poses) are in `cfrs.envs.cell_model`;
+the grasp test's geometry is `cfrs.envs.grasp`.
 
 Geom sets (resolved once)
     ``arm``       the UR5 link geoms (shoulder_link ... wrist_3_link)
@@ -33,7 +35,6 @@ Rendering
 from __future__ import annotations
 
 import contextlib
-import math
 from collections.abc import Callable, Iterator
 from importlib import resources
 from typing import NamedTuple
@@ -41,7 +42,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from cfrs.envs import cell_model
 from cfrs.envs.cameras import CAMERAS, Intrinsics, intrinsics, kinect_depth, pixel_rays
+from cfrs.envs.cell_model import ARM_BODIES, HOME_Q, model_path  # re-exported
+from cfrs.envs.grasp import CLAW_CLOSED, CLAW_OPEN, GraspResult, claws_in_core
 from cfrs.envs.kinematics import JOINT_NAMES  # the arm's joints and their servos
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, CellSpec, Layout
 from cfrs.envs.proximity import (
@@ -69,51 +73,11 @@ __all__ = [
     "model_path",
 ]
 
-#: Bodies of the UR5 links, base to flange.
-ARM_BODIES: tuple[str, ...] = (
-    "shoulder_link",
-    "upper_arm_link",
-    "forearm_link",
-    "wrist_1_link",
-    "wrist_2_link",
-    "wrist_3_link",
-)
-CLAW_BODIES: tuple[str, ...] = ("flange", "claw_finger_0", "claw_finger_1", "claw_finger_2")
-#: Static bodies that count in distances, with the label reported for them.
-ENV_BODIES: tuple[str, ...] = ("table", "platform", "beam", "humanoid")
-MOUNT_BODIES: tuple[str, ...] = ("pedestal", "ur5_base")
-#: Arm angles (rad) with the TCP at the nominal start A, (0.40, 0.20, 1.05), tool down
-#: (``layout.TOOL_DOWN``), elbow up: the branch (shoulder +1, wrist -1, elbow +1) of
-#: ``kinematics.ik_all``. The whole task is reachable on this branch without collision.
-HOME_Q = np.array(
-    [
-        -2.924502339259538,
-        -1.6938441777081863,
-        1.7669382930152524,
-        -1.643890442101963,
-        -1.5707963267948966,
-        -1.3537060124646416,
-    ]
-)
-HOME_Q.setflags(write=False)
-#: Depth (m) to which a carried spool may sink into the table or platform it rests on before
-#: the contact counts as a collision (soft-contact resting depth is ~0.1 mm).
-SPOOL_REST_TOLERANCE = 1e-3
-#: Claw actuator targets (radial finger travel, m).
-CLAW_CLOSED = 0.0
-CLAW_OPEN = 0.0115
-#: Where unused obstacles wait: far from everything, above the floor, 0.5 m apart.
-_PARK = np.array([10.0, 10.0, 1.0]) + np.arange(MAX_OBSTACLES)[:, None] * [0.5, 0.0, 0.0]
 _WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQACC,
     mujoco.mjtWarning.mjWARN_BADQPOS,
     mujoco.mjtWarning.mjWARN_BADQVEL,
 )
-
-
-def model_path() -> resources.abc.Traversable:
-    """Location of the cell's top-level MJCF file in the installed package."""
-    return resources.files("cfrs.envs") / "assets" / "cell.xml"
 
 
 class StepInfo(NamedTuple):
@@ -123,14 +87,6 @@ class StepInfo(NamedTuple):
     """The physics diverged (NaN/inf state or a MuJoCo bad-qacc/qpos/qvel warning)."""
     reason: str
     """Why it counts as unstable ('' when stable)."""
-
-
-class GraspResult(NamedTuple):
-    """Outcome of ``attach_spool`` / ``release_spool``."""
-
-    ok: bool
-    reason: str
-    """Why it failed ('' on success)."""
 
 
 class _RgbdRenderer:
@@ -253,14 +209,14 @@ class Simulation:
         # The shoulder's only geom is a cylinder about the pan axis: its distance to anything
         # never changes, so it is left out of the distances (not of the contacts).
         self.distance_arm_geoms = body_geoms(ARM_BODIES[1:])
-        self.claw_geoms = body_geoms(CLAW_BODIES)
+        self.claw_geoms = body_geoms(cell_model.CLAW_BODIES)
         self.spool_geoms = body_geoms(("spool",))
         # The contact hull and feet: what the carried spool brings into the distances.
         self.spool_hull_geoms = self.spool_geoms[m.geom_contype[self.spool_geoms] == 16]
         self.obstacle_geoms = np.array([m.geom(f"obstacle_{i}").id for i in range(MAX_OBSTACLES)])
-        self.mount_geoms = body_geoms(MOUNT_BODIES)
+        self.mount_geoms = body_geoms(cell_model.MOUNT_BODIES)
         self.floor_geom = m.geom("floor").id
-        self.env_geoms = np.concatenate([[self.floor_geom], body_geoms(ENV_BODIES)])
+        self.env_geoms = np.concatenate([[self.floor_geom], body_geoms(cell_model.ENV_BODIES)])
         labels = [m.body(int(b)).name for b in m.geom_bodyid]
         labels[self.floor_geom] = "floor"
         self._geom_label = tuple(labels)
@@ -273,7 +229,7 @@ class Simulation:
             self.claw_geoms,
             self.spool_geoms,
             body_geoms(("table", "platform")),
-            SPOOL_REST_TOLERANCE,
+            cell_model.SPOOL_REST_TOLERANCE,
             self._geom_names,
         )
 
@@ -299,7 +255,7 @@ class Simulation:
     def reset_to_qpos0(self) -> None:
         """The model's reference state (arm at q = 0, no obstacles), mostly for tests."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.mocap_pos[self.obstacle_mocap] = _PARK
+        self.data.mocap_pos[self.obstacle_mocap] = cell_model.PARKED_OBSTACLES
         self._set_eq(False)
         mujoco.mj_forward(self.model, self.data)
         self._set_active(0)
@@ -350,15 +306,8 @@ class Simulation:
         d.qpos[self.claw_qpos_adr] = claw
         d.ctrl[self.claw_actuator] = claw
         d.qpos[self.spool_qpos_adr : self.spool_qpos_adr + 7] = [*layout.spool_center, 1, 0, 0, 0]
-        obs = layout.obstacles
         self._size_obstacles(layout.obstacle_sizes)
-        pos = _PARK.copy()
-        quat = np.tile([1.0, 0.0, 0.0, 0.0], (MAX_OBSTACLES, 1))
-        if n:
-            pos[:n] = layout.obstacle_centers()
-            quat[:n] = np.column_stack(
-                [np.cos(obs[:, 2] / 2), np.zeros(n), np.zeros(n), np.sin(obs[:, 2] / 2)]
-            )
+        pos, quat = cell_model.obstacle_mocap_poses(layout)
         d.mocap_pos[self.obstacle_mocap] = pos
         d.mocap_quat[self.obstacle_mocap] = quat
         d.mocap_pos[self.place_mocap] = [*layout.place_xy, s.platform_z + 0.0005]
@@ -376,8 +325,7 @@ class Simulation:
     def _size_obstacles(self, sizes: np.ndarray) -> None:
         """Give the first obstacle geoms the layout's full extents (the rest the paper's box),
         in MuJoCo (`_resize_boxes`) and in the bounding boxes of the distance pruning."""
-        half = np.tile(0.5 * np.asarray(self.spec.obstacle_size, dtype=float), (MAX_OBSTACLES, 1))
-        half[: len(sizes)] = 0.5 * np.asarray(sizes, dtype=float)
+        half = cell_model.obstacle_half_extents(self.spec, sizes)
         self._resize_boxes(self.obstacle_geoms, half)
         self._obb_half[self.obstacle_geoms] = half
 
@@ -501,33 +449,10 @@ class Simulation:
     # ---- grasp ------------------------------------------------------------------------------
 
     def grasp_check(self, max_tilt_deg: float = 10.0) -> GraspResult:
-        """Whether the claws are inside the spool's core: the TCP within the core radius of
-        the spool axis, between the spool's bottom and top, and the tool axis within
-        ``max_tilt_deg`` of the spool axis (pointing into the spool from its top)."""
-        s = self.spec
-        tcp, R = self.tcp_pose()
-        c, Rs = self.spool_pose()
-        axis = Rs[:, 2]
-        rel = tcp - c
-        h = float(rel @ axis)
-        radial = float(np.linalg.norm(rel - h * axis))
-        tilt = math.degrees(math.acos(np.clip(-R[:, 2] @ axis, -1.0, 1.0)))
-        if radial > s.spool_core_radius:
-            return GraspResult(
-                False,
-                f"TCP is {radial:.4f} m from the spool axis (core radius {s.spool_core_radius} m)",
-            )
-        if h > 0.5 * s.spool_height:
-            return GraspResult(
-                False, f"TCP is {h - 0.5 * s.spool_height:.4f} m above the spool top"
-            )
-        if h < -0.5 * s.spool_height:
-            return GraspResult(False, "TCP is below the spool bottom")
-        if tilt > max_tilt_deg:
-            return GraspResult(
-                False, f"tool axis is {tilt:.1f} deg from the spool axis (max {max_tilt_deg})"
-            )
-        return GraspResult(True, "")
+        """Whether the claws are inside the spool's core (`grasp.claws_in_core`: within the
+        core radius of the spool axis, between its bottom and top, the tool axis within
+        ``max_tilt_deg`` of the spool axis)."""
+        return claws_in_core(self.spec, *self.tcp_pose(), *self.spool_pose(), max_tilt_deg)
 
     def attach_spool(self) -> GraspResult:
         """Weld the spool to the claw in its current relative pose, if the claws are in the
