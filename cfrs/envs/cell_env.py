@@ -13,9 +13,25 @@ from gymnasium import spaces
 from cfrs.envs import kinematics as kin
 from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks, tcp_actions
-from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
+from cfrs.envs.action_modes import ACTION_MODES as ACTION_MODES  # re-exported
+from cfrs.envs.action_modes import TCP_STEP_MODES
+from cfrs.envs.arguments import *  # noqa: F403  (re-exported: REWARD_ROUTES, check_camera_jitter)
+from cfrs.envs.arguments import check_arguments
 from cfrs.envs.cameras import jittered_poses
-from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout, obstacle_boxes, sample_layout
+from cfrs.envs.layout import CELLS, Layout, sample_layout
+from cfrs.envs.layout import MAX_OBSTACLES as MAX_OBSTACLES  # re-exported
+from cfrs.envs.observations import *  # noqa: F403  (re-exported: STATE_FIELDS, state_fields ...)
+from cfrs.envs.observations import (
+    CRITIC_STATE_KEY,
+    images,
+    in_frame,
+    observation_space,
+    obstacle_set,
+    route_features,
+    stage_one_hot,
+    state_fields,
+    state_vector,
+)
 from cfrs.envs.simulation import HOME_Q, Simulation
 from cfrs.envs.tcp_actions import TASK_TILT, leg_frame
 from cfrs.fuzzy import PHASES, PhaseSchedule
@@ -29,103 +45,16 @@ from cfrs.rewards import (
 )
 
 ObsMode = Literal["state", "rgbd"]
-STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
-    ("q", 6, "joint angles (rad)"),
-    ("dq", 6, "joint velocities (rad/s)"),
-    ("tcp_pos", 3, "TCP position in the world (m)"),
-    ("tcp_rot6", 6, "TCP rotation: first two columns of the rotation matrix"),
-    ("goal_pos", 3, "goal TCP position of the current stage (m)"),
-    ("goal_rot6", 6, "goal TCP rotation: first two columns"),
-    ("goal_delta", 3, "goal_pos - tcp_pos (m)"),
-    ("e_pos", 1, "position error (m)"),
-    ("e_rot", 1, "largest Euler-angle error / 180 deg"),
-    ("d_min", 1, "distance to the nearest obstacle or cell part (m, capped at 0.5)"),
-    ("nearest_dir", 3, "unit vector from the arm towards that nearest point"),
-    ("stage", 3, "one-hot: reach, transfer, return"),
-    ("phase", 3, "CFRS phase weights: start, avoid, align"),
-    ("carrying", 1, "1 while the spool is attached to the claw"),
-    ("progress", 1, "fraction of the current stage's distance covered, in [0, 1]"),
-    ("route_phase", 3, "one-hot of the latched phase of the route: start, avoid, align"),
-    ("route_done", 1, "fraction of the route's goals already passed, in [0, 1)"),
-    ("leg_delta", 3, "active phase goal - tcp_pos (m)"),
-    ("leg_dir", 3, "leg_delta / (|leg_delta| + 5 cm): direction, linear in the last cm"),
-    ("leg_fine", 3, "leg_delta / (|leg_delta| + 1 cm): resolves the last centimetre"),
-    ("rot_error", 3, "rotation vector of goal_rot tcp_rot^T (rad, world frame)"),
-)
-STATE_DIM = sum(n for _, n, _ in STATE_FIELDS)
-"""Length of the state with ``obstacles="nearest"`` (the default)."""
-OBSTACLE_VIEWS: tuple[str, ...] = ("nearest", "all")
-"""nearest: d_min and nearest_dir only (the paper's localized state); all: also every
-movable obstacle as a padded, masked set (`OBSTACLE_SET_FIELD`)."""
-REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic", "arm_geodesic")
-"""How the reward measures the way to the active phase goal (`TextileCellEnv` reward_route)."""
-OBSTACLE_FEATURES = 9
-"""Numbers per obstacle in the set: mask, centre - TCP (3, m), half extents (3, m),
-cos 2 yaw, sin 2 yaw (a box is the same turned by pi)."""
-OBSTACLE_SET_FIELD = (
-    "obstacle_set",
-    MAX_OBSTACLES * OBSTACLE_FEATURES,
-    "every obstacle, nearest first: mask, centre - tcp_pos (m), half extents (m), "
-    "cos 2 yaw, sin 2 yaw; padded with zero rows",
-)
 SUCCESS_DISTANCE = 0.010
 """Success: TCP within 10 mm of the target ..."""
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
-DEPTH_SCALE = 1000.0
-"""rgbd depth is stored as uint16 millimetres (0 = no reading, as a Kinect's invalid pixels)."""
-CRITIC_STATE_KEY = "critic_state"
-"""The rgbd observation's key for the state vector (``critic_state=True``): privileged, read
-only by an asymmetric critic in training (`cfrs.agents.asymmetric`), never by the actor."""
-
-
-MAX_CAMERA_JITTER = (0.10, 10.0)
-"""Largest camera_jitter (m, deg): beyond it a camera no longer sees the cell it was aimed at."""
-
-
-def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
-    """`camera_jitter` as (metres, degrees), or a ValueError that names what is wrong."""
-    try:
-        shift, angle = (float(v) for v in jitter)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"camera_jitter must be two numbers (metres, degrees), got {jitter!r}"
-        ) from None
-    for name, value, top in (
-        ("shift", shift, MAX_CAMERA_JITTER[0]),
-        ("angle", angle, MAX_CAMERA_JITTER[1]),
-    ):
-        if not 0.0 <= value <= top:  # also refuses NaN
-            raise ValueError(f"camera_jitter: the {name} must be in [0, {top:g}], got {value!r}")
-    if (shift or angle) and obs_mode != "rgbd":
-        raise ValueError(
-            f"camera_jitter moves the cameras, which obs_mode {obs_mode!r} does not read: "
-            "use obs_mode 'rgbd'"
-        )
-    return shift, angle
-
 
 _LAYOUT_CACHE: dict[tuple, tuple[Layout, dict]] = {}
 """Cluttered layouts by (cell, n_obstacles, seed), with the generator state after the draw."""
 _LAYOUT_CACHE_SIZE = 4096
 _ARM_BLOCKED_CACHE: dict[tuple, np.ndarray] = {}
 """`TextileCellEnv._arm_blocked_grid` per cell: it depends on the fixtures alone."""
-
-
-def state_fields(obstacles: str = "nearest") -> tuple[tuple[str, int, str], ...]:
-    """The state vector's fields (name, length, meaning) for an obstacle view."""
-    if obstacles not in OBSTACLE_VIEWS:
-        raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
-    return STATE_FIELDS + ((OBSTACLE_SET_FIELD,) if obstacles == "all" else ())
-
-
-def state_layout(obstacles: str = "nearest") -> dict[str, slice]:
-    """Index range of every named part of the state vector."""
-    out, start = {}, 0
-    for name, n, _ in state_fields(obstacles):
-        out[name] = slice(start, start + n)
-        start += n
-    return out
 
 
 class TextileCellEnv(gym.Env):
@@ -308,117 +237,14 @@ class TextileCellEnv(gym.Env):
         reward_route: Literal["straight", "geodesic"] = "straight",
         scene: Any = None,
     ):
-        if segment not in tasks.SEGMENTS:
-            raise ValueError(f"unknown segment {segment!r}; one of {list(tasks.SEGMENTS)}")
-        if obs_mode not in ("state", "rgbd"):
-            raise ValueError(f"obs_mode must be 'state' or 'rgbd', got {obs_mode!r}")
-        if renderer not in ("egl", "raycast"):
-            raise ValueError(f"renderer must be 'egl' or 'raycast', got {renderer!r}")
-        if not (isinstance(n_obstacles, int | np.integer) and 0 <= n_obstacles <= MAX_OBSTACLES):
-            raise ValueError(
-                f"n_obstacles must be an integer in 0..{MAX_OBSTACLES}, got {n_obstacles!r}"
-            )
-        for name, value in (("camera_width", camera_width), ("camera_height", camera_height)):
-            if not (isinstance(value, int | np.integer) and 8 <= value <= 4096):
-                raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
-        camera_jitter = check_camera_jitter(camera_jitter, obs_mode)
-        if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
-            raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
-        if action_mode not in ACTION_MODES:
-            raise ValueError(
-                f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}"
-            )
-        leg_frame_stages = tuple(leg_frame_stages)
-        unknown = sorted(set(leg_frame_stages) - set(tasks.STAGES))
-        if unknown:
-            raise ValueError(
-                f"leg_frame_stages: {unknown} are not stages; choose from {list(tasks.STAGES)}"
-            )
-        if leg_frame_stages and action_mode != "tcp_task":
-            raise ValueError(
-                "leg_frame_stages: the named stages step in tcp_leg's frame and the others in "
-                f"tcp_task's, so action_mode must be 'tcp_task', got {action_mode!r}"
-            )
-        stage_step_limits = dict(stage_step_limits or {})
-        stages = tasks.STAGES if segment == "full" else (segment,)
-        unknown = sorted(set(stage_step_limits) - set(stages))
-        if unknown:
-            raise ValueError(
-                f"stage_step_limits: {unknown} are not stages of segment {segment!r}; "
-                f"choose from {list(stages)}"
-            )
-        for stage, limit in stage_step_limits.items():
-            if isinstance(limit, bool) or not (isinstance(limit, int | np.integer) and limit >= 1):
-                raise ValueError(
-                    f"stage_step_limits: {stage!r} must be a positive integer, got {limit!r}"
-                )
-        if not 0.0 < max_tcp_step <= 0.2:
-            raise ValueError(f"max_tcp_step must be in (0, 0.2] m, got {max_tcp_step}")
-        if not 0.0 < max_tcp_rotation <= 0.5:
-            raise ValueError(f"max_tcp_rotation must be in (0, 0.5] rad, got {max_tcp_rotation}")
-        if not 0.0 < align_step_scale <= 1.0:
-            raise ValueError(f"align_step_scale must be in (0, 1], got {align_step_scale}")
-        if align_step_clamp and action_mode not in TCP_STEP_MODES:
-            raise ValueError(
-                f"align_step_clamp needs action_mode in {list(TCP_STEP_MODES)}, got {action_mode!r}"
-            )
-        if not 0.0 < max_task_tilt <= 0.5:
-            raise ValueError(f"max_task_tilt must be in (0, 0.5] rad, got {max_task_tilt}")
-        if not 0.0 < max_joint_step <= 0.5:
-            raise ValueError(f"max_joint_step must be in (0, 0.5] rad, got {max_joint_step}")
-        if not 0.0 < physics_dt <= 0.01:
-            raise ValueError(f"physics_dt must be in (0, 0.01] s, got {physics_dt}")
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        if not isinstance(phase_goals, bool | np.bool_):
-            raise ValueError(f"phase_goals must be True or False, got {phase_goals!r}")
-        if isinstance(phase_route, str) and phase_route != "scripted":
-            phase_route = pg.load_routes(phase_route)
-        elif not (isinstance(phase_route, str | dict) or callable(phase_route)):
-            raise ValueError(
-                "phase_route must be 'scripted', a TOML path, a mapping stage -> phase goals "
-                f"or a callable, got {phase_route!r}"
-            )
-        if critic_state and obs_mode != "rgbd":
-            raise ValueError(
-                "critic_state: adds the state vector to the rgbd observation; with obs_mode "
-                f"{obs_mode!r} the observation is already the state"
-            )
-        if cell not in CELLS:
-            raise ValueError(f"cell must be one of {list(CELLS)}, got {cell!r}")
-        if scene is not None and not isinstance(scene, Layout):
-            from cfrs.envs.scene_file import load_scene
-
-            scene = load_scene(scene)
-        if scene is not None:
-            if scene.spec.name != cell:
-                raise ValueError(
-                    f"scene is a layout of the {scene.spec.name!r} cell, the env's cell is "
-                    f"{cell!r}: pass cell={scene.spec.name!r}"
-                )
-            n_obstacles = scene.n_obstacles
-        if obstacles not in OBSTACLE_VIEWS:
-            raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
-        if obstacles == "all" and obs_mode != "state":
-            raise ValueError(
-                "obstacles='all' puts the obstacles' poses in the state; an rgbd observation "
-                "never holds them (the policy must see them): use obstacles='nearest'"
-            )
-        if not isinstance(planned_route, bool | np.bool_):
-            raise ValueError(f"planned_route must be True or False, got {planned_route!r}")
-        if reward_route not in REWARD_ROUTES:
-            raise ValueError(
-                f"reward_route must be one of {list(REWARD_ROUTES)}, got {reward_route!r}"
-            )
-        if reward_route != "straight" and not phase_goals:
-            raise ValueError(
-                f"reward_route={reward_route!r} measures each phase goal's leg the way round the "
-                "obstacles: it needs phase_goals=True"
-            )
-        if reward_config is None:
-            reward_config = RewardConfig(kind=reward)
-        elif reward_config.kind != reward:
-            raise ValueError(f"reward={reward!r} but reward_config.kind={reward_config.kind!r}")
+        arguments = dict(locals())  # first: the arguments as passed, nothing else
+        del arguments["self"]
+        checked = check_arguments(**arguments)
+        stages, phase_route, reward_config = (
+            checked.stages,
+            checked.phase_route,
+            checked.reward_config,
+        )
 
         self.segment = segment
         self.cell = cell
@@ -433,23 +259,23 @@ class TextileCellEnv(gym.Env):
         self._fields: list[Any] = []
         self._arm_blocked: np.ndarray | None = None
         self._sampler = None
-        self.scene: Layout | None = scene
+        self.scene: Layout | None = checked.scene
         """A fixed layout (`scene_file`) every reset uses instead of drawing one."""
         self.obs_mode = obs_mode
-        self.n_obstacles = int(n_obstacles)
+        self.n_obstacles = int(checked.n_obstacles)
         self.camera_width, self.camera_height = int(camera_width), int(camera_height)
         self.renderer = renderer
         self.critic_state = bool(critic_state)
         self.depth_noise = depth_noise
-        self.camera_jitter = camera_jitter
+        self.camera_jitter = checked.camera_jitter
         """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
-        self.leg_frame_stages = leg_frame_stages
+        self.leg_frame_stages = checked.leg_frame_stages
         self.max_task_tilt = float(max_task_tilt)
         self.align_step_scale = float(align_step_scale)
         self.align_step_clamp = bool(align_step_clamp)
-        self.stage_step_limits = {k: int(v) for k, v in stage_step_limits.items()}
+        self.stage_step_limits = {k: int(v) for k, v in checked.stage_step_limits.items()}
         self._stage_steps = 0
         """Env steps taken in the current stage (reset by `_begin_stage`)."""
         self.twist_scale = np.array([max_tcp_step] * 3 + [max_tcp_rotation] * 3, dtype=float)
@@ -484,20 +310,14 @@ class TextileCellEnv(gym.Env):
 
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.state_dim = sum(n for _, n, _ in state_fields(obstacles))
-        if obs_mode == "state":
-            self.observation_space = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
-        else:
-            h, w = self.camera_height, self.camera_width
-            parts: dict[str, spaces.Space] = {}
-            if renderer == "egl":
-                parts["rgb"] = spaces.Box(0, 255, (3, h, w, 3), np.uint8)
-            parts["depth"] = spaces.Box(0, np.iinfo(np.uint16).max, (3, h, w), np.uint16)
-            parts["joints"] = spaces.Box(-2 * math.pi, 2 * math.pi, (6,), np.float32)
-            parts["stage"] = spaces.Box(0.0, 1.0, (3,), np.float32)
-            parts["route"] = spaces.Box(-np.inf, np.inf, (7,), np.float32)
-            if self.critic_state:
-                parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (self.state_dim,), np.float32)
-            self.observation_space = spaces.Dict(parts)
+        self.observation_space = observation_space(
+            obs_mode,
+            self.state_dim,
+            renderer,
+            self.camera_width,
+            self.camera_height,
+            self.critic_state,
+        )
 
         self.layout: Layout | None = None
         self._stage_index = 0
@@ -854,8 +674,7 @@ class TextileCellEnv(gym.Env):
     def _observe(self, reward_terms: dict, collision: bool, success: bool):
         last, t = self._last, self._last["terms"]
         weights = self._phase_weights()
-        stage_hot = np.zeros(3, np.float32)
-        stage_hot[tasks.STAGES.index(self.stage)] = 1.0
+        stage_hot = stage_one_hot(self.stage)
         info = {
             "e_pos": t.e_pos,
             "e_rot": t.e_rot,
@@ -874,7 +693,10 @@ class TextileCellEnv(gym.Env):
         }
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
-        obs = self._images(stage_hot)
+        rng = self.np_random if self.depth_noise else None
+        w, h = self.camera_width, self.camera_height
+        route = self._route_features()
+        obs = images(self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route)
         if self.critic_state:
             obs[CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
         return obs, info
@@ -886,88 +708,36 @@ class TextileCellEnv(gym.Env):
         current `action_mode`, as the state observation itself."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_observation()")
-        stage_hot = np.zeros(3, np.float32)
-        stage_hot[tasks.STAGES.index(self.stage)] = 1.0
-        return self._state_vector(stage_hot, self._phase_weights())
+        return self._state_vector(stage_one_hot(self.stage), self._phase_weights())
 
     def _state_vector(self, stage_hot: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        last, t = self._last, self._last["terms"]
-        prox = last["prox"]
-        goal = self.goal
-        return np.concatenate(
-            [
-                last["q"],
-                self.sim.qvel_arm(),
-                last["pos"],
-                last["rot"][:, :2].T.ravel(),
-                goal.pos,
-                goal.rot[:, :2].T.ravel(),
-                goal.pos - last["pos"],
-                [t.e_pos, t.e_rot / 180.0, t.d_min],
-                self._in_leg_frame(prox.direction),
-                stage_hot,
-                weights,
-                [float(self.sim.spool_attached), self.rewards.progress(t)],
-                self._route_features(),
-                kin.rotation_log(goal.rot @ last["rot"].T),
-                *([self._obstacle_set()] if self.obstacles == "all" else []),
-            ]
-        ).astype(np.float32)
-
-    def _obstacle_set(self) -> np.ndarray:
-        """Every obstacle as a row of `OBSTACLE_FEATURES`, nearest (to its box) first, padded
-        to `MAX_OBSTACLES` rows of zeros; the centre in the action's frame (as nearest_dir),
-        extents and yaw in the world."""
-        out = np.zeros((MAX_OBSTACLES, OBSTACLE_FEATURES))
-        n = self.layout.n_obstacles
-        if n:
-            centres, half, yaw = obstacle_boxes(self.layout)
-            rel = centres - self._last["pos"]
-            c, sn = np.cos(yaw), np.sin(yaw)
-            local = np.stack([c * rel[:, 0] + sn * rel[:, 1], -sn * rel[:, 0] + c * rel[:, 1]], -1)
-            gap = np.maximum(np.abs(np.column_stack([local, rel[:, 2]])) - half, 0.0)
-            order = np.argsort(np.linalg.norm(gap, axis=1), kind="stable")
-            frame = self.active_leg_frame if self.action_mode == "tcp_leg" else np.eye(3)
-            out[:n, 0] = 1.0
-            out[:n, 1:4] = rel[order] @ frame
-            out[:n, 4:7] = half[order]
-            out[:n, 7] = np.cos(2 * yaw[order])
-            out[:n, 8] = np.sin(2 * yaw[order])
-        return out.ravel()
+        """`observations.state_vector` of the last measurements, in the action's frame."""
+        last, frame = self._last, self._policy_frame()
+        obstacles = None
+        if self.obstacles == "all":
+            obstacles = obstacle_set(
+                self.layout, last["pos"], np.eye(3) if frame is None else frame
+            )
+        return state_vector(
+            last,
+            self.sim.qvel_arm(),
+            self.goal,
+            in_frame(last["prox"].direction, frame),
+            stage_hot,
+            weights,
+            self.sim.spool_attached,
+            self.rewards.progress(last["terms"]),
+            self._route_features(),
+            obstacles,
+        )
 
     def _route_features(self) -> np.ndarray:
-        """Latched phase one-hot, fraction of goals passed, vector to the active goal (m)
-        and that vector over (its length + 5 cm) and over (its length + 1 cm)."""
-        tracker, delta = self.tracker, self._in_leg_frame(self._last["leg_delta"])
-        hot = np.zeros(3)
-        hot[pg.PHASES.index(tracker.phase)] = 1.0
-        done = tracker.index / len(tracker.route)
-        length = np.linalg.norm(delta)
-        scaled = [delta / (length + 0.05), delta / (length + 0.01)]
-        return np.concatenate([hot, [done], delta, *scaled])
+        """`observations.route_features`, the vector to the active goal in the action's frame."""
+        return route_features(self.tracker, in_frame(self._last["leg_delta"], self._policy_frame()))
 
-    def _in_leg_frame(self, vector: np.ndarray) -> np.ndarray:
-        """A world vector as the policy sees it: in the active leg's frame (tcp_leg)."""
-        if self.action_mode != "tcp_leg":
-            return vector
-        return self.active_leg_frame.T @ vector
-
-    def _images(self, stage_hot: np.ndarray) -> dict[str, np.ndarray]:
-        rng = self.np_random if self.depth_noise else None
-        w, h = self.camera_width, self.camera_height
-        out: dict[str, np.ndarray] = {}
-        if self.renderer == "egl":
-            rgb, depth = self.sim.render_rgbd(w, h, rng)
-            out["rgb"] = rgb
-        else:
-            depth = self.sim.raycast_depth(w, h, rng)
-        mm = np.clip(depth, 0.0, 65.535, dtype=np.float32)
-        mm *= DEPTH_SCALE
-        out["depth"] = np.rint(mm, out=mm).astype(np.uint16)
-        out["joints"] = self._last["q"].astype(np.float32)
-        out["stage"] = stage_hot
-        out["route"] = self._route_features()[:7].astype(np.float32)
-        return out
+    def _policy_frame(self) -> np.ndarray | None:
+        """The frame the policy sees vectors in: the active leg's (tcp_leg), else None (world)."""
+        return self.active_leg_frame if self.action_mode == "tcp_leg" else None
 
     # ---- rendering ------------------------------------------------------------------------
 
