@@ -50,7 +50,7 @@ def draw_layouts(counts, episodes: int):
             env.reset(seed=SEED_BASE + 1000 * n + k)
             layouts[n].append(env.layout)
         seconds[n] = time.perf_counter() - t
-        s = dict(env._sampler.stats)
+        s = dict(env._layouts.sampler.stats)
         stats[n] = {
             **s,
             "rejection_rate": 1.0 - s["accepted"] / s["draws"],

@@ -68,7 +68,8 @@ class CheckedArguments(NamedTuple):
     stages: tuple[str, ...]
     """The segment's stages in order."""
     phase_route: pg.RouteSource
-    """'scripted', or the routes (a TOML path loaded)."""
+    """The route source: the scripted planner's `ScriptedRoute`, or the routes given (a
+    TOML path loaded)."""
     scene: Layout | None
     """A scene file loaded."""
     n_obstacles: int
@@ -214,6 +215,14 @@ def check_arguments(
         reward_config = RewardConfig(kind=reward)
     elif reward_config.kind != reward:
         raise ValueError(f"reward={reward!r} but reward_config.kind={reward_config.kind!r}")
+    if phase_route == "scripted":
+        from cfrs.envs.scripted import ScriptedRoute
+
+        # A policy knows its route, not the obstacles it must sense: planned from the
+        # fixtures and the goals alone, unless planned_route (an aid) says otherwise.
+        phase_route = ScriptedRoute(sees_obstacles=bool(planned_route))
+    elif planned_route:
+        raise ValueError("planned_route applies to the scripted route (phase_route 'scripted')")
     return CheckedArguments(
         camera_jitter,
         leg_frame_stages,

@@ -10,31 +10,21 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from cfrs.envs import kinematics as kin
+from cfrs.envs import observations, tasks, tcp_actions
 from cfrs.envs import phase_goals as pg
-from cfrs.envs import tasks, tcp_actions
 from cfrs.envs.action_modes import ACTION_MODES as ACTION_MODES  # re-exported
 from cfrs.envs.action_modes import TCP_STEP_MODES
 from cfrs.envs.arguments import *  # noqa: F403  (re-exported: REWARD_ROUTES, check_camera_jitter)
 from cfrs.envs.arguments import check_arguments
 from cfrs.envs.cameras import jittered_poses
-from cfrs.envs.layout import CELLS, Layout, sample_layout
+from cfrs.envs.layout import CELLS, Layout
 from cfrs.envs.layout import MAX_OBSTACLES as MAX_OBSTACLES  # re-exported
+from cfrs.envs.layout_draws import LAYOUT_CACHE, LayoutDraws
+from cfrs.envs.measurements import measure, support_of_goal
 from cfrs.envs.observations import *  # noqa: F403  (re-exported: STATE_FIELDS, state_fields ...)
-from cfrs.envs.observations import (
-    CRITIC_STATE_KEY,
-    images,
-    in_frame,
-    observation_space,
-    obstacle_set,
-    route_features,
-    stage_one_hot,
-    state_fields,
-    state_vector,
-)
 from cfrs.envs.simulation import HOME_Q, Simulation
 from cfrs.envs.tcp_actions import TASK_TILT, leg_frame
-from cfrs.fuzzy import PHASES, PhaseSchedule
+from cfrs.fuzzy import PhaseSchedule
 from cfrs.rewards import (
     CostModel,
     CostParams,
@@ -50,9 +40,8 @@ SUCCESS_DISTANCE = 0.010
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
 
-_LAYOUT_CACHE: dict[tuple, tuple[Layout, dict]] = {}
-"""Cluttered layouts by (cell, n_obstacles, seed), with the generator state after the draw."""
-_LAYOUT_CACHE_SIZE = 4096
+_LAYOUT_CACHE = LAYOUT_CACHE
+"""Cluttered layouts by (cell, n_obstacles, seed) (`layout_draws.LAYOUT_CACHE`)."""
 _ARM_BLOCKED_CACHE: dict[tuple, np.ndarray] = {}
 """`TextileCellEnv._arm_blocked_grid` per cell: it depends on the fixtures alone."""
 
@@ -240,11 +229,7 @@ class TextileCellEnv(gym.Env):
         arguments = dict(locals())  # first: the arguments as passed, nothing else
         del arguments["self"]
         checked = check_arguments(**arguments)
-        stages, phase_route, reward_config = (
-            checked.stages,
-            checked.phase_route,
-            checked.reward_config,
-        )
+        reward_config = checked.reward_config
 
         self.segment = segment
         self.cell = cell
@@ -257,8 +242,7 @@ class TextileCellEnv(gym.Env):
         """How the reward measures the way to the active phase goal: straight, or the way
         round the obstacles (`cfrs.envs.geodesic`; the simulator's knowledge, not observed)."""
         self._fields: list[Any] = []
-        self._arm_blocked: np.ndarray | None = None
-        self._sampler = None
+        self._layouts = LayoutDraws(self.cell_spec)
         self.scene: Layout | None = checked.scene
         """A fixed layout (`scene_file`) every reset uses instead of drawing one."""
         self.obs_mode = obs_mode
@@ -284,17 +268,9 @@ class TextileCellEnv(gym.Env):
         self.render_mode = render_mode
         self.reward_config = reward_config
         self.cost_params = cost_params or CostParams()
-        self.stages = stages
+        self.stages = checked.stages
         self.phase_goals = bool(phase_goals)
-        if phase_route == "scripted":
-            from cfrs.envs.scripted import ScriptedRoute
-
-            # A policy knows its route, not the obstacles it must sense: planned from the
-            # fixtures and the goals alone, unless planned_route (an aid) says otherwise.
-            phase_route = ScriptedRoute(sees_obstacles=self.planned_route)
-        elif self.planned_route:
-            raise ValueError("planned_route applies to the scripted route (phase_route 'scripted')")
-        self._route_source = phase_route
+        self._route_source = checked.phase_route
         self.tracker = pg.RouteTracker([pg.PhaseGoal("align", (0.0, 0.0, 0.0))])
         """The latched active goal of the current stage's route (`phase_goals.RouteTracker`)."""
         self._leg_scales: list[tuple[float, float]] = []
@@ -309,14 +285,10 @@ class TextileCellEnv(gym.Env):
         self._low, self._high = self.sim.joint_low.copy(), self.sim.joint_high.copy()
 
         self.action_space = spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self.state_dim = sum(n for _, n, _ in state_fields(obstacles))
-        self.observation_space = observation_space(
-            obs_mode,
-            self.state_dim,
-            renderer,
-            self.camera_width,
-            self.camera_height,
-            self.critic_state,
+        self.state_dim = sum(n for _, n, _ in observations.state_fields(obstacles))
+        w, h, critic = self.camera_width, self.camera_height, self.critic_state
+        self.observation_space = observations.observation_space(
+            obs_mode, self.state_dim, renderer, w, h, critic
         )
 
         self.layout: Layout | None = None
@@ -337,7 +309,9 @@ class TextileCellEnv(gym.Env):
         options = options or {}
         layout = options.get("layout")
         if layout is None:
-            layout = self.scene if self.scene is not None else self._sample_layout(seed)
+            layout = self.scene  # else drawn (`layout_draws`: cached by seed when cluttered)
+            if layout is None:
+                layout = self._layouts.draw(self.np_random, self.n_obstacles, seed)
         elif layout.spec.name != self.cell_spec.name:
             raise ValueError(
                 f"options['layout'] is a layout of the {layout.spec.name!r} cell; this env is "
@@ -356,33 +330,6 @@ class TextileCellEnv(gym.Env):
         obs, info = self._observe(reward_terms={}, collision=False, success=False)
         info["layout_seed"] = seed
         return obs, info
-
-    def _sample_layout(self, seed: int | None = None) -> Layout:
-        """A layout of this env's cell from its generator: the paper cell's sampler, or the
-        cluttered cell's feasibility-checked one (built on first use: it holds a scratch
-        simulation).
-
-        A cluttered layout drawn for an explicit seed is cached with the generator's state
-        after the draw (`_LAYOUT_CACHE`): the validation and evaluation seeds come back
-        every few thousand steps, and the feasibility check costs ~0.3 s. Restoring the
-        state makes a cached reset exactly the reset it replaces."""
-        if self.cell == "paper":
-            return sample_layout(self.np_random, self.n_obstacles, self.cell_spec)
-        key = (self.cell, self.n_obstacles, seed)
-        if seed is not None and key in _LAYOUT_CACHE:
-            layout, state = _LAYOUT_CACHE[key]
-            self.np_random.bit_generator.state = state
-            return layout
-        if self._sampler is None:
-            from cfrs.envs.clutter import ClutterSampler
-
-            self._sampler = ClutterSampler(self.cell_spec)
-        layout = self._sampler.sample(self.np_random, self.n_obstacles)
-        if seed is not None:
-            if len(_LAYOUT_CACHE) >= _LAYOUT_CACHE_SIZE:
-                _LAYOUT_CACHE.pop(next(iter(_LAYOUT_CACHE)))
-            _LAYOUT_CACHE[key] = (layout, self.np_random.bit_generator.state)
-        return layout
 
     def _begin_stage(self) -> None:
         self.goal = tasks.goal_pose(self.layout, self.stage)
@@ -441,20 +388,11 @@ class TextileCellEnv(gym.Env):
         return _ARM_BLOCKED_CACHE[key]
 
     def _route(self) -> tuple[pg.PhaseGoal, ...]:
-        """The current stage's phase goals, checked (`phase_goals.validate_route`)."""
-        goal = pg.PhaseGoal("align", tuple(map(float, self.goal.pos)), SUCCESS_DISTANCE)
+        """The current stage's phase goals, checked (`phase_goals.stage_route`); without
+        phase goals the segment goal alone."""
         if not self.phase_goals:
-            return (goal,)
-        source = self._route_source
-        if callable(source):
-            route = source(self)
-        elif self.stage in source:
-            route = source[self.stage]
-        else:
-            raise pg.PhaseGoalError(f"phase_route has no phase goals for stage {self.stage!r}")
-        # checked in the scene it was planned in (a route blind to the obstacles may cross one)
-        planned_in = getattr(source, "planning_layout", lambda layout: layout)(self.layout)
-        return pg.validate_route(route, self.goal.pos, lambda p: pg.point_is_free(planned_in, p))
+            return (pg.PhaseGoal("align", tuple(map(float, self.goal.pos)), SUCCESS_DISTANCE),)
+        return pg.stage_route(self._route_source, self, self.stage, self.goal.pos, self.layout)
 
     def _leg_error(self, index: int, pos: np.ndarray, route=None) -> float:
         """Distance (m) from `pos` to the route's goal `index`: straight, plus the way round's
@@ -476,17 +414,8 @@ class TextileCellEnv(gym.Env):
         return lambda p: self._leg_error(index + 1, p, route) <= bound
 
     def _support_of_goal(self) -> tuple[str, ...]:
-        """What the segment's goal is meant to touch, left out of d_min on the last leg.
-
-        C holds the carried spool `place_clearance` (30 mm) above the platform, so measured
-        to the platform the safety cost of Eq. 4 is 0.88 at the goal itself (0.98 at the
-        former 10 mm) and the potential falls on the way down (F 0.3-0.57 at C, measured
-        at 10 mm): the reward would pay to hover. A contact with the platform
-        still ends the episode as a collision.
-        """
-        if self.stage == "transfer" and self.tracker.is_last:
-            return ("platform",)
-        return ()
+        """`measurements.support_of_goal` now: what d_min leaves out."""
+        return support_of_goal(self.stage, self.tracker.is_last)
 
     def _leg(self) -> Leg | None:
         """The active leg for the staged potential (None without phase goals)."""
@@ -495,23 +424,9 @@ class TextileCellEnv(gym.Env):
         return Leg(self.tracker.index, self.tracker.phase, self._last["leg_terms"])
 
     def _measure(self) -> None:
-        """Everything the observation, the reward and info need, computed once per step."""
-        sim = self.sim
-        pos, rot = sim.tcp_pose()
-        q = sim.qpos_arm()
-        e_pos = float(np.linalg.norm(self.goal.pos - pos))
-        e_rot = float(kin.max_euler_error_deg(rot, self.goal.rot))
-        ignored = self._support_of_goal()
-        prox = sim.min_distance(ignore=ignored)
-        terms = self.costs(e_pos, e_rot, q, prox.distance)
-        self._last = {
-            "pos": pos,
-            "rot": rot,
-            "q": q,
-            "prox": prox,
-            "ignored": ignored,
-            "terms": terms,
-        }
+        """Everything the observation, the reward and info need, computed once per step
+        (`measurements.measure`, then the active leg's part)."""
+        self._last = measure(self.sim, self.goal, self.costs, self._support_of_goal())
         self._measure_leg()
 
     def _measure_leg(self) -> None:
@@ -550,10 +465,6 @@ class TextileCellEnv(gym.Env):
         if self.action_mode == "tcp":
             action = self._joint_action_of_twist(action)
         elif self.action_mode in TCP_STEP_MODES:
-            if self.action_mode == "tcp_leg":
-                action = np.concatenate([self.active_leg_frame @ action[:3], action[3:]])
-            if self.align_step_clamp and self.tracker.phase == "align":
-                action = self._clamp_at_goal(action)
             action = self._joint_action_of_twist(self._twist_of_task_action(action))
         return self.step_joints(action)
 
@@ -584,19 +495,21 @@ class TextileCellEnv(gym.Env):
             raise ValueError(
                 f"task_action needs a tcp_task or tcp_leg env, not {self.action_mode!r}"
             )
-        frame = self.active_leg_frame if self.action_mode == "tcp_leg" else None
-        return tcp_actions.task_action(step, frame)
+        return tcp_actions.task_action(step, self._policy_frame())
 
     def _clamp_at_goal(self, action: np.ndarray) -> np.ndarray:
         """`tcp_actions.clamp_at_goal` at the commanded pose: the align phase's step ends
-        no farther than the goal."""
+        no farther than the goal (what align_step_clamp does in `_twist_of_task_action`)."""
         return tcp_actions.clamp_at_goal(action, self._target, self.goal.pos, self.twist_scale)
 
     def _twist_of_task_action(self, action: np.ndarray) -> np.ndarray:
-        """`tcp_actions.twist_of_task_action` from the commanded pose: the tilt is about the
-        goal orientation, bounded by `max_task_tilt`."""
-        return tcp_actions.twist_of_task_action(
-            action, self._target, self.goal.rot, self.max_task_tilt, self.twist_scale
+        """`tcp_actions.twist_of_step_action` from the commanded pose: in the active leg's
+        frame (tcp_leg), clamped at the goal in the align phase (align_step_clamp), the tilt
+        about the goal orientation."""
+        clamp = self.align_step_clamp and self.tracker.phase == "align"
+        goal, frame = self.goal, self._policy_frame()
+        return tcp_actions.twist_of_step_action(
+            action, frame, clamp, self._target, goal, self.max_task_tilt, self.twist_scale
         )
 
     def _joint_action_of_twist(self, action: np.ndarray) -> np.ndarray:
@@ -641,20 +554,12 @@ class TextileCellEnv(gym.Env):
             if last_stage:
                 success = terminated = True
             else:
-                skill = tasks.grasp if self.stage == "reach" else tasks.place
-                result = skill(self.sim, self.layout, self.frame_skip)
-                extra["skill"] = {
-                    "name": skill.__name__,
-                    "ok": result.ok,
-                    "reason": result.reason,
-                    "steps": result.steps,
-                }
-                if result.ok:
+                ok = tasks.hand_over(self.sim, self.layout, self.stage, self.frame_skip, extra)
+                if ok:
                     self._stage_index += 1
                     self._begin_stage()
                 else:
                     terminated = True
-                    extra["failure"] = f"{skill.__name__} failed: {result.reason}"
         limit = self.stage_step_limits.get(self.stage)
         truncated = not terminated and limit is not None and self._stage_steps >= limit
         if truncated:
@@ -674,31 +579,18 @@ class TextileCellEnv(gym.Env):
     def _observe(self, reward_terms: dict, collision: bool, success: bool):
         last, t = self._last, self._last["terms"]
         weights = self._phase_weights()
-        stage_hot = stage_one_hot(self.stage)
-        info = {
-            "e_pos": t.e_pos,
-            "e_rot": t.e_rot,
-            "r_pos": t.r_pos,
-            "r_lim": t.r_lim,
-            "d_min": t.d_min,
-            "r_aff": t.r_aff,
-            "collision": bool(collision),
-            "is_success": bool(success),
-            "phase": PHASES[max(range(3), key=weights.__getitem__)],
-            "stage": self.stage,
-            "nearest": last["prox"].object,
-            "reward_terms": dict(reward_terms),
-            "route_index": self.tracker.index,
-            "route_phase": self.tracker.phase,
-        }
+        stage_hot = observations.stage_one_hot(self.stage)
+        info = observations.step_info(
+            t, weights, collision, success, self.stage, last, reward_terms, self.tracker
+        )
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
         rng = self.np_random if self.depth_noise else None
         w, h = self.camera_width, self.camera_height
         route = self._route_features()
-        obs = images(self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route)
+        obs = observations.images(self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route)
         if self.critic_state:
-            obs[CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
+            obs[observations.CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
         return obs, info
 
     def state_observation(self) -> np.ndarray:
@@ -708,21 +600,21 @@ class TextileCellEnv(gym.Env):
         current `action_mode`, as the state observation itself."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_observation()")
-        return self._state_vector(stage_one_hot(self.stage), self._phase_weights())
+        return self._state_vector(observations.stage_one_hot(self.stage), self._phase_weights())
 
     def _state_vector(self, stage_hot: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """`observations.state_vector` of the last measurements, in the action's frame."""
         last, frame = self._last, self._policy_frame()
         obstacles = None
         if self.obstacles == "all":
-            obstacles = obstacle_set(
+            obstacles = observations.obstacle_set(
                 self.layout, last["pos"], np.eye(3) if frame is None else frame
             )
-        return state_vector(
+        return observations.state_vector(
             last,
             self.sim.qvel_arm(),
             self.goal,
-            in_frame(last["prox"].direction, frame),
+            observations.in_frame(last["prox"].direction, frame),
             stage_hot,
             weights,
             self.sim.spool_attached,
@@ -733,7 +625,9 @@ class TextileCellEnv(gym.Env):
 
     def _route_features(self) -> np.ndarray:
         """`observations.route_features`, the vector to the active goal in the action's frame."""
-        return route_features(self.tracker, in_frame(self._last["leg_delta"], self._policy_frame()))
+        return observations.route_features(
+            self.tracker, observations.in_frame(self._last["leg_delta"], self._policy_frame())
+        )
 
     def _policy_frame(self) -> np.ndarray | None:
         """The frame the policy sees vectors in: the active leg's (tcp_leg), else None (world)."""

@@ -20,6 +20,8 @@ from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
 from cfrs.envs.layout import MAX_OBSTACLES, Layout, Pose, obstacle_boxes
 from cfrs.envs.simulation import Simulation
+from cfrs.fuzzy import PHASES
+from cfrs.rewards import CostTerms
 
 __all__ = [
     "CRITIC_STATE_KEY",
@@ -39,6 +41,7 @@ __all__ = [
     "state_fields",
     "state_layout",
     "state_vector",
+    "step_info",
 ]
 
 STATE_FIELDS: tuple[tuple[str, int, str], ...] = (
@@ -118,6 +121,37 @@ def observation_space(
     if critic_state:
         parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (state_dim,), np.float32)
     return spaces.Dict(parts)
+
+
+def step_info(
+    t: CostTerms,
+    weights: tuple[float, float, float],
+    collision: bool,
+    success: bool,
+    stage: str,
+    last: Mapping[str, Any],
+    reward_terms: Mapping[str, float],
+    tracker: pg.RouteTracker,
+) -> dict[str, Any]:
+    """The per-step info (the env's docstring, "Rewards"): the cost terms ``t``, the
+    dominant phase of ``weights``, the nearest part (of ``last["prox"]``), the reward's
+    terms and the route's latched goal."""
+    return {
+        "e_pos": t.e_pos,
+        "e_rot": t.e_rot,
+        "r_pos": t.r_pos,
+        "r_lim": t.r_lim,
+        "d_min": t.d_min,
+        "r_aff": t.r_aff,
+        "collision": bool(collision),
+        "is_success": bool(success),
+        "phase": PHASES[max(range(3), key=weights.__getitem__)],
+        "stage": stage,
+        "nearest": last["prox"].object,
+        "reward_terms": dict(reward_terms),
+        "route_index": tracker.index,
+        "route_phase": tracker.phase,
+    }
 
 
 def stage_one_hot(stage: str) -> np.ndarray:

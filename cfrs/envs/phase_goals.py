@@ -133,6 +133,22 @@ def validate_route(
     return route
 
 
+def stage_route(
+    source: RouteSource, env: Any, stage: str, goal: np.ndarray, layout: Layout
+) -> tuple[PhaseGoal, ...]:
+    """The phase goals of ``stage`` from a route ``source`` (a mapping stage -> goals, or a
+    callable of the env), validated towards the stage ``goal`` (`validate_route`)."""
+    if callable(source):
+        route = source(env)
+    elif stage in source:
+        route = source[stage]
+    else:
+        raise PhaseGoalError(f"phase_route has no phase goals for stage {stage!r}")
+    # checked in the scene it was planned in (a route blind to the obstacles may cross one)
+    planned_in = getattr(source, "planning_layout", lambda layout: layout)(layout)
+    return validate_route(route, goal, lambda p: point_is_free(planned_in, p))
+
+
 def _corners(points: np.ndarray, tol: float) -> list[int]:
     """Indices kept by Ramer-Douglas-Peucker: the polyline through them stays within `tol`."""
     keep = {0, len(points) - 1}

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -237,3 +237,22 @@ def place(sim: Simulation, layout: Layout, n_substeps: int) -> SkillResult:
         ("release", lambda: _settle(sim, n_substeps, CLAW_CLOSED)),
         ("retreat", lambda: _vertical_move(sim, RETREAT_HEIGHT, n_substeps, CLAW_CLOSED)),
     ])  # fmt: skip
+
+
+def hand_over(
+    sim: Simulation, layout: Layout, stage: str, n_substeps: int, info: dict[str, Any]
+) -> bool:
+    """The skill that ends a reached stage before the next (`grasp` after the reach, `place`
+    after the transfer); whether it succeeded. Reports it in ``info``: "skill" (name, ok,
+    reason, steps) and, on a failure, "failure"."""
+    skill = grasp if stage == "reach" else place
+    result = skill(sim, layout, n_substeps)
+    info["skill"] = {
+        "name": skill.__name__,
+        "ok": result.ok,
+        "reason": result.reason,
+        "steps": result.steps,
+    }
+    if not result.ok:
+        info["failure"] = f"{skill.__name__} failed: {result.reason}"
+    return result.ok

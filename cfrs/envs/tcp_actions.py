@@ -15,6 +15,8 @@ commanded configuration (the servo target); nothing here holds state.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from cfrs.envs import kinematics as kin
@@ -107,6 +109,26 @@ def twist_of_task_action(
     turn = kin.rotation_log(wanted @ rot_cmd.T) / twist_scale[3:]
     turn /= max(1.0, float(np.max(np.abs(turn))))
     return np.concatenate([action[:3], turn])
+
+
+def twist_of_step_action(
+    action: np.ndarray,
+    frame: np.ndarray | None,
+    clamp: bool,
+    q_target: np.ndarray,
+    goal: Any,
+    max_task_tilt: float,
+    twist_scale: np.ndarray,
+) -> np.ndarray:
+    """The twist of a tcp_task / tcp_leg action: its step taken from ``frame`` into the world
+    (tcp_leg; None: tcp_task), shortened to end at the ``goal`` (a `layout.Pose`) when
+    ``clamp`` (`clamp_at_goal`), the tilt about the goal orientation
+    (`twist_of_task_action`)."""
+    if frame is not None:
+        action = np.concatenate([frame @ action[:3], action[3:]])
+    if clamp:
+        action = clamp_at_goal(action, q_target, goal.pos, twist_scale)
+    return twist_of_task_action(action, q_target, goal.rot, max_task_tilt, twist_scale)
 
 
 def joint_action_of_twist(
