@@ -1,4 +1,4 @@
-"""How well an MLP clones the scripted controller from the 47-dim state (offline, no RL).
+"""How well an MLP clones the scripted controller from the hand-crafted state (offline, no RL).
 
 A diagnostic for `cfrs.agents.demonstrations`: record scripted reach demonstrations (clean,
 and with DART noise on the executed actions), fit an MLP policy by mean squared error

@@ -149,6 +149,9 @@ def _without_timing(records):
 
 
 @pytest.mark.render
+# imageio reads the mp4 back through an ffmpeg subprocess, which execs at once: JAX's fork
+# warning (loaded by an earlier test) cannot mean a deadlock here.
+@pytest.mark.filterwarnings("ignore:os.fork\\(\\) was called:RuntimeWarning")
 def test_video_films_the_first_episodes_without_changing_them(tmp_path, capsys):
     folder = tmp_path / "videos"
     folder.mkdir()
