@@ -11,6 +11,7 @@ from cfrs.deploy import export
 from cfrs.deploy import trajectory as tj
 from cfrs.deploy.replay import replay
 from cfrs.evaluation.evaluate import TRAINED_SEED_BASE
+from tests.tiny_runs import tiny_trained_run
 
 
 def _export(tmp_path, fmt="json", **kwargs):
@@ -54,27 +55,8 @@ def test_round_trip_ompl_full_task_with_gripper_events(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_reach_run(tmp_path_factory):
-    """A trained reach run of 60 steps, built here (runs/ is not in the repository)."""
-    from cfrs.saved_runs.train_config import TrainConfig
-    from cfrs.training.train import train
-
-    out = tmp_path_factory.mktemp("learned")
-    config = TrainConfig(
-        env_id="cfrs/TextileReach-v0",
-        algorithm="td3",
-        action_mode="tcp_task",
-        phase_goals=True,
-        total_steps=60,
-        learning_starts=30,
-        batch_size=16,
-        net_arch=(16, 16),
-        max_episode_steps=20,
-        checkpoint_every=0,
-        eval_every=0,
-        final_eval_episodes=0,
-        out=out,
-    )
-    return train(config)
+    """A trained reach run, built here (runs/ is not in the repository)."""
+    return tiny_trained_run(tmp_path_factory.mktemp("learned"))
 
 
 def test_round_trip_learned_reach(tmp_path, tiny_reach_run):

@@ -24,6 +24,7 @@ from cfrs.evaluation.stats import wilson_interval
 from cfrs.policies import make_policy, register_policy
 from cfrs.policies.builtin import ZeroPolicy
 from cfrs.policies.trained import ChainedPolicy
+from tests.tiny_runs import tiny_trained_run
 
 
 def test_every_config_field_is_documented():
@@ -222,28 +223,10 @@ class _Recorder:
 
 
 def test_chained_segment_runs_drive_the_full_task(tmp_path):
-    from cfrs.saved_runs.train_config import TrainConfig
-    from cfrs.training.train import train
-
     runs = []
     for segment in ("Reach", "Transfer", "Return"):
-        config = TrainConfig(
-            env_id=f"cfrs/Textile{segment}-v0",
-            algorithm="td3",
-            action_mode="tcp_leg" if segment == "Transfer" else "tcp_task",  # frames may differ
-            phase_goals=True,
-            total_steps=60,
-            learning_starts=30,
-            batch_size=16,
-            net_arch=(16, 16),
-            max_episode_steps=20,
-            checkpoint_every=0,
-            eval_every=0,
-            final_eval_episodes=0,
-            out=tmp_path / segment,
-            progress_bar=False,
-        )
-        runs.append(str(train(config)))
+        mode = "tcp_leg" if segment == "Transfer" else "tcp_task"  # frames may differ
+        runs.append(str(tiny_trained_run(tmp_path / segment, f"cfrs/Textile{segment}-v0", mode)))
     result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
     assert result["config"]["env"] is None and result["config"]["seed"] == 5  # runs decide env
