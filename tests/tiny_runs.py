@@ -5,9 +5,10 @@ from pathlib import Path
 
 
 def tiny_trained_run(
-    out: Path, env_id: str = "cfrs/TextileReach-v0", action_mode: str = "tcp_task"
+    out: Path, env_id: str = "cfrs/TextileReach-v0", action_mode: str = "tcp_task", **changes
 ) -> Path:
-    """Train the tiny run into `out` and return its folder."""
+    """Train the tiny run into `out` and return its folder (``changes``: other TrainConfig
+    fields)."""
     from cfrs.saved_runs.train_config import TrainConfig
     from cfrs.training.train import train
 
@@ -26,5 +27,6 @@ def tiny_trained_run(
         final_eval_episodes=0,
         out=out,
         progress_bar=False,
+        **changes,
     )
     return train(config)

@@ -76,6 +76,8 @@ class CheckedArguments(NamedTuple):
     """The scene's with a scene."""
     reward_config: RewardConfig
     """``RewardConfig(kind=reward)`` when none is given."""
+    stage_reward_routes: dict[str, str]
+    """stage -> its reward route: one name for every stage, or a mapping per stage."""
 
 
 def check_arguments(
@@ -107,7 +109,7 @@ def check_arguments(
     cell: str,
     obstacles: str,
     planned_route: bool,
-    reward_route: str,
+    reward_route: str | Mapping[str, str],
     scene: Any,
     **unchecked: Any,
 ) -> CheckedArguments:
@@ -204,9 +206,9 @@ def check_arguments(
         )
     if not isinstance(planned_route, bool | np.bool_):
         raise ValueError(f"planned_route must be True or False, got {planned_route!r}")
-    if reward_route not in REWARD_ROUTES:
-        raise ValueError(f"reward_route must be one of {list(REWARD_ROUTES)}, got {reward_route!r}")
-    if reward_route != "straight" and not phase_goals:
+    stage_reward_routes = _stage_reward_routes(reward_route, stages)
+    curved = sorted({r for r in stage_reward_routes.values() if r != "straight"})
+    if curved and not phase_goals:
         raise ValueError(
             f"reward_route={reward_route!r} measures each phase goal's leg the way round the "
             "obstacles: it needs phase_goals=True"
@@ -232,4 +234,30 @@ def check_arguments(
         scene,
         n_obstacles,
         reward_config,
+        stage_reward_routes,
     )
+
+
+def _stage_reward_routes(
+    reward_route: str | Mapping[str, str], stages: Sequence[str]
+) -> dict[str, str]:
+    """stage -> reward route. A mapping names each of the segment's stages: a chain of three
+    segment runs drives the full task with the route each run was trained on, since the
+    route's latch decides which blind corner the policy is shown."""
+    if isinstance(reward_route, Mapping):
+        routes = {str(k): v for k, v in reward_route.items()}
+        wrong = sorted(set(routes) ^ set(stages))
+        if wrong:
+            raise ValueError(
+                f"reward_route: a mapping names exactly the stages {list(stages)}; "
+                f"{wrong} {'is' if len(wrong) == 1 else 'are'} wrong"
+            )
+    else:
+        routes = dict.fromkeys(stages, reward_route)
+    for stage, route in routes.items():
+        if route not in REWARD_ROUTES:
+            raise ValueError(
+                f"reward_route must be one of {list(REWARD_ROUTES)}, got {route!r}"
+                + (f" for stage {stage!r}" if isinstance(reward_route, Mapping) else "")
+            )
+    return routes

@@ -183,7 +183,8 @@ class TextileCellEnv(gym.Env):
     critic_state (rgbd only), render_mode, cell ("paper" or "cluttered"), obstacles
     ("nearest" or "all", state only), planned_route (a learning aid: the route sees the
     movable obstacles), reward_route ("straight", "geodesic" or "arm_geodesic": how the
-    reward measures a leg; not observed, not an aid), scene (a `Layout` or a scene file,
+    reward measures a leg; not observed, not an aid; or a mapping stage -> one of them,
+    which a chain of segment runs uses), scene (a `Layout` or a scene file,
     `cfrs.envs.scene_file`: every reset uses it; n_obstacles is then the scene's).
 
     ## Version history
@@ -223,7 +224,7 @@ class TextileCellEnv(gym.Env):
         cell: Literal["paper", "cluttered"] = "paper",
         obstacles: Literal["nearest", "all"] = "nearest",
         planned_route: bool = False,
-        reward_route: Literal["straight", "geodesic"] = "straight",
+        reward_route: str | Mapping[str, str] = "straight",
         scene: Any = None,
     ):
         arguments = dict(locals())  # first: the arguments as passed, nothing else
@@ -240,7 +241,9 @@ class TextileCellEnv(gym.Env):
         route knows only the fixtures, A, B and C)."""
         self.reward_route = reward_route
         """How the reward measures the way to the active phase goal: straight, or the way
-        round the obstacles (`cfrs.envs.geodesic`; the simulator's knowledge, not observed)."""
+        round the obstacles (`cfrs.envs.geodesic`; the simulator's knowledge, not observed),
+        as given: one name, or a mapping stage -> name."""
+        self.stage_reward_routes = checked.stage_reward_routes
         self._fields: list[Any] = []
         self._layouts = LayoutDraws(self.cell_spec)
         self.scene: Layout | None = checked.scene
@@ -341,11 +344,12 @@ class TextileCellEnv(gym.Env):
         start = self.sim.tcp_pose()[0]
         previous = [start] + [g.position for g in route[:-1]]
         self._fields = []
-        if self.reward_route != "straight":
+        reward_route = self.stage_reward_routes[self.stage]
+        if reward_route != "straight":
             from cfrs.envs.geodesic import Clearance, GeodesicField
 
             clearance = Clearance.carrying(self.layout) if self.sim.spool_attached else None
-            arm = self._arm_blocked_grid() if self.reward_route == "arm_geodesic" else None
+            arm = self._arm_blocked_grid() if reward_route == "arm_geodesic" else None
             # The last leg stays straight: its goal is what success is measured at, and its
             # column is clear (the layout is feasible); the rest are measured the way round.
             fields = [
@@ -356,7 +360,7 @@ class TextileCellEnv(gym.Env):
             # a corner of the blind route may stand in a box, or a detour pass wide of it
             stand_ins = [f.target for f in fields] + [route[-1].position]
             passed_by = None
-            if self.reward_route == "arm_geodesic":
+            if reward_route == "arm_geodesic":
                 passed_by = [
                     self._past_stand_in(route, i, f.target) if f.walled_in else None
                     for i, f in enumerate(fields)

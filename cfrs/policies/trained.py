@@ -161,13 +161,25 @@ def _chain(policy: str, settings: PolicySettings) -> PolicySetup:
         for segment, (_, c) in zip(segments, loaded, strict=True)
     ]
     # tcp_task and tcp_leg are one action space in two frames: the chain switches per stage.
-    free = {"max_episode_steps", "leg_frame_stages"}
+    # Each stage keeps the reward route its run was trained on: the route's latch decides
+    # which blind corner the policy is shown, so it is part of what the run learned. The
+    # obstacle count is the evaluation's, whatever the runs trained at.
+    free = {"max_episode_steps", "leg_frame_stages", "reward_route", "n_obstacles"}
     free |= {"action_mode"} if set(modes) <= set(TCP_STEP_MODES) else set()
     shared = {k: v for k, v in kwargs[0].items() if k not in free}
-    if any({k: v for k, v in kw.items() if k not in free} != shared for kw in kwargs):
-        raise ConfigError("chain: the three runs must share their env settings (obs, actions)")
+    keys = {k for kw in kwargs for k in kw} - free
+    differ = sorted(k for k in keys if any(kw.get(k) != shared.get(k) for kw in kwargs))
+    if differ:
+        raise ConfigError(
+            f"chain: the three runs must share their env settings (obs, actions); {differ} differ"
+        )
     if "action_mode" in free:
         shared["action_mode"] = modes[0]
+    routes = [c.reward_route for _, c in loaded]
+    if len(set(routes)) > 1:
+        shared["reward_route"] = dict(zip(segments, routes, strict=True))
+    elif routes[0] != "straight":
+        shared["reward_route"] = routes[0]
     shared["max_episode_steps"] = settings.max_steps or sum(
         kw.get("max_episode_steps", 2000) for kw in kwargs
     )

@@ -176,11 +176,37 @@ def test_the_geodesic_reward_knows_the_way_round_and_the_policy_does_not():
     [
         ({"reward_route": "seeing"}, "reward_route must be one of"),
         ({"reward_route": "geodesic"}, "needs phase_goals=True"),
+        ({"reward_route": {"reach": "geodesic"}}, "needs phase_goals=True"),
+        ({"reward_route": {"reach": "seeing"}, "phase_goals": True}, "for stage 'reach'"),
+        ({"reward_route": {"transfer": "geodesic"}, "phase_goals": True}, "names exactly"),
     ],
 )
 def test_a_bad_reward_route_is_named(kwargs, message):
     with pytest.raises(ValueError, match=message):
         TextileCellEnv("reach", **kwargs)
+
+
+def test_a_mapping_gives_each_stage_its_own_reward_route():
+    """The full task with {stage: route} pays each stage as that route does: the reach
+    stage of {reach: geodesic, ...} steps exactly as reward_route="geodesic", and not as
+    straight (a chain of runs trained on different routes needs this)."""
+    mapped = {"reach": "geodesic", "transfer": "straight", "return": "arm_geodesic"}
+    kwargs = dict(cell="cluttered", n_obstacles=6, phase_goals=True, action_mode="tcp_task")
+    envs = {
+        name: TextileCellEnv("full", reward_route=route, **kwargs)
+        for name, route in (("mapped", mapped), ("geodesic", "geodesic"), ("straight", "straight"))
+    }
+    assert envs["mapped"].stage_reward_routes == mapped
+    assert envs["geodesic"].stage_reward_routes == dict.fromkeys(mapped, "geodesic")
+    rewards = {}
+    for name, env in envs.items():
+        env.reset(seed=20_006_003)
+        follower = RouteFollower(env)
+        rewards[name] = [env.step(follower(None))[1] for _ in range(40)]
+        assert env.stage == "reach"
+        env.close()
+    np.testing.assert_array_equal(rewards["mapped"], rewards["geodesic"])
+    assert not np.allclose(rewards["mapped"], rewards["straight"])
 
 
 def descend(env: TextileCellEnv, steps: int = 300) -> dict:

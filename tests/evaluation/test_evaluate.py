@@ -21,7 +21,7 @@ from cfrs.configuration import field_docs
 from cfrs.evaluation import evaluate
 from cfrs.evaluation.evaluate import EvalConfig, main
 from cfrs.evaluation.stats import wilson_interval
-from cfrs.policies import make_policy, register_policy
+from cfrs.policies import PolicySettings, make_policy, policy_setup, register_policy
 from cfrs.policies.builtin import ZeroPolicy
 from cfrs.policies.trained import ChainedPolicy
 from tests.tiny_runs import tiny_trained_run
@@ -226,8 +226,16 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
     runs = []
     for segment in ("Reach", "Transfer", "Return"):
         mode = "tcp_leg" if segment == "Transfer" else "tcp_task"  # frames may differ
-        runs.append(str(tiny_trained_run(tmp_path / segment, f"cfrs/Textile{segment}-v0", mode)))
-    result = evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs), episodes=2, seed=5))
+        route = {"Reach": "geodesic"}.get(segment, "straight")  # and reward routes
+        run = tiny_trained_run(
+            tmp_path / segment, f"cfrs/Textile{segment}-v0", mode, reward_route=route
+        )
+        runs.append(str(run))
+    policy = "chain:" + ",".join(runs)
+    env = policy_setup(policy, PolicySettings("cfrs/TextileFull-v0", make_env=None)).make_env(3)
+    routes = {"reach": "geodesic", "transfer": "straight", "return": "straight"}
+    assert env.unwrapped.stage_reward_routes == routes  # each stage as its run was trained
+    result = evaluate.evaluate(EvalConfig(policy=policy, episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
     assert result["config"]["env"] is None and result["config"]["seed"] == 5  # runs decide env
     assert all(r["steps"] <= 60 for r in result["records"])  # the three limits summed
@@ -246,6 +254,9 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
         evaluate.evaluate(EvalConfig(policy="chain:" + ",".join(runs[::-1]), episodes=1))
     with pytest.raises(ValueError, match="three run folders"):
         evaluate.evaluate(EvalConfig(policy="chain:" + runs[0], episodes=1))
+    other = tiny_trained_run(tmp_path / "Other", "cfrs/TextileReturn-v0", align_step_scale=0.5)
+    with pytest.raises(ValueError, match=r"\['align_step_scale'\] differ"):
+        evaluate.evaluate(EvalConfig(policy="chain:" + ",".join([*runs[:2], str(other)])))
 
 
 def test_the_default_json_is_named_after_the_first_layout_seed():
