@@ -146,7 +146,7 @@ def _check_chain(policy: str, settings: PolicySettings) -> None:
 def _chain(policy: str, settings: PolicySettings) -> PolicySetup:
     """Three segment runs on the full task, each driving its own stage."""
     from cfrs.envs.cell_env import TCP_STEP_MODES
-    from cfrs.saved_runs.envs import env_kwargs, env_segments, make_env, resolve_env_id
+    from cfrs.saved_runs.envs import env_kwargs, env_segments, in_cell, make_env, resolve_env_id
     from cfrs.saved_runs.models import load_model
 
     runs = chain_runs(policy)
@@ -186,7 +186,7 @@ def _chain(policy: str, settings: PolicySettings) -> PolicySetup:
     shared = settings.change_env(shared)
     stage_models = [(model, mode) for (model, _), mode in zip(loaded, modes, strict=True)]
     models = dict(zip(segments, stage_models, strict=True))
-    env_id = resolve_env_id("full")
+    env_id = in_cell(resolve_env_id("full"), settings.cell or shared.get("cell"))
 
     def env_factory(n: int) -> Any:
         return make_env(env_id, {**shared, "n_obstacles": n})

@@ -232,9 +232,11 @@ def test_chained_segment_runs_drive_the_full_task(tmp_path):
         )
         runs.append(str(run))
     policy = "chain:" + ",".join(runs)
-    env = policy_setup(policy, PolicySettings("cfrs/TextileFull-v0", make_env=None)).make_env(3)
+    setup = policy_setup(policy, PolicySettings("cfrs/TextileFull-v0", make_env=None))
     routes = {"reach": "geodesic", "transfer": "straight", "return": "straight"}
-    assert env.unwrapped.stage_reward_routes == routes  # each stage as its run was trained
+    assert setup.make_env(3).unwrapped.stage_reward_routes == routes  # as each run trained
+    cluttered = PolicySettings("cfrs/TextileFull-v0", make_env=None, cell="cluttered")
+    assert policy_setup(policy, cluttered).env_id == "cfrs/ClutteredFull-v0"  # the cell's id
     result = evaluate.evaluate(EvalConfig(policy=policy, episodes=2, seed=5))
     assert result["env_id"] == "cfrs/TextileFull-v0" and result["episodes"] == 2
     assert result["config"]["env"] is None and result["config"]["seed"] == 5  # runs decide env
