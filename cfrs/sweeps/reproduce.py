@@ -1,11 +1,14 @@
 """`cfrs reproduce`: the paper's whole experimental section by one command.
 
-Plans every trial of a scale (`cfrs.sweeps.trials`), runs the missing ones, in a local
-process pool (``workers`` at a time, one torch and one XLA thread each) or as Ray tasks on a
-cluster (``ray``), and writes the report (`cfrs.sweeps.reproduce_report`). Each trial
-runs in its own folder under ``storage`` (`cfrs.sweeps.trial_runner`): finished trials
-are skipped, partial ones resume from their last checkpoint, a failed one is reported and
-never stops the others. Kill the command at any moment and run it again: it carries on.
+Plans every trial of a scale (`cfrs.sweeps.trials`; with ``cell = "cluttered"`` issue 28's
+experiment in the cluttered cell, `cfrs.sweeps.clutter_trials`), runs the missing ones, in
+a local process pool (``workers`` at a time, one torch and one XLA thread each) or as Ray
+tasks on a cluster (``ray``), and writes the report (`cfrs.sweeps.reproduce_report`, or
+`cfrs.sweeps.clutter_report`). Each trial runs in its own folder under ``storage``
+(`cfrs.sweeps.trial_runner`): finished trials are skipped, partial ones resume from their
+last checkpoint, a failed one is reported and never stops the others. A trial that
+evaluates the runs of others (a chain) starts once they are done, and fails with the reason
+when one of them failed. Kill the command at any moment and run it again: it carries on.
 
 Progress, on stdout: one line per trial as it is queued, runs (env steps, steps/s, ETA),
 finishes or fails (the reason), and a total line with the sweep's ETA.
@@ -26,7 +29,19 @@ from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError
 from cfrs.saved_runs.folder import read_jsonl
 from cfrs.sweeps import trial_runner as runner
-from cfrs.sweeps.trials import ARMS, LABELS, Trial, estimate_seconds, makespan, plan
+from cfrs.sweeps.clutter_trials import CLUTTER_ARMS, clutter_plan
+from cfrs.sweeps.trials import (
+    ARMS,
+    CLUTTER_LABELS,
+    LABELS,
+    EvalTrial,
+    Trial,
+    estimate_seconds,
+    makespan,
+    plan,
+)
+
+CELLS = ("paper", "cluttered")
 
 THREAD_ENV = {
     "OMP_NUM_THREADS": "1",
@@ -42,14 +57,22 @@ XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false"
 
 @dataclass(frozen=True)
 class ReproduceConfig:
-    """Reproduce the paper's Section 5 (Fig. 9, Table 6, Figs. 10-11): plan, train what is
-    missing, evaluate on held-out layouts at 3-7 obstacles, write report.md and figures."""
+    """Reproduce the paper's Section 5 (Fig. 9, Table 6, Figs. 10-11), or the cluttered
+    cell's reward ablation and Table 6 (--cell cluttered): plan, train what is missing,
+    evaluate on held-out layouts at 3-7 obstacles, write report.md and figures."""
 
     scale: Literal["smoke", "cpu", "paper"] = "smoke"
     """smoke: the whole pipeline in minutes, numbers meaningless; cpu: a working day on 2
-    cores; paper: Table 5's budgets (400 k steps, 5 seeds, 2000 evaluation episodes)."""
-    out: Path = Path("runs/reproduce")
-    """Folder of report.md, results.json, plan.json and the figures."""
+    cores (the cluttered cell: about 25 h); paper: Table 5's budgets (400 k steps, 5 seeds,
+    2000 evaluation episodes; the cluttered cell: the recipes' own, 5 seeds, 2000 episodes)."""
+    cell: Literal["paper", "cluttered"] = "paper"
+    """paper: the paper's experiments in its cell (BS1-BS3, ETE0-ETE3); cluttered: issue
+    28's in the cluttered cell (configs/clutter_*.toml): the reward ablation URS, UFRS, CFRS
+    with phase goals per segment (CL1-CL3), CFRS with all obstacles in the state, the full
+    task as a chain of each seed's CFRS runs (CL0), the blind route follower and OMPL."""
+    out: Path | None = None
+    """Folder of report.md, results.json, plan.json and the figures; unset: runs/reproduce
+    (paper cell) or runs/reproduce_clutter (cluttered cell)."""
     storage: str | None = None
     """Folder of the trial folders (on a cluster: one every node mounts); unset: OUT/trials."""
     workers: int = 0
@@ -63,11 +86,14 @@ class ReproduceConfig:
     """Run the trials as Ray tasks: auto (the cluster this machine belongs to) or a Ray
     address; unset: the local process pool. Needs `pip install cfrs[ray]`."""
     configs: Path = Path("configs")
-    """Folder of the shipped recipes (cfrs_{reach,transfer,return}.toml, ete_reach*.toml)."""
+    """Folder of the shipped recipes (cfrs_{reach,transfer,return}.toml, ete_reach*.toml;
+    clutter_{reach,transfer,return}.toml)."""
     labels: tuple[str, ...] = ()
-    """Run only these labels (BS1-BS3, ETE0-ETE3); empty: all."""
+    """Run only these labels (BS1-BS3, ETE0-ETE3; cluttered: CL1-CL3, CL0); empty: all. A
+    chain (CL0) brings the runs it chains."""
     arms: tuple[str, ...] = ()
-    """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg); empty: all."""
+    """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg; cluttered:
+    urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, chain, route, ompl); empty: all."""
     adopt: tuple[str, ...] = ()
     """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
     each run is copied into the trial whose learning config it matches field for field
@@ -76,6 +102,11 @@ class ReproduceConfig:
     """Seconds between progress lines of running trials."""
 
     def __post_init__(self) -> None:
+        if self.cell not in CELLS:
+            raise ConfigError(f"cell: {self.cell!r} is not one of {', '.join(CELLS)}")
+        if self.out is None:  # each cell its own folder: a report never overwrites the other's
+            default = "runs/reproduce_clutter" if self.cell == "cluttered" else "runs/reproduce"
+            object.__setattr__(self, "out", Path(default))
         if self.workers < 0:
             raise ConfigError(f"workers: must be >= 0, got {self.workers}")
         if self.progress_every <= 0:
@@ -85,10 +116,13 @@ class ReproduceConfig:
                 f"storage: {self.storage!r} is a URI; give a path on a file system every "
                 "node mounts (NFS, a cluster file system); object stores are not supported"
             )
-        for name, values, known in (("labels", self.labels, LABELS), ("arms", self.arms, ARMS)):
+        labels, arms = (LABELS, ARMS) if self.cell == "paper" else (CLUTTER_LABELS, CLUTTER_ARMS)
+        for name, values, known in (("labels", self.labels, labels), ("arms", self.arms, arms)):
             unknown = [v for v in values if v not in known]
             if unknown:
-                raise ConfigError(f"{name}: unknown {unknown}; known: {', '.join(known)}")
+                raise ConfigError(
+                    f"{name}: unknown {unknown} in the {self.cell} cell; known: {', '.join(known)}"
+                )
 
     def storage_path(self) -> Path:
         """The trial folders' root, absolute: a Ray worker's working directory is not ours."""
@@ -99,18 +133,26 @@ class ReproduceConfig:
         return self.workers or os.cpu_count() or 1
 
 
-def selected_plan(config: ReproduceConfig) -> list[Trial]:
-    """The scale's plan, filtered by ``labels`` and ``arms``."""
-    return [
-        t
-        for t in plan(config.scale, config.configs)
+def selected_plan(config: ReproduceConfig) -> list[Trial | EvalTrial]:
+    """The cell's plan at the scale, filtered by ``labels`` and ``arms``, with the trials that
+    a chosen one depends on (a chain's runs), in plan order."""
+    if config.cell == "cluttered":
+        trials = clutter_plan(config.scale, config.configs)
+    else:
+        trials = list(plan(config.scale, config.configs))
+    chosen = {
+        t.trial_id
+        for t in trials
         if (not config.labels or t.label in config.labels)
         and (not config.arms or t.arm in config.arms)
-    ]
+    }
+    needed = chosen | {d.trial_id for t in trials if t.trial_id in chosen for d in t.depends}
+    return [t for t in trials if t.trial_id in needed]
 
 
-def _name(t: Trial) -> str:
-    return f"{t.label:<4} {t.arm:<7} seed {t.seed} [{t.trial_id}]"
+def _name(t: Trial | EvalTrial) -> str:
+    seed = "-" if t.seed is None else t.seed
+    return f"{t.label:<4} {t.arm:<7} seed {seed} [{t.trial_id}]"
 
 
 def _duration(seconds: float) -> str:
@@ -122,7 +164,10 @@ def _duration(seconds: float) -> str:
 
 
 def dry_run_lines(
-    trials: list[Trial], storage: Path, workers: int, adoptable: frozenset[str] = frozenset()
+    trials: list[Trial | EvalTrial],
+    storage: Path,
+    workers: int,
+    adoptable: frozenset[str] = frozenset(),
 ) -> list[str]:
     """The plan as lines: per trial its state and estimate (of the `adoptable` ids: the
     evaluation alone), then the totals."""
@@ -132,12 +177,12 @@ def dry_run_lines(
         folder = runner.trial_folder(storage, t)
         state = "adoptable" if t.trial_id in adoptable else runner.trial_state(folder)
         done = runner.trained_steps(runner.find_run(folder)) if state == "partial" else 0
-        done = t.config.total_steps if state == "adoptable" else done
+        done = t.total_steps if state == "adoptable" else done
         estimate = 0.0 if state == "done" else estimate_seconds(t, done)
         left.append(estimate)
         what = f"{state} at step {done}" if state == "partial" else state
         lines.append(
-            f"{_name(t)}  {t.config.total_steps:>7} steps  {t.eval_episodes:>4} eval "
+            f"{_name(t)}  {t.total_steps:>7} steps  {t.eval_episodes:>4} eval "
             f"episodes  {what:<20} est. {_duration(estimate)}"
         )
     lines.append(
@@ -248,7 +293,9 @@ class RayBackend:
 class Progress:
     """The progress lines: per trial on each change, the running ones every few seconds."""
 
-    def __init__(self, trials: list[Trial], storage: Path, workers: int, stream=None) -> None:
+    def __init__(
+        self, trials: list[Trial | EvalTrial], storage: Path, workers: int, stream=None
+    ) -> None:
         self.trials = {t.trial_id: t for t in trials}
         self.storage, self.workers = storage, workers
         self.stream = stream or sys.stdout
@@ -308,14 +355,16 @@ class Progress:
             t = self.trials[trial_id]
             step, rate = self.steps(trial_id)
             eta = estimate_seconds(t, step) * k
-            if rate and step < t.config.total_steps:  # measured speed, estimated evaluation
-                evaluation = estimate_seconds(t, t.config.total_steps) * k
-                eta = (t.config.total_steps - step) / rate + evaluation
+            if rate and step < t.total_steps:  # measured speed, estimated evaluation
+                evaluation = estimate_seconds(t, t.total_steps) * k
+                eta = (t.total_steps - step) / rate + evaluation
             left.append(eta)
+            if not t.total_steps:  # an evaluation alone: no training steps to count
+                self.say(f"running  {_name(t)}  evaluating  ETA {_duration(eta)}")
+                continue
             speed = "starting" if rate is None else f"{rate:.1f} steps/s"
             self.say(
-                f"running  {_name(t)}  step {step}/{t.config.total_steps}  {speed}  "
-                f"ETA {_duration(eta)}"
+                f"running  {_name(t)}  step {step}/{t.total_steps}  {speed}  ETA {_duration(eta)}"
             )
         left += [estimate_seconds(self.trials[i]) * k for i in queued]
         done = sum(s in ("done", "skipped") for s in self.finished.values())
@@ -326,32 +375,70 @@ class Progress:
         )
 
 
+def dependencies(
+    t: Trial | EvalTrial, finished: dict[str, str], planned: set[str], storage: Path
+) -> str:
+    """Whether `t` may start: ready (every trial it depends on is done), waiting (one is
+    still to finish in this sweep), or why it never will (one failed, or is neither done
+    nor among this sweep's `planned` ids)."""
+    state = "ready"
+    for d in t.depends:
+        status = finished.get(d.trial_id)
+        if status in ("done", "skipped"):
+            continue
+        if status == "failed":
+            return f"its run {d.folder_name} failed"
+        if d.trial_id not in planned:
+            if runner.trial_state(runner.trial_folder(storage, d)) == "done":
+                continue
+            return f"its run {d.folder_name} is not done and not in this plan"
+        state = "waiting"
+    return state
+
+
 def sweep(
-    config: ReproduceConfig, trials: list[Trial], train_fn, eval_fn=None, backend=None
+    config: ReproduceConfig, trials: list[Trial | EvalTrial], train_fn, eval_fn=None, backend=None
 ) -> dict[str, str]:
     """Run every trial not done yet (on `backend`; default: Ray with ``ray``, else the
-    process pool); returns trial id -> final status."""
+    process pool), each trial that depends on others once they are done; returns trial id
+    -> final status."""
     storage = config.storage_path()
     workers = config.worker_count()
     progress = Progress(trials, storage, workers)
-    pending = []
+    pending, held = [], []  # held: until the trials it depends on are done
     for t in trials:
         if runner.trial_state(runner.trial_folder(storage, t)) == "done":
             progress.finished[t.trial_id] = "skipped"
         else:
-            pending.append(t)
+            (held if t.depends else pending).append(t)
             progress.say(f"queued   {_name(t)}  est. {_duration(estimate_seconds(t))}")
-    skipped = len(trials) - len(pending)
+    skipped = len(trials) - len(pending) - len(held)
     if skipped:
         progress.say(f"skipped  {skipped} trials done before (their result.json)")
-    if not pending:
+    if not pending and not held:
         return progress.finished
     if backend is None:
-        backend = RayBackend(config.ray) if config.ray else PoolBackend(min(workers, len(pending)))
+        slots = min(workers, len(pending) + len(held))
+        backend = RayBackend(config.ray) if config.ray else PoolBackend(slots)
     handles = {backend.submit(t, storage, train_fn, eval_fn): t.trial_id for t in pending}
+    planned = set(progress.trials)
     last = 0.0
     try:
-        while handles:
+        while True:
+            for t in list(held):
+                state = dependencies(t, progress.finished, planned, storage)
+                if state == "waiting":
+                    continue
+                held.remove(t)
+                if state == "ready":
+                    handles[backend.submit(t, storage, train_fn, eval_fn)] = t.trial_id
+                else:
+                    progress.finish(t.trial_id, runner.block_trial(t, storage, state))
+            if not handles:
+                for t in held:  # waits on a trial that waits too: nothing will free it
+                    reason = "the trials it depends on cannot run in this sweep"
+                    progress.finish(t.trial_id, runner.block_trial(t, storage, reason))
+                break
             for handle, outcome in backend.wait(list(handles), timeout=2.0):
                 trial_id = handles.pop(handle)
                 if outcome["status"] == "busy":  # another sweep (or an orphan) has it: later
@@ -363,15 +450,17 @@ def sweep(
                 progress.finish(trial_id, outcome)
             running = [i for i in handles.values() if progress.is_running(i)]
             if time.monotonic() - last >= config.progress_every and handles:
-                queued = [i for h, i in handles.items() if i not in running]
-                progress.report(running, queued)
+                queued = [i for i in handles.values() if i not in running]
+                progress.report(running, queued + [t.trial_id for t in held])
                 last = time.monotonic()
     finally:
         backend.close()
     return progress.finished
 
 
-def collect(trials: list[Trial], storage: Path) -> tuple[dict[str, Any], dict[str, str]]:
+def collect(
+    trials: list[Trial | EvalTrial], storage: Path
+) -> tuple[dict[str, Any], dict[str, str]]:
     """(results, failure reasons) by trial id, read from the trial folders."""
     results, failures = {}, {}
     for t in trials:
@@ -386,7 +475,7 @@ def collect(trials: list[Trial], storage: Path) -> tuple[dict[str, Any], dict[st
     return results, failures
 
 
-def partial_steps(trials: list[Trial], storage: Path) -> dict[str, int]:
+def partial_steps(trials: list[Trial | EvalTrial], storage: Path) -> dict[str, int]:
     """Env steps trained so far (the step a restart resumes from) of each unfinished trial
     with a checkpoint: an interim report says how far a trial got, not just "not run"."""
     steps = {}
@@ -402,7 +491,10 @@ def partial_steps(trials: list[Trial], storage: Path) -> dict[str, int]:
 
 def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed."""
-    from cfrs.sweeps.reproduce_report import write_report
+    if config.cell == "cluttered":
+        from cfrs.sweeps.clutter_report import write_report
+    else:
+        from cfrs.sweeps.reproduce_report import write_report
 
     trials = selected_plan(config)
     storage = config.storage_path()
@@ -411,7 +503,8 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     if config.adopt:
         from cfrs.sweeps.adopt import adopt
 
-        lines, adoptable = adopt(trials, storage, config.adopt, dry_run=config.dry_run)
+        trained = [t for t in trials if isinstance(t, Trial)]  # an evaluation trains no run
+        lines, adoptable = adopt(trained, storage, config.adopt, dry_run=config.dry_run)
         print("\n".join(lines))
     if config.dry_run:
         print("\n".join(dry_run_lines(trials, storage, workers, frozenset(adoptable))))

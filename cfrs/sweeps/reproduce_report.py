@@ -463,10 +463,19 @@ def plot_table6(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
     plt.close(fig)
 
 
-def plot_curves(data: dict[str, Any], key: str, path: Path, title: str) -> None:
-    """One panel per run label, one line per arm (mean over seeds, min-max band)."""
+def plot_curves(
+    data: dict[str, Any],
+    key: str,
+    path: Path,
+    title: str,
+    order: tuple[str, ...] = tuple(LABELS),
+    names: dict[str, str] | None = None,
+) -> None:
+    """One panel per run label (in `order`, titled by `names`), one line per arm (mean over
+    seeds, min-max band)."""
     plt = _plt()
-    labels = [label for label in LABELS if label in data] or ["(none)"]
+    names = names or {}
+    labels = [label for label in order if label in data] or ["(none)"]
     fig, axes = plt.subplots(1, len(labels), figsize=(3.2 * len(labels), 3.4), squeeze=False)
     for ax, label in zip(axes[0], labels, strict=True):
         for arm in ARMS:
@@ -483,7 +492,7 @@ def plot_curves(data: dict[str, Any], key: str, path: Path, title: str) -> None:
             ax.plot(steps, [v.mean() for v in values], label=arm_name(arm), color=color)
             lo, hi = [v.min() for v in values], [v.max() for v in values]
             ax.fill_between(steps, lo, hi, alpha=0.2, color=color)
-        ax.set_title(label)
+        ax.set_title(names.get(label, label))
         ax.set_xlabel("env steps")
     axes[0][0].set_ylabel(key)
     axes[0][0].legend(fontsize=6)

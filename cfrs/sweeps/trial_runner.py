@@ -1,6 +1,8 @@
 """One trial of `cfrs reproduce` in its own folder: train (or resume), evaluate, record.
 
-A trial folder ``{storage}/{label}__{arm}__{seed}__{id}/`` holds
+A trial folder ``{storage}/{label}__{arm}__{seed}__{id}/`` holds (an evaluation trial,
+`trials.EvalTrial`, has no run folder or progress: it evaluates a built-in policy, or the
+chain of the run folders of the trials it depends on, once they are done)
 
 =================  ===========================================================================
 trial.json         the trial's spec (what its id hashes) and labels, written first
@@ -37,12 +39,13 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.saved_runs.folder import list_checkpoints, read_jsonl
-from cfrs.sweeps.trials import EVAL_OBSTACLES, Trial
+from cfrs.sweeps.trials import EVAL_OBSTACLES, EvalTrial, Trial
 
 TrainFn = Callable[..., Path]
 """``train_fn(config, callbacks=[...]) -> run folder``: `cfrs.training.train.train`."""
-EvalFn = Callable[[Trial, Path], dict[str, Any]]
-"""``eval_fn(trial, run folder) -> cfrs eval result``: `held_out_eval` unless a test fakes it."""
+EvalFn = Callable[[Trial | EvalTrial, Path | str], dict[str, Any]]
+"""``eval_fn(trial, policy) -> cfrs eval result``, the policy being a training trial's run
+folder or an evaluation trial's `eval_policy`: `held_out_eval` unless a test fakes it."""
 
 RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
     "result.json",
@@ -60,7 +63,7 @@ CURVE_BINS = 20
 """Points of a trial's training curve (Figs. 10-11)."""
 
 
-def trial_folder(storage: Path, trial: Trial) -> Path:
+def trial_folder(storage: Path, trial: Trial | EvalTrial) -> Path:
     return Path(storage) / trial.folder_name
 
 
@@ -143,19 +146,49 @@ def _progress_callback(path: Path, total: int):
     return ProgressFile()
 
 
-def held_out_eval(trial: Trial, run_dir: Path) -> dict[str, Any]:
-    """`cfrs eval` of the run: its deterministic policy on held-out layouts (seeds
-    10 000 000 + k) with 3 + (k mod 5) obstacles, in the env it was trained in."""
+def held_out_eval(trial: Trial | EvalTrial, policy: Path | str) -> dict[str, Any]:
+    """`cfrs eval` of the run (or of an evaluation trial's policy): deterministic on
+    held-out layouts (seeds 10 000 000 + k) with 3 + (k mod 5) obstacles, a run in the env
+    it was trained in, a built-in policy in the trial's env."""
     from cfrs.evaluation.evaluate import EvalConfig, evaluate
+    from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 
+    settings: dict[str, Any] = {}
+    if isinstance(trial, EvalTrial):  # a built-in's first seed is 0 unless given
+        settings = {"env": trial.env_id, "seed": EVAL_SEED_BASE, **trial.policy_settings}
     return evaluate(
         EvalConfig(
-            policy=str(run_dir),
+            policy=str(policy),
             episodes=trial.eval_episodes,
             n_obstacles=EVAL_OBSTACLES,
             max_steps=trial.eval_max_steps,
+            **settings,
         )
     )
+
+
+def eval_policy(trial: EvalTrial, storage: Path) -> str:
+    """The `cfrs eval --policy` of an evaluation trial: its built-in policy's name, or
+    ``chain:`` and the run folders of the trials it depends on (each must be done)."""
+    if not trial.depends:
+        return trial.arm
+    runs = []
+    for t in trial.depends:
+        folder = trial_folder(storage, t)
+        run_dir = find_run(folder)
+        if trial_state(folder) != "done" or run_dir is None:
+            raise RuntimeError(f"its run {t.folder_name} is not done")
+        if "," in str(run_dir):
+            raise RuntimeError(f"a chained run's folder must not hold a comma: {run_dir}")
+        runs.append(str(run_dir))
+    return "chain:" + ",".join(runs)
+
+
+def validation_history(run_dir: Path) -> list[dict[str, Any]]:
+    """The run's periodic validations (eval_history.jsonl): per validation its env step,
+    episodes, successes, collisions and their rates."""
+    keep = ("step", "episodes", "successes", "success_rate", "collisions", "collision_rate")
+    return [{k: r.get(k) for k in keep} for r in read_jsonl(run_dir / "eval_history.jsonl")]
 
 
 def training_curve(run_dir: Path, total: int, bins: int = CURVE_BINS) -> list[dict[str, Any]]:
@@ -181,6 +214,22 @@ def training_curve(run_dir: Path, total: int, bins: int = CURVE_BINS) -> list[di
     return curve
 
 
+EVALUATION_KEYS = (
+    "episodes",
+    "successes",
+    "success_rate",
+    "success_ci95",
+    "collisions",
+    "collision_rate",
+    "collision_ci95",
+    "mean_steps",
+    "mean_episode_wall_s",
+)
+"""The `cfrs eval` result's summary that a trial's result.json keeps."""
+EPISODE_KEYS = ("success", "collision", "steps", "wall_s", "n_obstacles", "seed")
+"""What result.json keeps of each evaluation episode."""
+
+
 def _result(trial: Trial, run_dir: Path, evaluation: dict[str, Any]) -> dict[str, Any]:
     from cfrs.agents.checkpoints import CheckpointError
     from cfrs.evaluation.protocol import Training, read_training
@@ -189,39 +238,77 @@ def _result(trial: Trial, run_dir: Path, evaluation: dict[str, Any]) -> dict[str
         training = read_training(run_dir)
     except CheckpointError as exc:  # evaluated, yet its model file cannot be read back
         training = Training(None, None, str(exc))
-    keep = ("success", "collision", "steps", "wall_s", "n_obstacles", "seed")
     return {
         **trial.describe(),
         "run": run_dir.name,
-        "evaluation": {
-            k: evaluation.get(k)
-            for k in (
-                "episodes",
-                "successes",
-                "success_rate",
-                "success_ci95",
-                "collisions",
-                "collision_rate",
-                "collision_ci95",
-                "mean_steps",
-                "mean_episode_wall_s",
-            )
-        },
-        "episodes": [{k: r.get(k) for k in keep} for r in evaluation["records"]],
+        "evaluation": {k: evaluation.get(k) for k in EVALUATION_KEYS},
+        "episodes": [{k: r.get(k) for k in EPISODE_KEYS} for r in evaluation["records"]],
         "training": dataclasses.asdict(training),
         "curve": training_curve(run_dir, trial.config.total_steps),
+        "validation": validation_history(run_dir),
         "attempts": len(read_jsonl(run_dir.parent / ATTEMPTS)),
         "adopted_from": (read_json(run_dir.parent / ADOPTED) or {}).get("source"),
     }
 
 
+def _eval_result(trial: EvalTrial, folder: Path, policy: str, evaluation: dict[str, Any]):
+    """result.json of an evaluation trial: as a training trial's, with no training; its
+    `run` names the policy (a chain by its run folders' names, not their paths)."""
+    runs = policy.removeprefix("chain:").split(",")
+    run = "chain:" + ",".join(Path(r).name for r in runs) if trial.depends else policy
+    return {
+        **trial.describe(),
+        "run": run,
+        "evaluation": {k: evaluation.get(k) for k in EVALUATION_KEYS},
+        "episodes": [{k: r.get(k) for k in EPISODE_KEYS} for r in evaluation["records"]],
+        "training": {"seconds": None, "env_steps": None, "note": "an evaluation: trains nothing"},
+        "curve": [],
+        "validation": [],
+        "attempts": len(read_jsonl(folder / ATTEMPTS)),
+        "adopted_from": None,
+    }
+
+
+def _attempt(folder: Path, start: int) -> None:
+    with (folder / ATTEMPTS).open("a", encoding="utf-8") as fh:
+        fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
+
+
+def _train(trial: Trial, folder: Path, train_fn: TrainFn) -> Path:
+    """The trial's run folder, trained to its total_steps (started, resumed or kept)."""
+    for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
+        if stale.is_dir() and not (stale / "config.toml").exists():
+            shutil.rmtree(stale)
+    run_dir = find_run(folder)
+    start = trained_steps(run_dir)
+    _attempt(folder, start)
+    complete = (
+        run_dir is not None
+        and (run_dir / "model.zip").is_file()
+        and start >= trial.config.total_steps
+    )
+    if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
+        callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
+        config = dataclasses.replace(trial.config, out=folder)
+        if run_dir is not None:
+            config = dataclasses.replace(config, resume=run_dir)
+        run_dir = Path(train_fn(config, callbacks=callbacks))
+    return run_dir
+
+
+def _write_failure(folder: Path, reason: str, trace: str = "") -> None:
+    failure = {"reason": reason, "traceback": trace}
+    atomic_write_text(folder / FAILURE, json.dumps(failure, indent=1) + "\n")
+
+
 def run_trial(
-    trial: Trial, storage: Path, train_fn: TrainFn, eval_fn: EvalFn | None = None
+    trial: Trial | EvalTrial, storage: Path, train_fn: TrainFn, eval_fn: EvalFn | None = None
 ) -> dict[str, Any]:
-    """Bring one trial to done: skip it if done, resume or start its run, evaluate it, write
-    result.json. Returns ``{"trial_id", "status", "reason"}``, status one of done (now),
-    skipped (already done), busy (another process holds it) or failed (reason: the error).
-    Never raises for a failure of the trial itself: the sweep goes on."""
+    """Bring one trial to done: skip it if done, resume or start its run (an evaluation
+    trial: build its policy), evaluate it, write result.json. Returns ``{"trial_id",
+    "status", "reason"}``, status one of done (now), skipped (already done), busy (another
+    process holds it) or failed (reason: the error). Never raises for a failure of the trial
+    itself: the sweep goes on."""
     folder = trial_folder(storage, trial)
     out = {"trial_id": trial.trial_id, "status": "failed", "reason": ""}
     with trial_lock(folder) as held:
@@ -233,34 +320,33 @@ def run_trial(
         spec = {**trial.describe(), "spec": trial.spec()}
         atomic_write_text(folder / SPEC, json.dumps(spec, indent=1) + "\n")
         try:
-            for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
-                if stale.is_dir() and not (stale / "config.toml").exists():
-                    shutil.rmtree(stale)
-            run_dir = find_run(folder)
-            start = trained_steps(run_dir)
-            with (folder / ATTEMPTS).open("a", encoding="utf-8") as fh:
-                fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
-            complete = (
-                run_dir is not None
-                and (run_dir / "model.zip").is_file()
-                and start >= trial.config.total_steps
-            )
-            if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
-                callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
-                config = dataclasses.replace(trial.config, out=folder)
-                if run_dir is not None:
-                    config = dataclasses.replace(config, resume=run_dir)
-                run_dir = Path(train_fn(config, callbacks=callbacks))
-            evaluation = (eval_fn or held_out_eval)(trial, run_dir)
+            if isinstance(trial, EvalTrial):
+                policy = eval_policy(trial, storage)
+                _attempt(folder, 0)
+            else:
+                policy = _train(trial, folder, train_fn)
+            evaluation = (eval_fn or held_out_eval)(trial, policy)
             atomic_write_text(folder / EVAL, json.dumps(evaluation, indent=1) + "\n")
-            result = _result(trial, run_dir, evaluation)
+            if isinstance(trial, EvalTrial):
+                result = _eval_result(trial, folder, str(policy), evaluation)
+            else:
+                result = _result(trial, policy, evaluation)
             atomic_write_text(folder / RESULT, json.dumps(result, indent=1) + "\n")
         except Exception as exc:
             reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
-            failure = {"reason": reason, "traceback": traceback.format_exc()[-4000:]}
-            atomic_write_text(folder / FAILURE, json.dumps(failure, indent=1) + "\n")
+            _write_failure(folder, reason, traceback.format_exc()[-4000:])
             return {**out, "reason": reason}
     return {**out, "status": "done"}
+
+
+def block_trial(trial: Trial | EvalTrial, storage: Path, reason: str) -> dict[str, Any]:
+    """Mark a trial that cannot start failed (`reason`: which trial it depends on failed),
+    as `run_trial` returns it; its failure.json says why, unless another process holds it."""
+    folder = trial_folder(storage, trial)
+    with trial_lock(folder) as held:
+        if held and not (folder / RESULT).is_file():
+            _write_failure(folder, reason)
+    return {"trial_id": trial.trial_id, "status": "failed", "reason": reason}
 
 
 def progress_of(folder: Path) -> dict[str, Any] | None:

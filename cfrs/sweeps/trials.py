@@ -1,16 +1,19 @@
 """The trials of `cfrs reproduce`: which runs the paper's experimental section needs, at a scale.
 
-A trial is one `cfrs train` run plus its held-out evaluation at 3-7 obstacles. Its id is a
-hash of everything that shapes its numbers (the resolved-by-plan `TrainConfig` and the
-evaluation settings), so the same plan finds the same folders again and a changed field
-makes a new trial beside the old one instead of overwriting it.
+A trial is one `cfrs train` run plus its held-out evaluation at 3-7 obstacles (`Trial`), or
+a held-out evaluation alone of a policy that trains nothing here: a built-in controller or
+a chain of three trials' runs (`EvalTrial`). Its id is a hash of everything that shapes its
+numbers (the resolved-by-plan `TrainConfig` and the evaluation settings; an evaluation's
+policy and the ids of the trials it chains), so the same plan finds the same folders again
+and a changed field makes a new trial beside the old one instead of overwriting it.
 
 The plan crosses the paper's labels (BS1-BS3 on the state, ETE0-ETE3 on RGB-D; BS0 is
 derived, never run) with the reward arms (URS, UFRS, CFRS, each with and without phase goals;
 the end-to-end labels only the scale's ``ete_arms``) and the seeds of the scale. Recipes come
 from the shipped configs: ``cfrs_{segment}.toml`` for the baselines, ``ete_reach.toml``
 (paper) or ``ete_reach_cpu.toml`` (smoke, cpu) with the segment's env for the end-to-end
-runs; the arm changes only reward and phase_goals.
+runs; the arm changes only reward and phase_goals. The cluttered cell's plan
+(`--cell cluttered`) is `cfrs.sweeps.clutter_trials`'s.
 
 Pure planning: nothing here imports torch, JAX or MuJoCo, so ``--dry-run`` is instant.
 """
@@ -36,6 +39,17 @@ SEGMENT_ENVS: dict[str, str] = {
     "return": "cfrs/TextileReturn-v0",
     "full": "cfrs/TextileFull-v0",
 }
+CLUTTER_LABELS: dict[str, tuple[str, str]] = {
+    "CL1": ("reach", "state"),
+    "CL2": ("transfer", "state"),
+    "CL3": ("return", "state"),
+    "CL0": ("full", "state"),
+}
+"""Labels of the cluttered cell's trials (`cfrs.sweeps.clutter_trials`), label -> (segment,
+observation mode): CL1-CL3 train on a segment as BS1-BS3 do; CL0, the full task, chains the
+runs of CL1-CL3 and is evaluated only."""
+SEGMENTS_OF: dict[str, tuple[str, str]] = {**LABELS, **CLUTTER_LABELS}
+"""Every label of either cell -> (segment, observation mode)."""
 EVAL_OBSTACLES: tuple[int, ...] = (3, 4, 5, 6, 7)
 """Obstacle counts of the held-out evaluation (Table 6's columns); episode k has entry k mod 5."""
 IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
@@ -174,11 +188,25 @@ class Trial:
 
     @property
     def segment(self) -> str:
-        return LABELS[self.label][0]
+        return SEGMENTS_OF[self.label][0]
 
     @property
     def obs_mode(self) -> str:
-        return LABELS[self.label][1]
+        return SEGMENTS_OF[self.label][1]
+
+    @property
+    def cell(self) -> str:
+        return "cluttered" if self.label in CLUTTER_LABELS else "paper"
+
+    @property
+    def total_steps(self) -> int:
+        """Env steps the trial trains."""
+        return self.config.total_steps
+
+    @property
+    def depends(self) -> tuple[Trial, ...]:
+        """Trials that must be done before this one starts: none for a training trial."""
+        return ()
 
     def spec(self) -> dict[str, Any]:
         """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
@@ -221,6 +249,104 @@ class Trial:
             "library": self.config.library,
             "total_steps": self.config.total_steps,
             "learning_aids": learning_aids(self.config),
+        }
+
+
+OMPL_SETTINGS: dict[str, Any] = {"planner": "rrtconnect", "planning_time": 1.0}
+"""`cfrs eval`'s settings of the ompl policy in an evaluation trial (its defaults, written
+out so that the id hashes them)."""
+
+
+@dataclass(frozen=True)
+class EvalTrial:
+    """A trial that trains nothing: the held-out evaluation of a built-in policy (``route``,
+    ``ompl``) or of the chain of three training trials' runs (``chain``, `depends` in stage
+    order), on the held-out layouts at 3-7 obstacles the training trials are judged on."""
+
+    label: str
+    arm: str
+    """The policy: route or ompl (`cfrs.policies`), or chain (of the `depends` runs)."""
+    scale: str
+    env_id: str
+    """The env the policy runs in (a chain: the full task's, in its runs' cell)."""
+    eval_episodes: int
+    eval_max_steps: int
+    """Step limit of an episode: the training episodes' limit (a chain: the sum of its runs')."""
+    seed: int | None = None
+    """The seed its chained runs trained with; None for a built-in policy."""
+    depends: tuple[Trial, ...] = ()
+    """The runs a chain drives the full task with, reach, transfer, return."""
+
+    @property
+    def segment(self) -> str:
+        return SEGMENTS_OF[self.label][0]
+
+    @property
+    def obs_mode(self) -> str:
+        return SEGMENTS_OF[self.label][1]
+
+    @property
+    def cell(self) -> str:
+        return "cluttered" if self.label in CLUTTER_LABELS else "paper"
+
+    @property
+    def total_steps(self) -> int:
+        """Env steps the trial trains: none."""
+        return 0
+
+    @property
+    def policy_settings(self) -> dict[str, Any]:
+        """`cfrs eval` settings of the policy beyond its name (the planner of ompl)."""
+        return dict(OMPL_SETTINGS) if self.arm == "ompl" else {}
+
+    def spec(self) -> dict[str, Any]:
+        """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
+        return {
+            "eval": {
+                "policy": self.arm,
+                **self.policy_settings,
+                "env_id": self.env_id,
+                "runs": [t.trial_id for t in self.depends],
+                "episodes": self.eval_episodes,
+                "n_obstacles": list(EVAL_OBSTACLES),
+                "max_steps": self.eval_max_steps,
+                "seeds": "held-out (10 000 000 + k)",
+            },
+        }
+
+    @property
+    def trial_id(self) -> str:
+        return trial_id(self.spec())
+
+    @property
+    def folder_name(self) -> str:
+        """``{label}__{policy}__{seed}__{id}`` (seed ``-`` for a built-in policy)."""
+        seed = "-" if self.seed is None else self.seed
+        return f"{self.label}__{self.arm}__{seed}__{self.trial_id}"
+
+    def describe(self) -> dict[str, Any]:
+        """What the report says about the trial beside its numbers; learning_aids: those of
+        the chained runs, None for a built-in policy (it learns nothing)."""
+        aids = (
+            sorted({aid for t in self.depends for aid in learning_aids(t.config)})
+            if self.depends
+            else None
+        )
+        return {
+            "trial_id": self.trial_id,
+            "label": self.label,
+            "arm": self.arm,
+            "seed": self.seed,
+            "scale": self.scale,
+            "segment": self.segment,
+            "obs_mode": self.obs_mode,
+            "algorithm": None,
+            "library": None,
+            "total_steps": 0,
+            "learning_aids": aids,
+            "policy": self.arm,
+            "env_id": self.env_id,
+            "runs": [t.folder_name for t in self.depends],
         }
 
 
@@ -280,32 +406,60 @@ def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
 
 # ---- time estimates -------------------------------------------------------------------------
 
-TRAIN_RATE = {"state": 60.0, "rgbd16": 35.0, "rgbd": 2.5}
+CLUTTER_FACTOR = 0.5
+"""Training env steps/s in the cluttered cell over the paper cell's, on the state: the reach
+26-32 steps/s beside a second run, the transfer 28, the return 32 (benchmarks/RESULTS.md,
+issue 28), against 60 below: every reset draws a layout checked feasible and, with a geodesic
+reward route, computes a field per leg."""
+TRAIN_RATE = {"state": 60.0, "rgbd16": 35.0, "rgbd": 2.5, "clutter": CLUTTER_FACTOR * 60.0}
 """Env steps/s of one training process on a shared 2-core CPU (benchmarks/RESULTS.md: SBX TD3
 47-136 steps/s on the state; SB3 TD3 on RGB-D 39-49 steps/s at 16 x 16 pixels in the cpu
-sweep's end-to-end trials, beside one state run; 2.9 at 64 x 64)."""
-ENV_RATE = {"state": 800.0, "rgbd16": 80.0, "rgbd": 30.0}
+sweep's end-to-end trials, beside one state run; 2.9 at 64 x 64; the cluttered cell at
+`CLUTTER_FACTOR` of the state's)."""
+ENV_RATE = {"state": 800.0, "rgbd16": 80.0, "rgbd": 30.0, "clutter": CLUTTER_FACTOR * 800.0}
 """Env steps/s before learning_starts (uniform random actions, no gradient steps)."""
 EVAL_RATE = {"state": 500.0, "rgbd16": 60.0, "rgbd": 25.0}
 """Env steps/s of a deterministic evaluation (policy + env; RGB-D renders three cameras)."""
-STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0}
-"""Per-trial fixed cost: building the env and learner, JIT compiling SBX (measured: 11 s)."""
+CLUTTER_EPISODE_S = {
+    "reach": 2.0,
+    "transfer": 2.5,
+    "return": 1.4,
+    "full": 6.0,
+    "route": 1.0,
+    "ompl": 1.3,
+}
+"""Wall time (s) of one held-out episode in the cluttered cell beside another job, where a
+reset's layout draw (1.0-1.5 resets/s under a second process) outweighs the steps: a trained
+run per segment (the reach and the return measured, benchmarks/clutter_*_table6.json; the
+transfer's longer carry assumed 2.5 s; a chain of the three 6 s) and the built-in policies
+on any segment (no reward field; ompl plans 20-70 ms a query)."""
+STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0, "clutter": 18.0}
+"""Per-trial fixed cost: building the env and learner, JIT compiling SBX (measured: 11 s;
+the cluttered cell adds the arm's reachability mask, 4-6 s, for arm_geodesic)."""
 EVAL_LENGTH_FRACTION = 0.5
 """Assumed mean evaluation episode length as a fraction of its step limit."""
 
 
 def _rate_key(trial: Trial) -> str:
+    if trial.cell == "cluttered":
+        return "clutter"
     if trial.obs_mode == "state":
         return "state"
     return "rgbd16" if trial.config.image_size <= 32 else "rgbd"
 
 
-def estimate_seconds(trial: Trial, steps_done: int = 0) -> float:
+def estimate_seconds(trial: Trial | EvalTrial, steps_done: int = 0) -> float:
     """Wall time left to the trial on one core of a shared 2-core CPU (constants above) once
     `steps_done` env steps are trained (0: the whole trial)."""
+    if isinstance(trial, EvalTrial):
+        episode_s = CLUTTER_EPISODE_S["full" if trial.depends else trial.arm]
+        return STARTUP_S["clutter"] + trial.eval_episodes * episode_s
     key = _rate_key(trial)
-    limit = trial.eval_max_steps or 2000
-    eval_s = trial.eval_episodes * limit * EVAL_LENGTH_FRACTION / EVAL_RATE[key]
+    if key == "clutter":
+        eval_s = trial.eval_episodes * CLUTTER_EPISODE_S[trial.segment]
+    else:
+        limit = trial.eval_max_steps or 2000
+        eval_s = trial.eval_episodes * limit * EVAL_LENGTH_FRACTION / EVAL_RATE[key]
     random_steps = max(min(trial.config.learning_starts, trial.config.total_steps) - steps_done, 0)
     learned_steps = max(trial.config.total_steps - max(steps_done, trial.config.learning_starts), 0)
     train_s = random_steps / ENV_RATE[key] + learned_steps / TRAIN_RATE[key]

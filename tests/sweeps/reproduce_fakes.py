@@ -31,15 +31,27 @@ def train(config, callbacks=()):
             for s in (40, 80, 120, 160, 200)
         ),
     )
+    # validations: CFRS at 90 % from step 100, UFRS from 200, URS never (the paper's ranking)
+    first = {"cfrs": 100, "ufrs": 200}.get(config.reward, 10**9)
+    atomic_write_text(
+        run / "eval_history.jsonl",
+        "".join(
+            json.dumps({"step": s, "episodes": 20, "success_rate": 0.9 if s >= first else 0.1})
+            + "\n"
+            for s in (100, 200)
+        ),
+    )
     return run
 
 
-def evaluate(trial, run_dir):
-    """Episode k succeeds when (seed + k) % 3 == 0 and collides when it is 1: the numbers
-    depend on the trial only, as a deterministic evaluation's do."""
+def evaluate(trial, policy):
+    """Episode k succeeds when (seed + k) % 3 == 0 and collides when it is 1 (a built-in
+    policy's seed counting as 0): the numbers depend on the trial only, as a deterministic
+    evaluation's do. The result names the `policy` evaluated (a run folder, a built-in's
+    name, a chain of run folders), as `cfrs eval`'s does."""
     records = []
     for k in range(trial.eval_episodes):
-        v = (trial.seed + k + len(trial.arm)) % 3
+        v = ((trial.seed or 0) + k + len(trial.arm)) % 3
         records.append(
             {
                 "seed": 10_000_000 + k,
@@ -54,6 +66,7 @@ def evaluate(trial, run_dir):
     s = sum(r["success"] for r in records)
     c = sum(r["collision"] for r in records)
     return {
+        "policy": str(policy),
         "episodes": n,
         "successes": s,
         "success_rate": s / n,

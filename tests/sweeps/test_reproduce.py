@@ -9,6 +9,7 @@ from pathlib import Path
 from cfrs.cli import main as cli_main
 from cfrs.sweeps import reproduce as R
 from cfrs.sweeps import trial_runner as runner
+from cfrs.sweeps.trials import EvalTrial
 from tests.sweeps import reproduce_fakes as fakes
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -192,3 +193,99 @@ def test_bool_flags_alone_mean_true_and_bad_values_are_refused(capsys):
     assert "'huge' is not one of smoke, cpu, paper" in capsys.readouterr().err
     assert cli_main(["reproduce", "--storage", "s3://bucket/trials", "--dry-run"]) == 2
     assert "object stores are not supported" in capsys.readouterr().err
+
+
+def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
+    cfg = R.ReproduceConfig(cell="cluttered", out=tmp_path / "out", configs=CONFIGS, workers=2)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    trials = R.selected_plan(cfg)
+    storage = cfg.storage_path()
+    assert len(trials) == 19
+    for t in trials:
+        folder = runner.trial_folder(storage, t)
+        assert runner.trial_state(folder) == "done"
+        assert len(calls(folder)) == (0 if isinstance(t, EvalTrial) else 1)  # evaluated only
+    chain = next(t for t in trials if t.arm == "chain")
+    runs = [runner.find_run(runner.trial_folder(storage, d)) for d in chain.depends]
+    assert [r.name.split("__")[1] for r in runs] == ["cfrs_pg"] * 3
+    folder = runner.trial_folder(storage, chain)
+    assert json.loads((folder / runner.EVAL).read_text())["policy"] == "chain:" + ",".join(
+        map(str, runs)
+    )
+    result = json.loads((folder / runner.RESULT).read_text())
+    assert result["run"] == "chain:" + ",".join(r.name for r in runs)  # names, not machine paths
+    assert result["training"]["env_steps"] is None and result["learning_aids"] == []
+    route = next(t for t in trials if (t.label, t.arm) == ("CL2", "route"))
+    assert json.loads((runner.trial_folder(storage, route) / runner.EVAL).read_text())[
+        "policy"
+    ] == "route"  # fmt: skip
+    report = (cfg.out / "report.md").read_text()
+    assert "19 planned, 19 done, 0 failed" in report and "the numbers mean nothing" in report
+    for row in ("CFRS, obstacles all", "CFRS, localized (the paper's BS row)",
+                "full task: chain of the CFRS runs", "blind route follower (floor)",
+                "OMPL RRT-Connect (ceiling)"):  # fmt: skip
+        assert f"| **{row}** (" in report
+    assert "## The reward ablation: URS, UFRS, CFRS (each with phase goals)" in report
+    # the fakes validate CFRS at 90 % from step 100, UFRS from 200, URS never
+    assert report.count("(CFRS / UFRS / URS: seed 0 100 / 200 / never): per seed the ordering "
+                        "**holds** on every seed (1 of 1)") == 3  # fmt: skip
+    for name in ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.png"):
+        assert (cfg.out / name).stat().st_size > 1000
+
+
+def test_a_chain_whose_run_failed_fails_with_the_reason_then_runs_once_mended(
+    tmp_path, capsys, monkeypatch
+):
+    monkeypatch.setenv(fakes.FAIL_LABEL_ENV, "CL2")  # every transfer run diverges
+    cfg = R.ReproduceConfig(cell="cluttered", out=tmp_path / "out", configs=CONFIGS, workers=2)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 1
+    out = capsys.readouterr().out
+    trials = R.selected_plan(cfg)
+    chain = next(t for t in trials if t.arm == "chain")
+    reason = f"its run {chain.depends[1].folder_name} failed"
+    assert f"failed   CL0  chain   seed 0 [{chain.trial_id}]  {reason}" in out
+    states = {(t.label, t.arm): runner.trial_state(runner.trial_folder(cfg.storage_path(), t))
+              for t in trials}  # fmt: skip
+    assert {k for k, v in states.items() if v == "failed"} == {
+        ("CL2", arm) for arm in ("urs_pg", "ufrs_pg", "cfrs_pg", "cfrs_pg_all")
+    } | {("CL0", "chain")}  # the transfer's route follower and OMPL train nothing: done
+    report = (cfg.out / "report.md").read_text()
+    assert "14 done, 5 failed" in report and f"- `{chain.folder_name}`: {reason}" in report
+
+    monkeypatch.delenv(fakes.FAIL_LABEL_ENV)
+    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    assert "19 planned, 19 done, 0 failed" in (cfg.out / "report.md").read_text()
+    reach = chain.depends[0]
+    assert len(calls(runner.trial_folder(cfg.storage_path(), reach))) == 1  # not trained again
+
+
+def test_the_cluttered_dry_run_and_a_bad_cell(tmp_path, capsys):
+    args = ["--cell", "cluttered", "--scale", "cpu", "--dry-run", "--workers", "2"]
+    rc = cli_main(["reproduce", *args, "--configs", str(CONFIGS), "--out", str(tmp_path)])
+    lines = capsys.readouterr().out.splitlines()
+    assert rc == 0 and len(lines) == 45 + 1
+    assert "CL0  chain   seed 2 [" in lines[-2] and " 1000 eval episodes  new " in lines[-2]
+    assert lines[-1].startswith("45 trials, 45 to run:") and "on 2 workers" in lines[-1]
+    assert not (tmp_path / "trials").exists()
+    assert cli_main(["reproduce", "--cell", "garden", "--dry-run"]) == 2
+    assert "--cell: 'garden' is not one of paper, cluttered" in capsys.readouterr().err
+
+
+def test_a_trial_waits_for_those_it_depends_on(tmp_path):
+    cfg = R.ReproduceConfig(cell="cluttered", out=tmp_path / "out", configs=CONFIGS)
+    chain = next(t for t in R.selected_plan(cfg) if t.arm == "chain")
+    storage, runs = cfg.storage_path(), {d.trial_id for d in chain.depends}
+    assert R.dependencies(chain, {}, runs, storage) == "waiting"
+    reach, transfer, _ = chain.depends
+    finished = {reach.trial_id: "done", transfer.trial_id: "failed"}
+    assert (
+        R.dependencies(chain, finished, runs, storage) == f"its run {transfer.folder_name} failed"
+    )
+    assert R.dependencies(chain, {}, set(), storage) == (
+        f"its run {reach.folder_name} is not done and not in this plan"
+    )
+    for d in chain.depends:  # done by an earlier sweep, outside this one's plan
+        folder = runner.trial_folder(storage, d)
+        folder.mkdir(parents=True)
+        (folder / runner.RESULT).write_text("{}")
+    assert R.dependencies(chain, {}, set(), storage) == "ready"

@@ -33,7 +33,7 @@ def result(trial, outcomes, seconds=10.0):
         "run": f"run_{trial.trial_id}",
         "evaluation": {"episodes": n, "successes": s, "collisions": c},
         "episodes": episodes,
-        "training": {"seconds": seconds, "env_steps": trial.config.total_steps, "note": ""},
+        "training": {"seconds": seconds, "env_steps": trial.total_steps, "note": ""},
         "curve": [{"step": 100, "episodes": 2, "return": -1.0, "success": 0.0, "collision": 0.5}],
         "attempts": 1,
     }

@@ -106,3 +106,38 @@ def test_a_sigkill_and_a_restart_lose_nothing(pool_run, tmp_path):
             assert after[i]["env_steps"] == ref[i]["env_steps"]
     report = (tmp_path / "report.md").read_text()
     assert "42 planned, 42 done, 0 failed" in report
+
+
+def test_the_cluttered_cell_at_smoke_scale(tmp_path):
+    """The cluttered plan for real: twelve tiny runs on the geodesic reward routes, the blind
+    route follower and OMPL on each segment, and the chain of the CFRS runs on the full task
+    (which runs once those three are done)."""
+    cfg = R.ReproduceConfig(
+        cell="cluttered", scale="smoke", out=tmp_path, configs=CONFIGS, workers=2
+    )
+    assert R.run(cfg, train_fn()) == 0
+    report = (tmp_path / "report.md").read_text()
+    assert "19 planned, 19 done, 0 failed" in report and "the numbers mean nothing" in report
+    for row in ("CFRS, obstacles all", "full task: chain of the CFRS runs", "OMPL RRT-Connect"):
+        assert f"| **{row}" in report
+    assert (
+        "### Verdict" in report
+        and "| CL2 CFRS | transfer | `cfrs/ClutteredTransfer-v0` |" in report
+    )
+    trials = R.selected_plan(cfg)
+    chain = next(t for t in trials if t.arm == "chain")
+    evaluation = json.loads(
+        (runner.trial_folder(cfg.storage_path(), chain) / runner.EVAL).read_text()
+    )
+    assert [r["env_id"] for r in evaluation["trained"]] == [
+        "cfrs/ClutteredReach-v0", "cfrs/ClutteredTransfer-v0", "cfrs/ClutteredReturn-v0"
+    ]  # fmt: skip
+    assert evaluation["episodes"] == 5 and evaluation["records"][0]["seed"] == 10_000_000
+    ompl = next(t for t in trials if (t.label, t.arm) == ("CL1", "ompl"))
+    evaluation = json.loads(
+        (runner.trial_folder(cfg.storage_path(), ompl) / runner.EVAL).read_text()
+    )
+    assert evaluation["env_id"] == "cfrs/ClutteredReach-v0"
+    assert [r["seed"] for r in evaluation["records"]] == [10_000_000 + k for k in range(5)]
+    for name in ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.png"):
+        assert (tmp_path / name).stat().st_size > 10_000

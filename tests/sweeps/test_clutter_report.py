@@ -1,0 +1,107 @@
+"""`cfrs.sweeps.clutter_report`: Table 6 in the cluttered cell from synthetic trial results
+(Wilson intervals worked out by hand), the report's sections, and its atomic writing."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from cfrs.sweeps import clutter_report as CR
+from cfrs.sweeps import clutter_trials as C
+from tests.sweeps.test_reproduce_report import result
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+ROWS = [name for name, _, _ in CR.TABLE6_ROWS]
+
+
+def pick(plan, label, arm, seed=0):
+    return next(t for t in plan if (t.label, t.arm, t.seed) == (label, arm, seed))
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    """The cpu plan with some of Table 6's trials done; episode k at 3 + k mod 5 obstacles."""
+    plan = C.clutter_plan("cpu", CONFIGS)
+    outcomes = {
+        ("CL1", "cfrs_pg", 0): "sssssccccc",  # per count: one success, one collision
+        ("CL2", "cfrs_pg", 0): "ssssssssss",
+        ("CL1", "cfrs_pg", 1): "----------",
+        ("CL1", "route", None): "s-s-s-s-s-",
+        ("CL0", "chain", 0): "sssss-----",
+    }
+    results = {}
+    for key, o in outcomes.items():
+        t = pick(plan, *key)
+        results[t.trial_id] = result(t, o)
+    return plan, results
+
+
+def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
+    plan, results = synthetic
+    rows = {r["name"]: r for r in CR.table6_rows(plan, results)}
+    assert list(rows) == ROWS
+    localized = rows["CFRS, localized (the paper's BS row)"]
+    assert localized["seeds"][0]["from"] == ["CL1", "CL2"] and localized["seeds"][1]["from"] == [
+        "CL1"
+    ]
+    three = localized["seeds"][0]["cells"]["3"]  # CL1's episodes 0 (s) and 5 (c), CL2's 0, 5 (s)
+    assert (three["successes"], three["collisions"], three["episodes"]) == (3, 1, 4)
+    pooled = localized["pooled"]
+    assert (pooled["3"]["successes"], pooled["3"]["episodes"]) == (3, 6)
+    assert (pooled["all"]["successes"], pooled["all"]["collisions"]) == (15, 5)
+    assert rows["blind route follower (floor)"]["seeds"] == {}  # a built-in has no seed
+    assert rows["blind route follower (floor)"]["pooled"]["all"]["successes"] == 5
+    assert rows["CFRS, obstacles all"]["pooled"] == {}
+
+    md = CR.to_markdown(plan, results, {})
+    # 3/6: Wilson [0.1876, 0.8124]; 1/6: [0.0300, 0.5635]
+    assert (
+        "| **CFRS, localized (the paper's BS row)** (CL1, CL2) | pooled | none "
+        "| 50.0 % (3/6) [18.8, 81.2]<br>coll. 16.7 % [3.0, 56.4] |"
+    ) in md
+    assert "| CFRS, localized (the paper's BS row) (CL1, CL2) | 0 | none | 75.0 % (3/4)" in md
+    assert "| the paper's baseline row (paper cell) | – | none | 89.2 % | 76.5 % | 64.3 %" in md
+    assert "| the paper's end-to-end row (paper cell) | – | none | 94.0 % | 93.1 %" in md
+    assert "| **blind route follower (floor)** (CL1) | – | n/a (not learned) | 50.0 % (1/2)" in md
+    assert "| **CFRS, obstacles all** (not run) | – | none | – | – |" in md
+    assert "| **full task: chain of the CFRS runs** (CL0) | pooled | none |" in md
+
+
+def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
+    plan, results = synthetic
+    failures = {pick(plan, "CL3", "ompl", None).trial_id: "PlanningError: no path"}
+    md = CR.to_markdown(
+        plan, results, failures, partial={pick(plan, "CL2", "urs_pg").trial_id: 30_000}
+    )
+    assert "Scale **cpu**. CPU SCALE: the shipped cluttered recipes" in md
+    assert "45 planned, 5 done, 1 failed, 39 not run (1 of them partial)." in md
+    headings = ("## The recipes", "## Table 6 in the cluttered cell", "## The reward ablation",
+                "### Verdict", "## Trials", "## Failed trials")  # fmt: skip
+    assert all(heading in md for heading in headings)
+    assert (
+        "| CL1 CFRS | reach | `cfrs/ClutteredReach-v0` | geodesic | nearest | True | td3 (sbx) "
+        in md
+    )
+    assert (
+        "| CL2 CFRS, obstacles all | transfer | `cfrs/ClutteredTransfer-v0` | arm_geodesic | all "
+        in md
+    )
+    trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
+    assert len(trial_rows) == 45
+    assert all("| none |" in x or "| n/a (not learned) |" in x for x in trial_rows)
+    assert "| partial (step 30000 of 100000) |" in md
+    assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md
+    assert "- **reach**: not judged (an arm has no finished trial yet)." in md
+
+
+def test_write_report_writes_the_report_its_figures_and_numbers(synthetic, tmp_path):
+    plan, results = synthetic
+    path = CR.write_report(tmp_path, plan, results, {}, 12.0)
+    assert path.read_text().startswith("# `cfrs reproduce --cell cluttered`")
+    for name in (*CR.FIGURES, "results.json"):
+        assert (tmp_path / name).stat().st_size > 500
+    numbers = json.loads((tmp_path / "results.json").read_text())
+    assert numbers["cell"] == "cluttered"
+    chain = pick(plan, "CL0", "chain")
+    assert numbers["trials"][chain.trial_id]["successes"] == 5
+    assert not list(tmp_path.glob(".*.tmp"))

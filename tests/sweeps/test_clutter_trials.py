@@ -1,0 +1,161 @@
+"""`cfrs.sweeps.clutter_trials`: the plan of `cfrs reproduce --cell cluttered`, and the paper
+cell's plan left exactly as it was."""
+
+import dataclasses
+import shutil
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from cfrs.configuration import ConfigError
+from cfrs.saved_runs.train_config import config_dict
+from cfrs.sweeps import clutter_trials as C
+from cfrs.sweeps import reproduce as R
+from cfrs.sweeps import trials as T
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+SEGMENTS = ("reach", "transfer", "return")
+ROUTES = {"reach": "geodesic", "transfer": "arm_geodesic", "return": "arm_geodesic"}
+
+
+@pytest.fixture(scope="module")
+def cpu_plan():
+    return C.clutter_plan("cpu", CONFIGS)
+
+
+def test_the_paper_cells_plan_and_ids_are_unchanged():
+    # golden ids of the code before the cluttered cell (benchmarks/reproduce_cpu.md has the
+    # cpu ones): a field or option added since must leave every paper trial where it was
+    golden = {
+        ("cpu", "BS1", "urs", 0): "b3d2c6ec19cc",
+        ("cpu", "BS2", "cfrs_pg", 2): "96347c0bad28",
+        ("cpu", "ETE0", "cfrs_pg", 0): "12f6c3f1a7aa",
+        ("smoke", "BS1", "urs", 0): "a502f7cd3d8f",
+        ("paper", "BS1", "urs", 0): "2767045dbdc2",
+    }
+    for (scale, label, arm, seed), trial_id in golden.items():
+        t = next(
+            t for t in T.plan(scale, CONFIGS) if (t.label, t.arm, t.seed) == (label, arm, seed)
+        )
+        assert t.trial_id == trial_id
+    default = R.ReproduceConfig(scale="cpu", configs=CONFIGS)
+    assert default.cell == "paper" and default.out == Path("runs/reproduce")
+    assert [t.trial_id for t in R.selected_plan(default)] == [
+        t.trial_id for t in T.plan("cpu", CONFIGS)
+    ]
+    for t in T.plan("paper", CONFIGS):  # every field added later sits at its neutral value
+        assert t.cell == "paper" and not set(T.NEUTRAL_ADDITIONS) & set(t.spec()["train"])
+
+
+def test_the_cpu_plan_has_exactly_the_issues_trials(cpu_plan):
+    kinds = Counter(
+        ("eval" if isinstance(t, T.EvalTrial) else "train", t.segment, t.arm, t.seed)
+        for t in cpu_plan
+    )
+    train = {("train", s, a, seed): 1 for s in SEGMENTS for a in (*C.ABLATION_ARMS, "cfrs_pg_all")
+             for seed in (0, 1, 2)}  # fmt: skip
+    chains = {("eval", "full", "chain", seed): 1 for seed in (0, 1, 2)}
+    builtins = {("eval", s, p, None): 1 for s in SEGMENTS for p in ("route", "ompl")}
+    assert kinds == Counter({**train, **chains, **builtins})
+    assert len(cpu_plan) == 36 + 3 + 6 == len({t.trial_id for t in cpu_plan})
+    assert {t.eval_episodes for t in cpu_plan} == {1000}  # 200 per obstacle count
+    labels = {t.segment: t.label for t in cpu_plan}
+    assert labels == {"reach": "CL1", "transfer": "CL2", "return": "CL3", "full": "CL0"}
+
+
+def test_a_training_trial_is_its_recipe_with_only_reward_or_obstacles_changed(cpu_plan):
+    for t in cpu_plan:
+        if not isinstance(t, T.Trial):
+            continue
+        recipe = T._recipe(CONFIGS, f"clutter_{t.segment}.toml")
+        c = t.config
+        assert c.env_id == f"cfrs/Cluttered{t.segment.capitalize()}-v0" == recipe.env_id
+        assert c.phase_goals and c.reward_route == ROUTES[t.segment] == recipe.reward_route
+        assert c.total_steps == recipe.total_steps  # the cpu scale: the recipe's own budget
+        as_planned = dataclasses.replace(
+            recipe, seed=t.seed, final_eval_episodes=0, progress_bar=False, torch_threads=1,
+            n_envs=1,
+        )  # fmt: skip
+        want, have = config_dict(as_planned), config_dict(c)
+        differ = {k for k in want if want[k] != have[k]} - {"exp_name"}
+        if t.arm == "cfrs_pg_all":
+            assert differ == {"obstacles"} and c.obstacles == "all" and c.reward == "cfrs"
+        else:
+            assert differ <= {"reward"} and c.reward == t.arm.removesuffix("_pg")
+            assert c.obstacles == "nearest"
+        assert c.learning_starts == recipe.learning_starts and not T.learning_aids(c)
+
+
+def test_the_chain_drives_its_seeds_cfrs_runs_and_trains_none_of_its_own(cpu_plan):
+    training = {t.trial_id: t for t in cpu_plan if isinstance(t, T.Trial)}
+    chains = [t for t in cpu_plan if t.arm == "chain"]
+    for chain in chains:
+        assert [d.segment for d in chain.depends] == list(SEGMENTS)
+        assert all(d.arm == "cfrs_pg" and d.seed == chain.seed for d in chain.depends)
+        assert all(training[d.trial_id] is d for d in chain.depends)  # trained once, in the plan
+        assert chain.eval_max_steps == 200 + 300 + 200 and chain.total_steps == 0
+        assert chain.env_id == "cfrs/ClutteredFull-v0"
+        assert chain.spec()["eval"]["runs"] == [d.trial_id for d in chain.depends]
+        assert chain.describe()["learning_aids"] == []
+    route = next(t for t in cpu_plan if (t.label, t.arm) == ("CL2", "route"))
+    assert (route.env_id, route.eval_max_steps, route.seed) == (
+        "cfrs/ClutteredTransfer-v0",
+        300,
+        None,
+    )
+    assert route.folder_name == f"CL2__route__-__{route.trial_id}"
+    ompl = next(t for t in cpu_plan if (t.label, t.arm) == ("CL2", "ompl"))
+    assert (
+        ompl.spec()["eval"]["planner"] == "rrtconnect" and route.describe()["learning_aids"] is None
+    )
+
+
+def test_a_changed_recipe_renews_its_trials_and_the_chains_that_use_them(tmp_path):
+    configs = tmp_path / "configs"
+    shutil.copytree(CONFIGS, configs)
+    before = {
+        t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)
+    }
+    path = configs / "clutter_transfer.toml"
+    path.write_text(path.read_text().replace("gaussian_sigma = 0.1", "gaussian_sigma = 0.15"))
+    after = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
+    changed = {k for k in after if after[k] != before[k]}
+    arms = (*C.ABLATION_ARMS, "cfrs_pg_all")
+    assert changed == {f"CL2__{arm}__0" for arm in arms} | {"CL0__chain__0"}
+
+
+def test_the_scales_of_the_cluttered_cell():
+    smoke = C.clutter_plan("smoke", CONFIGS)
+    assert len(smoke) == 12 + 1 + 6
+    assert {t.total_steps for t in smoke if isinstance(t, T.Trial)} == {200}
+    assert {t.eval_max_steps for t in smoke} == {40, 120}  # the smoke scale's episodes
+    paper = C.clutter_plan("paper", CONFIGS)  # the cpu plan with 5 seeds and 2000 episodes
+    assert len(paper) == 3 * 4 * 5 + 5 + 6 and {t.eval_episodes for t in paper} == {2000}
+    transfer = {t.total_steps for t in paper if t.segment == "transfer" and isinstance(t, T.Trial)}
+    assert transfer == {100_000}  # the recipe's budget, not Table 5's 400 k
+    with pytest.raises(ConfigError, match="'huge' is not one of smoke, cpu, paper"):
+        C.clutter_plan("huge", CONFIGS)
+
+
+def test_estimates_use_the_cluttered_rates(cpu_plan):
+    reach = next(t for t in cpu_plan if (t.label, t.arm, t.seed) == ("CL1", "cfrs_pg", 0))
+    # 18 s start, 2000 random steps at 400/s, 38 000 learned at 30/s, 1000 episodes at 2.0 s
+    assert T.estimate_seconds(reach) == pytest.approx(18 + 2000 / 400 + 38_000 / 30 + 2000)
+    chain = next(t for t in cpu_plan if t.arm == "chain")
+    assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
+    total = [T.estimate_seconds(t) for t in cpu_plan]
+    assert 20 * 3600 <= T.makespan(total, 2) <= 30 * 3600  # about a day on 2 cores
+
+
+def test_the_cell_option_is_checked_and_picks_its_own_folder():
+    assert R.ReproduceConfig(cell="cluttered").out == Path("runs/reproduce_clutter")
+    with pytest.raises(ConfigError, match="cell: 'attic' is not one of paper, cluttered"):
+        R.ReproduceConfig(cell="attic")
+    with pytest.raises(ConfigError, match=r"labels: unknown \['BS1'\] in the cluttered cell"):
+        R.ReproduceConfig(cell="cluttered", labels=("BS1",))
+    with pytest.raises(ConfigError, match=r"arms: unknown \['chain'\] in the paper cell"):
+        R.ReproduceConfig(arms=("chain",))
+    cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", configs=CONFIGS, labels=("CL0",))
+    chosen = R.selected_plan(cfg)  # the chains bring the runs they chain
+    assert Counter(t.arm for t in chosen) == {"chain": 3, "cfrs_pg": 9}
