@@ -54,7 +54,7 @@ from cfrs.sweeps.clutter_trials import (
     CLUTTER_SCALES,
     LOCALIZED_ARM,
 )
-from cfrs.sweeps.reproduce_report import _plt, plot_curves, trial_numbers
+from cfrs.sweeps.reproduce_report import plot_curves, pyplot, trial_numbers
 from cfrs.sweeps.trials import CLUTTER_LABELS, EVAL_OBSTACLES, Trial
 
 FIGURES = ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.png")
@@ -356,7 +356,7 @@ def to_markdown(
 
 def plot_table6(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
     """Success and collision rate against obstacle count per row (pooled, Wilson bars)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, key in zip(axes, ("success", "collision"), strict=True):
         for k, row in enumerate(rows):

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cfrs.configuration import ConfigError
-from cfrs.sweeps.trials import CLUTTER_LABELS, SCALES, EvalTrial, Trial, _recipe, arm_config
+from cfrs.sweeps.trials import CLUTTER_LABELS, SCALES, EvalTrial, Trial, arm_config, load_recipe
 
 ABLATION_ARMS: tuple[str, ...] = ("urs_pg", "ufrs_pg", "cfrs_pg")
 """The reward ablation's arms, in the order of the paper's ranking's reverse (URS < UFRS <
@@ -105,7 +105,7 @@ def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Trial | Ev
     for label, (segment, _) in CLUTTER_LABELS.items():
         if segment == "full":
             continue
-        recipe = _recipe(configs, f"clutter_{segment}.toml")
+        recipe = load_recipe(configs, f"clutter_{segment}.toml")
         common = {
             **changes,
             "total_steps": recipe.total_steps if s.steps is None else s.steps,

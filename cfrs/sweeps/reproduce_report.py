@@ -386,7 +386,7 @@ def arm_color(arm: str) -> str:
     return f"C{ARMS.index(arm) % 10}"
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -398,7 +398,7 @@ def _plt():
 def plot_figure9(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
     """Bars per run label and arm: success, collision (IQM over seeds, bootstrap interval)
     and training time; the paper's ETE0 as a star."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     labels = [label for label in ROW_ORDER if any(r["label"] == label for r in rows)]
     width = 0.8 / len(ARMS)
@@ -438,7 +438,7 @@ def plot_figure9(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
 
 def plot_table6(rows: list[dict[str, Any]], path: Path, scale: str) -> None:
     """Success against obstacle count per arm (pooled, Wilson bars) and the paper's rows."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, kind in zip(axes, ("baseline", "end-to-end"), strict=True):
         for row in (r for r in rows if r["kind"] == kind):
@@ -473,7 +473,7 @@ def plot_curves(
 ) -> None:
     """One panel per run label (in `order`, titled by `names`), one line per arm (mean over
     seeds, min-max band)."""
-    plt = _plt()
+    plt = pyplot()
     names = names or {}
     labels = [label for label in order if label in data] or ["(none)"]
     fig, axes = plt.subplots(1, len(labels), figsize=(3.2 * len(labels), 3.4), squeeze=False)

@@ -356,7 +356,7 @@ def trial_id(spec: dict[str, Any]) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:12]
 
 
-def _recipe(configs: Path, name: str) -> TrainConfig:
+def load_recipe(configs: Path, name: str) -> TrainConfig:
     path = Path(configs) / name
     if not path.is_file():
         raise ConfigError(f"configs: {path} not found (run from the repository root or set it)")
@@ -368,10 +368,10 @@ def plan(scale: str, configs: Path = Path("configs")) -> list[Trial]:
     if scale not in SCALES:
         raise ConfigError(f"scale: {scale!r} is not one of {', '.join(SCALES)}")
     s = SCALES[scale]
-    ete = _recipe(configs, s.ete_recipe)
+    ete = load_recipe(configs, s.ete_recipe)
     trials = []
     for label, (segment, obs_mode) in LABELS.items():
-        state = _recipe(configs, f"cfrs_{segment}.toml")
+        state = load_recipe(configs, f"cfrs_{segment}.toml")
         if obs_mode == "state":
             base = state
             steps = state.total_steps if s.bs_steps is None else s.bs_steps[segment]

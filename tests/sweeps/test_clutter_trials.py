@@ -68,7 +68,7 @@ def test_a_training_trial_is_its_recipe_with_only_reward_or_obstacles_changed(cp
     for t in cpu_plan:
         if not isinstance(t, T.Trial):
             continue
-        recipe = T._recipe(CONFIGS, f"clutter_{t.segment}.toml")
+        recipe = T.load_recipe(CONFIGS, f"clutter_{t.segment}.toml")
         c = t.config
         assert c.env_id == f"cfrs/Cluttered{t.segment.capitalize()}-v0" == recipe.env_id
         assert c.phase_goals and c.reward_route == ROUTES[t.segment] == recipe.reward_route

@@ -64,7 +64,7 @@ def test_baselines_use_the_shipped_state_recipes():
 
 
 def test_the_cpu_scale_trains_the_shipped_recipes_at_their_own_budgets():
-    recipes = {s: T._recipe(CONFIGS, f"cfrs_{s}.toml") for s in ("reach", "transfer", "return")}
+    recipes = {s: T.load_recipe(CONFIGS, f"cfrs_{s}.toml") for s in ("reach", "transfer", "return")}
     for t in T.plan("cpu", CONFIGS):
         if t.obs_mode == "state":
             assert t.config.total_steps == recipes[t.segment].total_steps
