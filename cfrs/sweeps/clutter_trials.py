@@ -77,7 +77,7 @@ CLUTTER_SCALES: dict[str, ClutterScale] = {
         eval_episodes=1000,
         steps=None,
         meaning="CPU SCALE: the shipped cluttered recipes at their own budgets (reach 40 k, "
-        "transfer 100 k, return 80 k env steps), 3 seeds, 1000 held-out episodes per trial "
+        "transfer 250 k, return 80 k env steps), 3 seeds, 1000 held-out episodes per trial "
         "(200 per obstacle count). Indicative numbers: three seeds decide an ordering only "
         "where they agree.",
     ),

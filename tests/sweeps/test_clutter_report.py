@@ -89,7 +89,7 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
     trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
     assert len(trial_rows) == 45
     assert all("| none |" in x or "| n/a (not learned) |" in x for x in trial_rows)
-    assert "| partial (step 30000 of 100000) |" in md
+    assert "| partial (step 30000 of 250000) |" in md
     assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md
     assert "- **reach**: not judged (an arm has no finished trial yet)." in md
 

@@ -133,7 +133,7 @@ def test_the_scales_of_the_cluttered_cell():
     paper = C.clutter_plan("paper", CONFIGS)  # the cpu plan with 5 seeds and 2000 episodes
     assert len(paper) == 3 * 4 * 5 + 5 + 6 and {t.eval_episodes for t in paper} == {2000}
     transfer = {t.total_steps for t in paper if t.segment == "transfer" and isinstance(t, T.Trial)}
-    assert transfer == {100_000}  # the recipe's budget, not Table 5's 400 k
+    assert transfer == {250_000}  # the recipe's budget, not Table 5's 400 k
     with pytest.raises(ConfigError, match="'huge' is not one of smoke, cpu, paper"):
         C.clutter_plan("huge", CONFIGS)
 
@@ -145,7 +145,7 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     chain = next(t for t in cpu_plan if t.arm == "chain")
     assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
     total = [T.estimate_seconds(t) for t in cpu_plan]
-    assert 20 * 3600 <= T.makespan(total, 2) <= 30 * 3600  # about a day on 2 cores
+    assert 30 * 3600 <= T.makespan(total, 2) <= 40 * 3600  # a day and a half on 2 cores
 
 
 def test_the_cell_option_is_checked_and_picks_its_own_folder():
