@@ -67,6 +67,10 @@ MAX_ALIGN_OFFSET = 0.015
 a margin; further off, the skill was not handed a reached goal and fails."""
 SKILL_STEP_M = 0.004
 """TCP advance per control step during the scripted skills (m; 0.1 m/s at 25 Hz)."""
+REST_SPEED = 0.01
+"""Largest joint speed (rad/s) at which the arm counts as at rest before an alignment."""
+MAX_REST_STEPS = 20
+"""Most control steps an alignment waits for the arm to come to rest."""
 
 
 class SkillResult(NamedTuple):
@@ -176,7 +180,15 @@ def _align(sim: Simulation, target: np.ndarray, n_substeps: int, claw: float) ->
     few millimetres only, so the skill first removes that offset (a short Cartesian move of
     the commanded pose by the measured error, which cancels the servos' steady sag) and
     then descends along the spool axis.
+
+    The arm is first held until it is at rest: a policy hands over while still moving (up
+    to 0.19 rad/s at B), and an offset measured then is not the steady sag. The cluttered
+    full task's grasp failed on 20 of 200 hand-overs from a moving arm, all of which this
+    wait mends (benchmarks/RESULTS.md).
     """
+    rest = _come_to_rest(sim, n_substeps, claw)
+    if not rest.ok:
+        return rest
     q_cmd = sim.data.ctrl[sim.arm_actuators].copy()
     p_cmd, _ = kin.forward(q_cmd)
     p_meas, _ = sim.tcp_pose()
@@ -189,9 +201,21 @@ def _align(sim: Simulation, target: np.ndarray, n_substeps: int, claw: float) ->
         return SkillResult(False, f"unreachable: {exc}", 0)
     result = _follow(sim, path, n_substeps, claw)
     if not result.ok:
-        return result
+        return SkillResult(False, result.reason, rest.steps + result.steps)
     settle = _settle(sim, n_substeps, claw)
-    return SkillResult(settle.ok, settle.reason, result.steps + settle.steps)
+    return SkillResult(settle.ok, settle.reason, rest.steps + result.steps + settle.steps)
+
+
+def _come_to_rest(sim: Simulation, n_substeps: int, claw: float) -> SkillResult:
+    """Hold the commanded pose until every joint is slower than `REST_SPEED` (at most
+    `MAX_REST_STEPS` control steps; an arm still moving then is aligned as it is)."""
+    steps = 0
+    while steps < MAX_REST_STEPS and np.abs(sim.data.qvel[sim.arm_dof_adr]).max() > REST_SPEED:
+        result = _settle(sim, n_substeps, claw, steps=1)
+        steps += 1
+        if not result.ok:
+            return SkillResult(False, result.reason, steps)
+    return SkillResult(True, "", steps)
 
 
 def _weld(result) -> SkillResult:

@@ -1,5 +1,7 @@
 """Segments and scripted skills: start states, grasp and placement in the physics, failures."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -83,3 +85,30 @@ def test_claw_ramp_does_not_overshoot(sim):
         peak = max(peak, float(sim.data.qpos[sim.claw_qpos_adr].max()))
     assert peak <= CLAW_OPEN + 2e-4
     np.testing.assert_allclose(sim.data.qpos[sim.claw_qpos_adr], CLAW_OPEN, atol=2e-4)
+
+
+@pytest.mark.parametrize("key", ["state_10000013_6", "state_10000020_3"])
+def test_a_grasp_handed_over_by_a_moving_arm_waits_for_rest(monkeypatch, key):
+    """Two hand-overs recorded from the cluttered full task (a trained reach policy arriving
+    at B at up to 0.19 rad/s; `tests/data/moving_handover_states.npz`, MuJoCo integration
+    states): aligned at once, the claws meet the spool wall as they open; held to rest first,
+    both grasp."""
+    import mujoco
+
+    from cfrs.envs.cell_env import TextileCellEnv
+
+    seed, n = (int(x) for x in key.split("_")[1:])
+    states = np.load(Path(__file__).parents[1] / "data" / "moving_handover_states.npz")
+    outcomes, rest_steps = {}, tasks.MAX_REST_STEPS
+    for wait in (0, rest_steps):
+        env = TextileCellEnv("full", cell="cluttered", n_obstacles=n, phase_goals=True)
+        env.reset(seed=seed)
+        sim = env.sim
+        mujoco.mj_setState(sim.model, sim.data, states[key], mujoco.mjtState.mjSTATE_INTEGRATION)
+        mujoco.mj_forward(sim.model, sim.data)
+        assert np.abs(sim.data.qvel[sim.arm_dof_adr]).max() > 0.1  # still moving
+        monkeypatch.setattr(tasks, "MAX_REST_STEPS", wait)
+        outcomes[wait] = tasks.grasp(sim, env.layout, env.frame_skip)
+        env.close()
+    assert not outcomes[0].ok and "spool_wall" in outcomes[0].reason
+    assert outcomes[rest_steps].ok
