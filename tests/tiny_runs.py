@@ -7,12 +7,12 @@ from pathlib import Path
 def tiny_trained_run(
     out: Path, env_id: str = "cfrs/TextileReach-v0", action_mode: str = "tcp_task", **changes
 ) -> Path:
-    """Train the tiny run into `out` and return its folder (``changes``: other TrainConfig
-    fields)."""
+    """Train the tiny run into `out` and return its folder (``changes``: TrainConfig fields
+    to set or override)."""
     from cfrs.saved_runs.train_config import TrainConfig
     from cfrs.training.train import train
 
-    config = TrainConfig(
+    tiny = dict(
         env_id=env_id,
         algorithm="td3",
         action_mode=action_mode,
@@ -27,6 +27,5 @@ def tiny_trained_run(
         final_eval_episodes=0,
         out=out,
         progress_bar=False,
-        **changes,
     )
-    return train(config)
+    return train(TrainConfig(**{**tiny, **changes}))

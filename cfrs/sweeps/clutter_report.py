@@ -22,13 +22,12 @@ the report is made of) and `FIGURES`.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from cfrs.atomic import atomic_savefig, atomic_write_text
+from cfrs.atomic import atomic_savefig
 from cfrs.evaluation.protocol import PAPER_TABLE6
 from cfrs.evaluation.stats import outcome_rates
 from cfrs.sweeps.clutter_ablation import (
@@ -54,7 +53,7 @@ from cfrs.sweeps.clutter_trials import (
     CLUTTER_SCALES,
     LOCALIZED_ARM,
 )
-from cfrs.sweeps.reproduce_report import plot_curves, pyplot, trial_numbers
+from cfrs.sweeps.reproduce_report import plot_curves, pyplot, trial_numbers, write_results
 from cfrs.sweeps.trials import CLUTTER_LABELS, EVAL_OBSTACLES, Trial
 
 FIGURES = ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.png")
@@ -419,7 +418,4 @@ def write_report(
         "trials": trial_numbers(plan, results),
         "failures": failures,
     }
-    atomic_write_text(out / "results.json", json.dumps(numbers, indent=1) + "\n")
-    path = out / "report.md"
-    atomic_write_text(path, to_markdown(plan, results, failures, elapsed_s, partial))
-    return path
+    return write_results(out, numbers, to_markdown(plan, results, failures, elapsed_s, partial))

@@ -538,7 +538,12 @@ def write_report(
     plot_curves(data, "return", out / "fig10_convergence.png", f"Fig. 10 (scale {scale})")
     plot_curves(data, "collision", out / "fig11_collisions.png", f"Fig. 11 (scale {scale})")
     numbers = {"scale": scale, "trials": trial_numbers(plan, results), "failures": failures}
+    return write_results(out, numbers, to_markdown(plan, results, failures, elapsed_s, partial))
+
+
+def write_results(out: Path, numbers: dict[str, Any], markdown: str) -> Path:
+    """results.json and report.md into `out`, each written atomically; report.md's path."""
     atomic_write_text(out / "results.json", json.dumps(numbers, indent=1) + "\n")
     path = out / "report.md"
-    atomic_write_text(path, to_markdown(plan, results, failures, elapsed_s, partial))
+    atomic_write_text(path, markdown)
     return path

@@ -167,8 +167,41 @@ SCALES: dict[str, Scale] = {
 }
 
 
+class _Labelled:
+    """What a trial of either kind derives from its label and its `spec`: its segment,
+    observation, cell, held-out evaluation and id."""
+
+    label: str
+    eval_episodes: int
+
+    @property
+    def segment(self) -> str:
+        return SEGMENTS_OF[self.label][0]
+
+    @property
+    def obs_mode(self) -> str:
+        return SEGMENTS_OF[self.label][1]
+
+    @property
+    def cell(self) -> str:
+        return "cluttered" if self.label in CLUTTER_LABELS else "paper"
+
+    def _held_out(self) -> dict[str, Any]:
+        """The held-out evaluation's part of the spec (the same layouts for every trial)."""
+        return {
+            "episodes": self.eval_episodes,
+            "n_obstacles": list(EVAL_OBSTACLES),
+            "max_steps": self.eval_max_steps,
+            "seeds": "held-out (10 000 000 + k)",
+        }
+
+    @property
+    def trial_id(self) -> str:
+        return trial_id(self.spec())
+
+
 @dataclass(frozen=True)
-class Trial:
+class Trial(_Labelled):
     """One run of the plan: a label, an arm, a seed and the config that trains it."""
 
     label: str
@@ -185,18 +218,6 @@ class Trial:
     def eval_max_steps(self) -> int | None:
         """Step limit of an evaluation episode: the training episodes' limit."""
         return self.config.max_episode_steps
-
-    @property
-    def segment(self) -> str:
-        return SEGMENTS_OF[self.label][0]
-
-    @property
-    def obs_mode(self) -> str:
-        return SEGMENTS_OF[self.label][1]
-
-    @property
-    def cell(self) -> str:
-        return "cluttered" if self.label in CLUTTER_LABELS else "paper"
 
     @property
     def total_steps(self) -> int:
@@ -216,19 +237,7 @@ class Trial:
             if k not in IGNORED_FIELDS
             and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
         }
-        return {
-            "train": train,
-            "eval": {
-                "episodes": self.eval_episodes,
-                "n_obstacles": list(EVAL_OBSTACLES),
-                "max_steps": self.eval_max_steps,
-                "seeds": "held-out (10 000 000 + k)",
-            },
-        }
-
-    @property
-    def trial_id(self) -> str:
-        return trial_id(self.spec())
+        return {"train": train, "eval": self._held_out()}
 
     @property
     def folder_name(self) -> str:
@@ -258,7 +267,7 @@ out so that the id hashes them)."""
 
 
 @dataclass(frozen=True)
-class EvalTrial:
+class EvalTrial(_Labelled):
     """A trial that trains nothing: the held-out evaluation of a built-in policy (``route``,
     ``ompl``) or of the chain of three training trials' runs (``chain``, `depends` in stage
     order), on the held-out layouts at 3-7 obstacles the training trials are judged on."""
@@ -278,18 +287,6 @@ class EvalTrial:
     """The runs a chain drives the full task with, reach, transfer, return."""
 
     @property
-    def segment(self) -> str:
-        return SEGMENTS_OF[self.label][0]
-
-    @property
-    def obs_mode(self) -> str:
-        return SEGMENTS_OF[self.label][1]
-
-    @property
-    def cell(self) -> str:
-        return "cluttered" if self.label in CLUTTER_LABELS else "paper"
-
-    @property
     def total_steps(self) -> int:
         """Env steps the trial trains: none."""
         return 0
@@ -307,16 +304,9 @@ class EvalTrial:
                 **self.policy_settings,
                 "env_id": self.env_id,
                 "runs": [t.trial_id for t in self.depends],
-                "episodes": self.eval_episodes,
-                "n_obstacles": list(EVAL_OBSTACLES),
-                "max_steps": self.eval_max_steps,
-                "seeds": "held-out (10 000 000 + k)",
+                **self._held_out(),
             },
         }
-
-    @property
-    def trial_id(self) -> str:
-        return trial_id(self.spec())
 
     @property
     def folder_name(self) -> str:

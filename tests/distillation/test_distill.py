@@ -27,6 +27,7 @@ from cfrs.saved_runs.folder import read_jsonl
 from cfrs.saved_runs.students import load_student
 from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 from tests.agents.fakes import rgbd_space
+from tests.tiny_runs import tiny_trained_run
 
 SEED = 11
 
@@ -330,25 +331,16 @@ def test_a_trained_state_teacher_labels_the_state_of_the_image_env(tmp_path):
     """A tiny `cfrs train` state run as the teacher: every label is its action on the state
     vector of the state the student's image env is in (replayed in a state env)."""
     from cfrs.saved_runs.models import load_model
-    from cfrs.saved_runs.train_config import TrainConfig
-    from cfrs.training import train
 
-    run = train.train(
-        TrainConfig(
-            phase_goals=True,
-            action_mode="tcp_leg",
-            total_steps=20,
-            learning_starts=10,
-            batch_size=8,
-            net_arch=(16, 16),
-            max_episode_steps=10,
-            buffer_size=100,
-            checkpoint_every=0,
-            eval_every=0,
-            final_eval_episodes=0,
-            progress_bar=False,
-            out=tmp_path,
-        )
+    run = tiny_trained_run(
+        tmp_path,
+        action_mode="tcp_leg",
+        algorithm="ddpg",
+        total_steps=20,
+        learning_starts=10,
+        batch_size=8,
+        max_episode_steps=10,
+        buffer_size=100,
     )
     config = DistillConfig(teacher=str(run), renderer="raycast", image_size=8)
     taught = teacher_env_config(config)
