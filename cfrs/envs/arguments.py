@@ -207,7 +207,7 @@ def check_arguments(
     if not isinstance(planned_route, bool | np.bool_):
         raise ValueError(f"planned_route must be True or False, got {planned_route!r}")
     stage_reward_routes = _stage_reward_routes(reward_route, stages)
-    curved = sorted({r for r in stage_reward_routes.values() if r != "straight"})
+    curved = any(r != "straight" for r in stage_reward_routes.values())
     if curved and not phase_goals:
         raise ValueError(
             f"reward_route={reward_route!r} measures each phase goal's leg the way round the "

@@ -19,7 +19,7 @@ from cfrs.envs.arguments import check_arguments
 from cfrs.envs.cameras import jittered_poses
 from cfrs.envs.layout import CELLS, Layout
 from cfrs.envs.layout import MAX_OBSTACLES as MAX_OBSTACLES  # re-exported
-from cfrs.envs.layout_draws import LAYOUT_CACHE, LayoutDraws
+from cfrs.envs.layout_draws import LayoutDraws
 from cfrs.envs.measurements import measure, support_of_goal
 from cfrs.envs.observations import *  # noqa: F403  (re-exported: STATE_FIELDS, state_fields ...)
 from cfrs.envs.simulation import HOME_Q, Simulation
@@ -40,8 +40,6 @@ SUCCESS_DISTANCE = 0.010
 SUCCESS_ANGLE_DEG = 3.0
 """... and largest Euler-angle error under 3 degrees (Section 5)."""
 
-_LAYOUT_CACHE = LAYOUT_CACHE
-"""Cluttered layouts by (cell, n_obstacles, seed) (`layout_draws.LAYOUT_CACHE`)."""
 _ARM_BLOCKED_CACHE: dict[tuple, np.ndarray] = {}
 """`TextileCellEnv._arm_blocked_grid` per cell: it depends on the fixtures alone."""
 

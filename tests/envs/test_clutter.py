@@ -227,13 +227,13 @@ def test_a_bad_scene_names_the_bad_item(tmp_path, text, message):
 
 
 def test_a_cached_reset_is_the_reset_it_replaces():
-    from cfrs.envs import cell_env
+    from cfrs.envs.layout_draws import LAYOUT_CACHE
 
     env = TextileCellEnv("reach", cell="cluttered", n_obstacles=4, camera_jitter=(0.0, 0.0))
-    cell_env._LAYOUT_CACHE.clear()
+    LAYOUT_CACHE.clear()
     first, _ = env.reset(seed=77)
     after_first = env.np_random.random()
-    assert (("cluttered", 4, 77)) in cell_env._LAYOUT_CACHE
+    assert (("cluttered", 4, 77)) in LAYOUT_CACHE
     again, _ = env.reset(seed=77)  # from the cache
     assert env.np_random.random() == after_first
     np.testing.assert_array_equal(first, again)
