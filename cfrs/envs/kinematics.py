@@ -68,6 +68,7 @@ __all__ = [
     "ik_all",
     "ik_branch",
     "ik_nearest",
+    "nearest_solution",
     "ik_refine",
     "jacobian",
     "link_frames",
@@ -141,6 +142,8 @@ class IKSolutions(NamedTuple):
     """(..., 8, 6) joint angles wrapped to (-pi, pi]; NaN where invalid."""
     valid: np.ndarray
     """(..., 8) bool: the candidate exists and reproduces the pose."""
+    singular: np.ndarray
+    """(..., 8) bool: the candidate is at the wrist singularity, so its q6 is the hint's."""
 
 
 class RefineResult(NamedTuple):
@@ -308,7 +311,7 @@ def ik_all(pos: np.ndarray, R: np.ndarray, *, q6_hint: float = 0.0) -> IKSolutio
     Returns:
         `IKSolutions` with ``q (..., 8, 6)`` ordered by `IK_BRANCHES`, each angle wrapped to
         (-pi, pi] (inside the limits; see `wrap_to_limits` for other representatives), and
-        ``valid (..., 8)``. Invalid candidates are NaN.
+        ``valid (..., 8)`` and ``singular (..., 8)``. Invalid candidates are NaN.
     """
     pos = np.asarray(pos, dtype=float)
     R = np.asarray(R, dtype=float)
@@ -392,7 +395,8 @@ def ik_all(pos: np.ndarray, R: np.ndarray, *, q6_hint: float = 0.0) -> IKSolutio
     rot_residual = np.max(np.abs(R_fk - R[..., None, :, :]), axis=(-2, -1))
     valid = valid & (pos_residual < _RESIDUAL_POS_TOL) & (rot_residual < _RESIDUAL_ROT_TOL)
     q = np.where(valid[..., None], q, np.nan)
-    return IKSolutions(q, valid)
+    at_singularity = np.broadcast_to(singular[..., None], (*batch, 2, 2, 2)).reshape(*batch, 8)
+    return IKSolutions(q, valid, at_singularity)
 
 
 def ik_branch(q: np.ndarray) -> np.ndarray | int:
@@ -438,11 +442,35 @@ def ik_nearest(
     """
     q_ref = np.asarray(q_ref, dtype=float)
     solutions = ik_all(pos, R, q6_hint=float(q_ref[5]))
+    return nearest_solution(solutions, q_ref, is_free=is_free, branches=branches, weights=weights)
+
+
+def nearest_solution(
+    solutions: IKSolutions,
+    q_ref: np.ndarray,
+    *,
+    is_free: Callable[[np.ndarray], bool] | None = None,
+    branches: Collection[int] | None = None,
+    weights: np.ndarray | None = None,
+) -> np.ndarray | None:
+    """`ik_nearest`'s choice among the candidates of one pose (``solutions.q (8, 6)``), so
+    that a caller that solves many poses in one batched `ik_all` chooses exactly as it does."""
+    q_ref = np.asarray(q_ref, dtype=float)
     index = np.flatnonzero(solutions.valid)
     if branches is not None:
         index = np.array([i for i in index if i in branches], dtype=int)
     if index.size == 0:
         return None
+    candidates = wrap_to_limits(solutions.q[index], q_ref)
+    weight = np.ones(6) if weights is None else np.asarray(weights, dtype=float)
+    distance = np.sqrt(np.sum(weight * (candidates - q_ref) ** 2, axis=-1))
+    distance = np.where(np.isnan(distance), np.inf, distance)
+    for k in np.argsort(distance, kind="stable"):
+        if not np.isfinite(distance[k]):
+            break
+        if is_free is None or is_free(candidates[k]):
+            return candidates[k].copy()
+    return None
     candidates = wrap_to_limits(solutions.q[index], q_ref)
     weight = np.ones(6) if weights is None else np.asarray(weights, dtype=float)
     distance = np.sqrt(np.sum(weight * (candidates - q_ref) ** 2, axis=-1))

@@ -22,10 +22,13 @@ from typing import Literal
 import numpy as np
 
 from cfrs.envs.kinematics import (
+    IKSolutions,
     UnreachableError,
     forward,
+    ik_all,
     ik_branch,
     ik_nearest,
+    nearest_solution,
     rotation_exp,
     rotation_log,
 )
@@ -129,10 +132,10 @@ def cartesian_path(
 
     The TCP position moves linearly and the orientation along the geodesic (slerp) in
     ``n = max(ceil(distance / step_m), ceil(angle / rot_step), 1)`` equal steps; each sample is
-    solved by `ik_nearest` from the previous solution (on the branch of ``q_start`` when
-    ``keep_branch``). With ``max_step`` the rows are further interpolated by `joint_path`;
-    the TCP then leaves the line only by the (second-order) sag of joint interpolation over
-    one ``step_m``.
+    solved as `ik_nearest` would solve it from the previous solution (on the branch of
+    ``q_start`` when ``keep_branch``). With ``max_step`` the rows are further interpolated
+    by `joint_path`; the TCP then leaves the line only by the (second-order) sag of joint
+    interpolation over one ``step_m``.
 
     Returns:
         ``(T, 6)`` configurations; the first row is ``q_start``.
@@ -155,8 +158,16 @@ def cartesian_path(
     positions[-1], rotations[-1] = pos_goal, R_goal
     branches = {ik_branch(q_start)} if keep_branch else None
     rows = [q_start.copy()]
+    # One batched IK for the whole line (most of a layout's feasibility check is here); a
+    # sample at the wrist singularity is solved again with the previous row's q6 as its hint,
+    # so each row is exactly `ik_nearest`'s from the row before.
+    solved = ik_all(positions, rotations, q6_hint=float(q_start[5]))
     for i in range(n):
-        q = ik_nearest(positions[i], rotations[i], rows[-1], is_free=is_free, branches=branches)
+        if solved.singular[i].any():
+            sample = ik_all(positions[i], rotations[i], q6_hint=float(rows[-1][5]))
+        else:
+            sample = IKSolutions(solved.q[i], solved.valid[i], solved.singular[i])
+        q = nearest_solution(sample, rows[-1], is_free=is_free, branches=branches)
         if q is None:
             raise UnreachableError(
                 f"cartesian path: sample {i + 1}/{n} at {positions[i]} has no free IK solution"

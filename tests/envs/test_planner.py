@@ -110,6 +110,63 @@ def test_cartesian_vertical_descent_and_orientation_slerp(q_a):
     np.testing.assert_allclose(R[:, :, 2], np.broadcast_to([0, 0, -1], (len(R), 3)), atol=1e-4)
 
 
+def _chain_of_ik_nearest(q_start, pos_goal, R_goal, step_m, is_free=None):
+    """The line solved one sample at a time from the row before (what `cartesian_path`'s
+    one batched IK must reproduce exactly)."""
+    pos_start, R_start = kin.forward(q_start)
+    rotvec = kin.rotation_log(R_start.T @ R_goal)
+    n = max(
+        math.ceil(np.linalg.norm(pos_goal - pos_start) / step_m),
+        math.ceil(np.linalg.norm(rotvec) / math.radians(2.0)),
+        1,
+    )
+    t = np.arange(1, n + 1)[:, None] / n
+    positions = pos_start + t * (pos_goal - pos_start)
+    rotations = R_start @ kin.rotation_exp(t * rotvec)
+    positions[-1], rotations[-1] = pos_goal, R_goal
+    rows = [q_start]
+    for p, R in zip(positions, rotations, strict=True):
+        rows.append(
+            kin.ik_nearest(p, R, rows[-1], is_free=is_free, branches={kin.ik_branch(q_start)})
+        )
+    return np.stack(rows)
+
+
+def test_cartesian_path_is_the_chain_of_ik_nearest_bit_for_bit(q_a):
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        goal = A + rng.uniform([-0.3, -0.3, -0.3], [0.3, 0.3, 0.1])
+        R_goal = kin.tool_down_rotation(rng.uniform(0.0, math.pi))
+        try:
+            path = planner.cartesian_path(q_a, goal, R_goal, step_m=0.01)
+        except kin.UnreachableError:
+            continue
+        np.testing.assert_array_equal(path, _chain_of_ik_nearest(q_a, goal, R_goal, 0.01))
+    # The predicate is asked about the same candidates in the same order.
+    asked = {"batched": [], "chain": []}
+
+    def recorder(key):
+        def is_free(q):
+            asked[key].append(q.copy())
+            return q[3] < 10.0
+
+        return is_free
+
+    path = planner.cartesian_path(q_a, B, DOWN, step_m=0.01, is_free=recorder("batched"))
+    chain = _chain_of_ik_nearest(q_a, B, DOWN, 0.01, is_free=recorder("chain"))
+    np.testing.assert_array_equal(path, chain)
+    np.testing.assert_array_equal(np.stack(asked["batched"]), np.stack(asked["chain"]))
+
+
+def test_cartesian_path_into_the_wrist_singularity_takes_q6_from_the_row_before():
+    q_start = np.array([0.3, -1.0, 1.2, -0.4, 0.3, 0.7])
+    pos, R = kin.forward(np.array([0.3, -1.0, 1.2, -0.4, 0.0, 1.0]))  # sin q5 = 0 at the end
+    assert kin.ik_all(pos, R).singular.any()
+    path = planner.cartesian_path(q_start, pos, R, step_m=0.01)
+    np.testing.assert_array_equal(path, _chain_of_ik_nearest(q_start, pos, R, 0.01))
+    assert path[-1, 5] == path[-2, 5] != q_start[5]  # not the batch's hint
+
+
 def test_cartesian_path_unreachable_raises(q_a):
     with pytest.raises(kin.UnreachableError):
         planner.cartesian_path(q_a, np.array([1.5, 0.0, 0.9]), DOWN, step_m=0.02)
