@@ -344,16 +344,15 @@ class TextileCellEnv(gym.Env):
         self._fields = []
         reward_route = self.stage_reward_routes[self.stage]
         if reward_route != "straight":
-            from cfrs.envs.geodesic import Clearance, GeodesicField
+            from cfrs.envs.geodesic import Clearance, fields_towards
 
             clearance = Clearance.carrying(self.layout) if self.sim.spool_attached else None
             arm = self._arm_blocked_grid() if reward_route == "arm_geodesic" else None
             # The last leg stays straight: its goal is what success is measured at, and its
             # column is clear (the layout is feasible); the rest are measured the way round.
-            fields = [
-                GeodesicField(self.layout, g.position, clearance, arm_blocked=arm)
-                for g in route[:-1]
-            ]
+            fields = fields_towards(
+                self.layout, [g.position for g in route[:-1]], clearance, arm_blocked=arm
+            )
             self._fields = [*fields, None]
             # a corner of the blind route may stand in a box, or a detour pass wide of it
             stand_ins = [f.target for f in fields] + [route[-1].position]

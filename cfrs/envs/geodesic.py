@@ -23,6 +23,8 @@ platform are solid to their tops.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,11 +50,14 @@ humanoid beside the cell. The table and platform are below the claw; the TCP's o
 keeps clear of them."""
 
 
+@functools.lru_cache(maxsize=4)
 def grid_nodes(resolution: float = RESOLUTION) -> np.ndarray:
-    """The field's grid (nx, ny, nz, 3) of node positions (m)."""
+    """The field's grid (nx, ny, nz, 3) of node positions (m); read-only, built once."""
     shape = tuple(np.ceil((GRID_HI - GRID_LO) / resolution).astype(int) + 1)
     axes = [GRID_LO[k] + resolution * np.arange(shape[k]) for k in range(3)]
-    return np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    nodes = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    nodes.flags.writeable = False
+    return nodes
 
 
 def arm_blocked_nodes(sim, q_branch: np.ndarray, resolution: float = RESOLUTION) -> np.ndarray:
@@ -121,6 +126,32 @@ def blocked_nodes(nodes: np.ndarray, layout: Layout, clearance: Clearance) -> np
     return blocked
 
 
+def solid_mask(
+    layout: Layout,
+    clearance: Clearance | None = None,
+    resolution: float = RESOLUTION,
+    arm_blocked: np.ndarray | None = None,
+) -> np.ndarray:
+    """The grid's nodes a field of ``layout`` may not pass: inside a solid grown by
+    ``clearance``, or where the arm cannot hold the TCP (``arm_blocked``)."""
+    blocked = blocked_nodes(grid_nodes(resolution), layout, clearance or Clearance())
+    if arm_blocked is not None:
+        blocked |= arm_blocked
+    return blocked
+
+
+def fields_towards(
+    layout: Layout,
+    goals: Sequence[np.ndarray],
+    clearance: Clearance | None = None,
+    arm_blocked: np.ndarray | None = None,
+) -> list[GeodesicField]:
+    """One field per goal on one layout; the solids are found once for all of them (they
+    were half of a cluttered reset's fields)."""
+    blocked = solid_mask(layout, clearance, RESOLUTION, arm_blocked)
+    return [GeodesicField(layout, goal, clearance, blocked=blocked) for goal in goals]
+
+
 class GeodesicField:
     """The way-round excess (m) of every point of the workspace towards one goal."""
 
@@ -131,7 +162,11 @@ class GeodesicField:
         clearance: Clearance | None = None,
         resolution: float = RESOLUTION,
         arm_blocked: np.ndarray | None = None,
+        *,
+        blocked: np.ndarray | None = None,
     ):
+        """``blocked``: the grid's mask of solids for this layout and clearance, arm
+        included, when the caller has it already (`fields_towards`); else it is found here."""
         import skfmm
 
         self.goal = np.asarray(goal, dtype=float)
@@ -139,9 +174,8 @@ class GeodesicField:
         nodes = grid_nodes(resolution)
         shape = nodes.shape[:-1]
         straight = np.linalg.norm(nodes - self.goal, axis=-1)
-        blocked = blocked_nodes(nodes, layout, clearance or Clearance())
-        if arm_blocked is not None:
-            blocked |= arm_blocked
+        if blocked is None:
+            blocked = solid_mask(layout, clearance, resolution, arm_blocked)
         goal_node = tuple(
             np.clip(np.rint((self.goal - GRID_LO) / resolution), 0, np.array(shape) - 1).astype(int)
         )

@@ -19,6 +19,8 @@ from cfrs.envs.geodesic import (
     Clearance,
     GeodesicField,
     blocked_nodes,
+    fields_towards,
+    grid_nodes,
 )
 from cfrs.envs.layout import CLUTTERED, Layout
 from cfrs.envs.scripted import RouteFollower
@@ -119,6 +121,24 @@ def test_the_excess_is_zero_in_the_open_and_the_way_round_a_post():
     # the grid's first free node beside the face lies up to one spacing further out
     assert way_round(half) - 0.005 < field.excess(behind) < way_round(half + RESOLUTION) + 0.01
     assert field.distance(behind) > gap + 0.04
+
+
+def test_fields_on_one_mask_are_the_fields_each_finds_its_own():
+    """A reset builds its legs' fields on one mask of the solids: the same numbers as fields
+    that each find the mask themselves, and the arm's mask is not changed by it."""
+    layout = one_post(0.3, -0.6, 0.08, 0.45)
+    goals = [np.array([0.0, -0.6, 1.0]), np.array([0.5, -0.5, 1.1]), np.array([0.3, -0.6, 1.3])]
+    arm = np.zeros(grid_nodes().shape[:-1], bool)
+    arm[:3] = True
+    arm_before = arm.copy()
+    for clearance in (None, Clearance.carrying(layout)):
+        shared = fields_towards(layout, goals, clearance, arm_blocked=arm)
+        for goal, field in zip(goals, shared, strict=True):
+            alone = GeodesicField(layout, goal, clearance, arm_blocked=arm)
+            np.testing.assert_array_equal(field._excess, alone._excess)
+            np.testing.assert_array_equal(field.target, alone.target)
+    np.testing.assert_array_equal(arm, arm_before)
+    assert not grid_nodes().flags.writeable
 
 
 def test_nothing_passes_under_the_beam_and_a_carried_spool_keeps_its_reach():
