@@ -1,9 +1,15 @@
-"""Cost of one cluttered layout draw (the feasibility check plans every stage), with
-`planner.cartesian_path` solving its line in one batched IK against the earlier line solved
-one sample at a time, in one process, in alternating blocks on the same seeds.
+"""What a cluttered reset costs, before and after two changes, in one process, in
+alternating blocks on the same seeds:
 
-Both must draw the same layouts bit for bit (checked here, and in tests/envs/test_planner.py
-for the lines themselves); only the time may differ.
+- the layout draw (the feasibility check plans every stage), with `planner.cartesian_path`
+  solving its line in one batched IK against the line solved one sample at a time;
+- a reset on a cached layout (the return on ``arm_geodesic``: its legs' geodesic fields),
+  with the fields sharing one mask of the solids (`geodesic.fields_towards`) against each
+  field finding its own.
+
+Both variants must give the same layouts and fields bit for bit (checked here for the
+layouts; tests/envs/test_planner.py and test_reward_route.py check the lines and fields);
+only the time may differ.
 
     python benchmarks/layout_draw_speed.py --layouts 40 --blocks 4 \
         --out benchmarks/layout_draw_speed.json
@@ -24,8 +30,9 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from cfrs.atomic import atomic_write_text
+from cfrs.envs import geodesic, planner, tasks
 from cfrs.envs import kinematics as kin
-from cfrs.envs import planner, tasks
+from cfrs.envs.cell_env import TextileCellEnv
 from cfrs.envs.clutter import ClutterSampler
 from cfrs.envs.layout import CLUTTERED
 
@@ -70,6 +77,25 @@ def one_sample_at_a_time(
     return path if max_step is None else planner.joint_path(path, max_step)
 
 
+SHARED_MASK = geodesic.fields_towards
+
+
+def mask_per_field(layout, goals, clearance=None, arm_blocked=None):
+    """The fields as they were built before: each finds the solids itself."""
+    return [
+        geodesic.GeodesicField(layout, goal, clearance, arm_blocked=arm_blocked) for goal in goals
+    ]
+
+
+def cached_reset_seconds(builder, env: TextileCellEnv, seeds: list[int]) -> float:
+    geodesic.fields_towards = builder
+    start = time.perf_counter()
+    for seed in seeds:
+        env.reset(seed=seed)
+    geodesic.fields_towards = SHARED_MASK
+    return time.perf_counter() - start
+
+
 def use(line_solver) -> None:
     planner.cartesian_path = line_solver
     tasks.cartesian_path = line_solver
@@ -104,6 +130,22 @@ def main() -> None:
             spent[name] += seconds
             drawn[name] += layouts
     use(BATCHED)
+    env = TextileCellEnv(
+        "return",
+        cell="cluttered",
+        n_obstacles=args.n_obstacles,
+        phase_goals=True,
+        action_mode="tcp_task",
+        reward_route="arm_geodesic",
+    )
+    reset_seeds = [20_000_000 + k for k in range(per_block)]
+    for seed in reset_seeds:  # draw and cache the layouts first
+        env.reset(seed=seed)
+    builders = {"a mask per field": mask_per_field, "one shared mask": SHARED_MASK}
+    reset_spent = dict.fromkeys(builders, 0.0)
+    for _ in range(args.blocks):
+        for name, builder in builders.items():
+            reset_spent[name] += cached_reset_seconds(builder, env, reset_seeds)
     same = all(
         np.array_equal(a.obstacles, b.obstacles)
         and np.array_equal(a.obstacle_sizes, b.obstacle_sizes)
@@ -118,6 +160,8 @@ def main() -> None:
         "layouts": n,
         "seconds_per_layout": {name: s / n for name, s in spent.items()},
         "speedup": spent["one sample at a time"] / spent["batched"],
+        "cached_return_reset_seconds": {name: s / n for name, s in reset_spent.items()},
+        "reset_speedup": reset_spent["a mask per field"] / reset_spent["one shared mask"],
         "same_layouts": same,
         "draws": {name: dict(s.stats) for name, s in samplers.items()},
     }
