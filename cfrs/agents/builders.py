@@ -131,6 +131,10 @@ class AgentConfig:
     """Weight w of w * mean(u^2) on the actor's pre-tanh output u (sbx td3/ddpg only;
     `cfrs.agents.squash_penalty`): keeps a deterministic actor out of tanh saturation,
     where the critic's gradient no longer reaches it. 0: SBX's actor loss unchanged."""
+    actor_temporal_smoothness: float = 0.0
+    """Weight w of w * mean |pi(s) - pi(s')|^2 over consecutive states in the actor loss (CAPS;
+    sbx td3/ddpg, state observations; `cfrs.agents.smoothness`): damps the two-step cycles
+    of a deterministic actor beside a goal. 0: SBX's actor loss unchanged."""
     actor_hidden_fields: tuple[str, ...] = ()
     """State fields the actor does not read (sbx td3/ddpg, state observations;
     `cfrs.agents.actor_inputs`), e.g. ("phase", "route_phase"): the critic still reads them.
@@ -186,6 +190,7 @@ class AgentConfig:
             ("features_dim", self.features_dim >= 1, ">= 1"),
             ("n_steps", self.n_steps >= 1, ">= 1"),
             ("actor_squash_penalty", self.actor_squash_penalty >= 0, ">= 0"),
+            ("actor_temporal_smoothness", self.actor_temporal_smoothness >= 0, ">= 0"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
             ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
@@ -221,6 +226,17 @@ class AgentConfig:
                 "actor_hidden_fields and actor_squash_penalty: choose one (the penalty "
                 "reads the whole state's actor)"
             )
+        if self.actor_temporal_smoothness > 0:
+            if self.library != "sbx" or self.algorithm not in ("td3", "ddpg"):
+                raise ConfigError(
+                    "actor_temporal_smoothness: needs library sbx and algorithm td3 or ddpg, "
+                    f"got {self.library} {self.algorithm}"
+                )
+            if self.actor_squash_penalty > 0:
+                raise ConfigError(
+                    "actor_temporal_smoothness and actor_squash_penalty: choose one (each "
+                    "replaces SBX's actor loss)"
+                )
         if self.set_encoder not in ("none", "deepsets", "attention", "flat"):
             raise ConfigError(
                 f"set_encoder: one of none, deepsets, attention, flat, got {self.set_encoder!r}"
@@ -368,7 +384,25 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
         from cfrs.agents.squash_penalty import squash_penalty_class
 
         algorithm = squash_penalty_class(algorithm, float(config.actor_squash_penalty))
+    if config.actor_temporal_smoothness > 0:
+        algorithm = _with_temporal_smoothness(algorithm, config, env, kwargs)
     return algorithm(policy, env, **kwargs)
+
+
+def _with_temporal_smoothness(algorithm: type, config: AgentConfig, env, kwargs: dict) -> type:
+    """The SBX class with CAPS' temporal term, and ``kwargs`` set to the replay buffer that
+    hands its actor update each state's successor (`cfrs.agents.smoothness`)."""
+    from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
+
+    from cfrs.agents.smoothness import one_step_next_buffer, temporal_smoothness_class
+
+    base = NStepReplayBuffer if config.n_steps > 1 else ReplayBuffer
+    kwargs["replay_buffer_class"] = one_step_next_buffer(base)
+    if config.n_steps > 1:
+        kwargs["replay_buffer_kwargs"] = {"n_steps": config.n_steps, "gamma": config.gamma}
+        kwargs["n_steps"] = 1  # the buffer computes the n-step targets itself
+    dim = int(env.observation_space.shape[0])
+    return temporal_smoothness_class(algorithm, float(config.actor_temporal_smoothness), dim)
 
 
 def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, verbose: int):

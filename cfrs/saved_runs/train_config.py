@@ -178,6 +178,11 @@ class TrainConfig:
     """Weight of a penalty on the actor's pre-tanh output (library sbx, td3/ddpg): keeps
     the deterministic actor out of tanh saturation, where the critic's gradient vanishes
     (`cfrs.agents.squash_penalty`). A learner setting, not a learning aid."""
+    actor_temporal_smoothness: float = 0.0
+    """Weight of CAPS' temporal term, mean |pi(s) - pi(s')|^2 over consecutive states, in
+    the actor loss (library sbx, td3/ddpg, state observations; `cfrs.agents.smoothness`):
+    damps the two-step cycle of a deterministic actor beside a goal. A learner setting, not
+    a learning aid."""
     actor_hidden_fields: tuple[str, ...] = ()
     """State fields the actor does not read, the critic still does (library sbx, td3/ddpg;
     `cfrs.agents.actor_inputs`). ["phase", "route_phase"]: the actor acts on the last leg
@@ -377,6 +382,13 @@ class TrainConfig:
                 "library: sbx takes state observations and no demonstrations "
                 f"(obs_mode {self.obs_mode!r}, demo_episodes {self.demo_episodes}); use sb3"
             )
+        if self.actor_temporal_smoothness and (
+            self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "actor_temporal_smoothness: needs library sbx and algorithm td3 or ddpg, got "
+                f"{self.library} {self.algorithm}"
+            )
         if self.actor_hidden_fields:
             # The field names are checked where the actor is built (before any training
             # step, `cfrs.agents.actor_inputs.kept_indices`): a config stays importable
@@ -461,6 +473,8 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append(config.action_mode.replace("_", ""))
     if config.align_step_clamp:
         choices.append("clamp")
+    if config.actor_temporal_smoothness > 0:
+        choices.append(f"caps{config.actor_temporal_smoothness:g}")
     if config.leg_frame_stages:
         choices.append("leg" + "".join(config.leg_frame_stages))
     if config.stage_step_limits:

@@ -349,3 +349,81 @@ def _leaf(tree, path):
     for key in path:
         tree = tree[key.key]
     return tree
+
+
+@pytest.mark.parametrize("n_steps", [1, 3])
+def test_temporal_smoothness_buffer_hands_each_state_its_successor(n_steps):
+    """The buffer's samples are [s | s'] with s' one env step after s (also with n-step
+    targets, whose next observation is n steps on), and everything else is the base
+    buffer's sample of the same draw, env by env."""
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from cfrs.agents.smoothness import one_step_next_buffer
+
+    env = _env()
+    base = NStepReplayBuffer if n_steps > 1 else ReplayBuffer
+    kwargs = {"n_steps": n_steps, "gamma": 0.9} if n_steps > 1 else {}
+    space, actions = env.observation_space, env.action_space
+    plain = base(64, space, actions, n_envs=2, **kwargs)
+    paired = one_step_next_buffer(base)(64, space, actions, n_envs=2, **kwargs)
+    dim = space.shape[0]
+    for t in range(40):  # env k's state at step t is t + 100 k in every coordinate
+        obs = np.stack([np.full(dim, t + 100.0 * k) for k in range(2)]).astype(np.float32)
+        done = np.array([t % 9 == 8, t % 13 == 12])
+        for buffer in (plain, paired):
+            buffer.add(obs, obs + 1, np.zeros((2, 6)), np.ones(2), done, [{}, {}])
+    np.random.seed(5)  # noqa: NPY002 (SB3's buffers sample from numpy's global generator)
+    a = plain.sample(32)
+    np.random.seed(5)  # noqa: NPY002
+    b = paired.sample(32)
+    s, s_next = b.observations[:, :dim].numpy(), b.observations[:, dim:].numpy()
+    np.testing.assert_array_equal(s, a.observations.numpy())
+    np.testing.assert_array_equal(s_next, s + 1)  # the stored one-step successor, same env
+    for field in ("actions", "next_observations", "dones", "rewards"):
+        np.testing.assert_array_equal(getattr(a, field).numpy(), getattr(b, field).numpy())
+    if n_steps > 1:  # the critic's next state is further on than the actor's successor
+        assert (a.next_observations.numpy()[:, 0] > s_next[:, 0]).any()
+
+
+def test_temporal_smoothness_adds_caps_term_and_steadies_the_actor():
+    """The actor loss is SBX's plus w mean |pi(s) - pi(s')|^2 on [s | s'] batches; the critic
+    update reads s alone; a large w trains an actor whose consecutive actions differ far less
+    than the plain run's."""
+    import jax
+    import jax.numpy as jnp
+
+    from cfrs.agents.smoothness import temporal_smoothness_class
+
+    config = _config("td3", actor_temporal_smoothness=0.5, n_steps=3)
+    model = make_agent(config, _env())
+    assert type(model).__name__ == "TD3TemporalSmoothness" and model.temporal_smoothness == 0.5
+    assert type(model.replay_buffer).__name__ == "OneStepNextNStepReplayBuffer"
+    assert model.replay_buffer.n_steps == 3
+    assert temporal_smoothness_class(type(model).__mro__[1], 0.5, STATE_DIM) is type(model)
+    after = np.random.default_rng(1).normal(size=OBS.shape).astype(np.float32)
+    both = jnp.asarray(np.concatenate([OBS, after], axis=1))
+    actor, qf, key = model.policy.actor_state, model.policy.qf_state, jax.random.PRNGKey(1)
+    _, _, loss, _ = type(model).update_actor(actor, qf, both, key)
+    _, dropout = jax.random.split(key)
+    a_now, a_after = actor.apply_fn(actor.params, OBS), actor.apply_fn(actor.params, after)
+    q = qf.apply_fn(qf.params, OBS, a_now, rngs={"dropout": dropout})
+    plain = -np.min(np.asarray(q), axis=0).mean()
+    change = float(np.mean(np.sum((np.asarray(a_now) - np.asarray(a_after)) ** 2, axis=-1)))
+    assert float(loss) == pytest.approx(plain + 0.5 * change, 1e-5)
+
+    def trained_change(weight):
+        changes = {"actor_temporal_smoothness": weight, "learning_rate": 3e-3}
+        config = _config("td3", **changes)
+        m = make_agent(config, _env())
+        _learn(m, config, 400)
+        state = m.policy.actor_state
+        moved = state.apply_fn(state.params, OBS) - state.apply_fn(state.params, after)
+        return float(np.mean(np.sum(np.asarray(moved) ** 2, axis=-1)))
+
+    assert trained_change(5.0) < 0.5 * trained_change(0.0)
+    with pytest.raises(ValueError, match="actor_temporal_smoothness: needs library sbx"):
+        AgentConfig(library="sb3", algorithm="td3", actor_temporal_smoothness=0.1)
+    with pytest.raises(ValueError, match="actor_temporal_smoothness and actor_squash_penalty"):
+        AgentConfig(
+            library="sbx", algorithm="td3", actor_temporal_smoothness=0.1, actor_squash_penalty=1
+        )

@@ -141,6 +141,17 @@ def test_align_step_clamp_reaches_the_env_and_the_run_name():
         TrainConfig(align_step_clamp=True)
 
 
+def test_actor_temporal_smoothness_reaches_the_learner_and_the_run_name():
+    from cfrs.saved_runs.train_config import agent_config, default_exp_name
+
+    config = TrainConfig(library="sbx", algorithm="td3", actor_temporal_smoothness=0.3)
+    assert agent_config(config).actor_temporal_smoothness == 0.3
+    assert default_exp_name(config).endswith("_caps0.3")
+    assert "caps" not in default_exp_name(TrainConfig(library="sbx", algorithm="td3"))
+    with pytest.raises(ConfigError, match="actor_temporal_smoothness: needs library sbx"):
+        TrainConfig(library="sb3", algorithm="td3", actor_temporal_smoothness=0.3)
+
+
 @pytest.mark.parametrize(
     "path", sorted((Path(__file__).parents[2] / "configs").glob("*.toml")), ids=lambda p: p.name
 )
