@@ -271,7 +271,10 @@ class ClutterSampler:
         bare = Layout(
             _frozen(spool_xy), _frozen(place_xy), _frozen(start), _frozen(np.zeros((0, 3))), s
         )
-        plans = self.blind_plans(bare) if n_obstacles else {}
+        try:
+            plans = self.blind_plans(bare) if n_obstacles else {}
+        except PlanningError as why:  # a start, B or C the arm cannot serve even unhindered
+            raise LayoutRejected(f"blind route has no plan: {why}") from None
         rows = {stage: r for stage, (r, _) in plans.items()}
         for attempt in range(self.params.obstacle_attempts):
             packed = attempt >= self.params.obstacle_attempts // 2

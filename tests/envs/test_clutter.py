@@ -89,6 +89,28 @@ def test_a_blocked_route_is_rejected():
         check_feasible(wall, sim, SceneChecker(sim))
 
 
+def test_targets_without_a_blind_plan_are_drawn_again(monkeypatch):
+    """A start, B and C that the scripted planner cannot serve even with no obstacle are a
+    rejected draw, not an error out of an env's reset (a training run died of one)."""
+    from cfrs.envs.scripted import PlanningError
+
+    fresh = ClutterSampler(CLUTTERED)
+    plain = fresh.blind_plans
+    calls = []
+
+    def fails_first(layout):
+        calls.append(layout.spool_xy.copy())
+        if len(calls) == 1:
+            raise PlanningError("no collision-free route: contact upper_arm_tube-beam")
+        return plain(layout)
+
+    monkeypatch.setattr(fresh, "blind_plans", fails_first)
+    layout = fresh.sample(np.random.default_rng(3), 4)
+    assert fresh.stats["blind route has no plan"] == 1 and fresh.stats["accepted"] == 1
+    assert len(calls) >= 2 and not np.array_equal(calls[0], calls[1])  # new targets drawn
+    assert np.array_equal(layout.spool_xy, calls[-1])
+
+
 def test_the_obstacles_stand_in_the_blind_route():
     # the route follower on the blind route collides in some layouts at 7 obstacles, and
     # where it does, the blind route's TCP rows pass through an obstacle
