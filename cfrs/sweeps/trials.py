@@ -57,6 +57,7 @@ IGNORED_FIELDS = ("out", "resume", "progress_bar", "explain")
 left out of the trial id."""
 
 NEUTRAL_ADDITIONS: dict[str, Any] = {
+    "actor_temporal_smoothness": 0.0,
     "align_step_clamp": False,
     "cell": None,
     "obstacles": "nearest",
