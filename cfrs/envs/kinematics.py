@@ -471,16 +471,6 @@ def nearest_solution(
         if is_free is None or is_free(candidates[k]):
             return candidates[k].copy()
     return None
-    candidates = wrap_to_limits(solutions.q[index], q_ref)
-    weight = np.ones(6) if weights is None else np.asarray(weights, dtype=float)
-    distance = np.sqrt(np.sum(weight * (candidates - q_ref) ** 2, axis=-1))
-    distance = np.where(np.isnan(distance), np.inf, distance)
-    for k in np.argsort(distance, kind="stable"):
-        if not np.isfinite(distance[k]):
-            break
-        if is_free is None or is_free(candidates[k]):
-            return candidates[k].copy()
-    return None
 
 
 def ik_refine(
