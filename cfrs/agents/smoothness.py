@@ -34,6 +34,8 @@ import jax.numpy as jnp
 import numpy as np
 import torch as th
 
+from cfrs.agents.squash_penalty import actor_update
+
 
 @functools.cache
 def one_step_next_buffer(base: type) -> type:
@@ -75,19 +77,14 @@ def temporal_smoothness_class(base: type, weight: float, obs_dim: int) -> type:
     def update_critic(actor_state, qf_state, observations, *rest):
         return base_update_critic(actor_state, qf_state, observations[:, :obs_dim], *rest)
 
-    @jax.jit
-    def update_actor(actor_state, qf_state, observations, key):
-        key, dropout_key = jax.random.split(key, 2)
+    def actor_loss(params: Any, actor_state, qf_state, observations, dropout_key) -> jax.Array:
         now, after = observations[:, :obs_dim], observations[:, obs_dim:]
+        action = actor_state.apply_fn(params, now)
+        q = qf_state.apply_fn(qf_state.params, now, action, rngs={"dropout": dropout_key})
+        change = action - actor_state.apply_fn(params, after)
+        return -jnp.min(q, axis=0).mean() + weight * jnp.mean(jnp.sum(change**2, axis=-1))
 
-        def actor_loss(params: Any) -> jax.Array:
-            action = actor_state.apply_fn(params, now)
-            q = qf_state.apply_fn(qf_state.params, now, action, rngs={"dropout": dropout_key})
-            change = action - actor_state.apply_fn(params, after)
-            return -jnp.min(q, axis=0).mean() + weight * jnp.mean(jnp.sum(change**2, axis=-1))
-
-        value, grads = jax.value_and_grad(actor_loss)(actor_state.params)
-        return actor_state.apply_gradients(grads=grads), qf_state, value, key
+    update_actor = actor_update(actor_loss)
 
     return type(
         f"{base.__name__}TemporalSmoothness",

@@ -39,6 +39,24 @@ def pre_tanh(params: Any, observations: jax.Array) -> jax.Array:
     return h @ layers[names[-1]]["kernel"] + layers[names[-1]]["bias"]
 
 
+def actor_update(actor_loss):
+    """SBX's jitted ``update_actor`` (one gradient step of the actor, the critic and the key
+    passed on) for another loss: ``actor_loss(params, actor_state, qf_state, observations,
+    dropout_key)``. The penalised actors of `cfrs.agents` differ only in that loss."""
+
+    @jax.jit
+    def update_actor(actor_state, qf_state, observations, key):
+        key, dropout_key = jax.random.split(key, 2)
+
+        def loss(params):
+            return actor_loss(params, actor_state, qf_state, observations, dropout_key)
+
+        value, grads = jax.value_and_grad(loss)(actor_state.params)
+        return actor_state.apply_gradients(grads=grads), qf_state, value, key
+
+    return update_actor
+
+
 @functools.cache
 def squash_penalty_class(base: type, weight: float) -> type:
     """A subclass of the SBX algorithm `base` (TD3 or its DDPG) whose actor loss carries
@@ -47,19 +65,14 @@ def squash_penalty_class(base: type, weight: float) -> type:
     if not weight > 0.0:
         raise ValueError(f"actor_squash_penalty must be > 0, got {weight}")
 
-    @jax.jit
-    def update_actor(actor_state, qf_state, observations, key):
-        key, dropout_key = jax.random.split(key, 2)
+    def actor_loss(params, actor_state, qf_state, observations, dropout_key):
+        u = pre_tanh(params, observations)
+        q = qf_state.apply_fn(
+            qf_state.params, observations, jnp.tanh(u), rngs={"dropout": dropout_key}
+        )
+        return -jnp.min(q, axis=0).mean() + weight * jnp.mean(u**2)
 
-        def actor_loss(params):
-            u = pre_tanh(params, observations)
-            q = qf_state.apply_fn(
-                qf_state.params, observations, jnp.tanh(u), rngs={"dropout": dropout_key}
-            )
-            return -jnp.min(q, axis=0).mean() + weight * jnp.mean(u**2)
-
-        value, grads = jax.value_and_grad(actor_loss)(actor_state.params)
-        return actor_state.apply_gradients(grads=grads), qf_state, value, key
+    update_actor = actor_update(actor_loss)
 
     return type(
         f"{base.__name__}SquashPenalty",
