@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import functools
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -77,12 +78,16 @@ class PartialInputTD3Policy(TD3Policy):
     def build(self, key, lr_schedule, qf_learning_rate):
         key = super().build(key, lr_schedule, qf_learning_rate)
         dim = int(np.prod(self.observation_space.shape))
-        if not self.actor_keep or max(self.actor_keep) >= dim:
+        kept = self.actor_keep or self._default_keep(dim)
+        if not kept or max(kept) >= dim:
             raise ConfigError(
                 f"actor_hidden_fields: the actor's inputs {self.actor_keep} do not fit a "
                 f"state of {dim} values"
             )
-        keep = jnp.asarray(self.actor_keep)
+        self.actor = self._actor_module(kept)
+        self.actor.apply = jax.jit(self.actor.apply)  # type: ignore[method-assign]
+        self._rebuild_critic(key, qf_learning_rate)
+        keep = jnp.asarray(kept)
         obs = jnp.asarray(self.observation_space.sample()[None])[..., keep]
         key, actor_key = jax.random.split(key)
         if self.actor_heads_by:
@@ -106,6 +111,36 @@ class PartialInputTD3Policy(TD3Policy):
             tx=self.optimizer_class(learning_rate=lr_schedule(1), **self.optimizer_kwargs),
         )
         return key
+
+    def _default_keep(self, dim: int) -> tuple[int, ...]:
+        """The actor's inputs when ``actor_keep`` is empty: none (a `ConfigError`); a
+        subclass whose actor may read the whole state returns ``range(dim)``."""
+        return ()
+
+    def _actor_module(self, keep: tuple[int, ...]) -> nn.Module:
+        """The actor network on ``obs[..., keep]``: SBX's MLP as `TD3Policy.build` made it."""
+        return self.actor
+
+    def _critic_module(self) -> nn.Module | None:
+        """The critics' network, or None to keep SBX's ``VectorCritic``."""
+        return None
+
+    def _rebuild_critic(self, key: jax.Array, qf_learning_rate: float) -> None:
+        """Replace the critics' network and train state by `_critic_module`'s, if any."""
+        critic = self._critic_module()
+        if critic is None:
+            return
+        qf_key, dropout_key = jax.random.split(jax.random.fold_in(key, 1))
+        obs = jnp.asarray(self.observation_space.sample()[None])
+        action = jnp.asarray(self.action_space.sample()[None])
+        params = critic.init({"params": qf_key, "dropout": dropout_key}, obs, action)
+        self.qf = critic
+        self.qf_state = RLTrainState.create(
+            apply_fn=jax.jit(critic.apply),
+            params=params,
+            target_params=params,
+            tx=self.optimizer_class(learning_rate=qf_learning_rate, **self.optimizer_kwargs),
+        )
 
 
 def _apply_on_kept(apply, keep, params, observations):

@@ -241,8 +241,22 @@ class AgentConfig:
             raise ConfigError(
                 f"set_encoder: one of none, deepsets, attention, flat, got {self.set_encoder!r}"
             )
-        if self.set_encoder != "none" and self.library != "sb3":
-            raise ConfigError("set_encoder: the obstacle-set encoders are torch: library sb3")
+        if self.set_encoder not in ("none", "deepsets") and self.library != "sb3":
+            raise ConfigError(
+                f"set_encoder: {self.set_encoder} is a torch encoder (library sb3); library "
+                "sbx has deepsets"
+            )
+        if self.set_encoder != "none" and self.library == "sbx":
+            if self.algorithm not in ("td3", "ddpg"):
+                raise ConfigError(
+                    "set_encoder: the sbx encoder needs algorithm td3 or ddpg, got "
+                    f"{self.algorithm}"
+                )
+            if self.actor_squash_penalty > 0:
+                raise ConfigError(
+                    "set_encoder and actor_squash_penalty: choose one (the penalty reads "
+                    "SBX's plain actor)"
+                )
         if self.layer_norm and self.library != "sbx":
             raise ConfigError("layer_norm: critic LayerNorm needs library sbx (SB3 has none)")
         if self.asymmetric and self.library == "sbx":
@@ -356,6 +370,22 @@ def _action_noise(config: AgentConfig, env) -> ScaledNoise:
     return ScaledNoise(ou_noise(n_actions, sigma=config.ou_sigma, theta=config.ou_theta))
 
 
+def _obstacle_set_block(env) -> dict[str, int]:
+    """Where the obstacle set lies in ``env``'s state (obstacles 'all'), as the set
+    encoders' keyword arguments; a `ValueError` for a state without one."""
+    from cfrs.envs.cell_env import state_layout
+    from cfrs.envs.observations import OBSTACLE_FEATURES
+
+    block = state_layout("all")["obstacle_set"]
+    if env.observation_space.shape != (block.stop,):
+        raise ValueError(
+            "set_encoder: encodes the obstacle set of the state (obstacles 'all'); this "
+            f"env's observation has none ({env.observation_space})"
+        )
+    n_items = (block.stop - block.start) // OBSTACLE_FEATURES
+    return {"set_start": block.start, "set_items": n_items, "set_item_dim": OBSTACLE_FEATURES}
+
+
 def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPolicyAlgorithm:
     """The SBX model: SB3's hyper-parameters and noise, an MLP on the state vector."""
     if isinstance(env.observation_space, gym.spaces.Dict):
@@ -377,6 +407,11 @@ def _make_sbx_agent(config: AgentConfig, env, size: int, verbose: int) -> OffPol
             from cfrs.envs.cell_env import STATE_DIM, state_layout
 
             policy_kwargs["actor_heads_by"] = tuple(range(STATE_DIM)[state_layout()["stage"]])
+    if config.set_encoder != "none":
+        from cfrs.agents.jax_set_encoder import SetEncoderTD3Policy
+
+        policy = SetEncoderTD3Policy
+        policy_kwargs.update(_obstacle_set_block(env))
     kwargs = _learner_kwargs(config, env, size, policy_kwargs, verbose)
     kwargs["qf_learning_rate"] = config.learning_rate  # sbx's DDPG would keep 1e-3 for Q
     algorithm = sbx_class(config.algorithm)
@@ -452,15 +487,8 @@ def make_agent(
         policy_kwargs.setdefault("normalize_images", False)
     if config.set_encoder != "none":
         from cfrs.agents.set_encoder import set_encoder_policy_kwargs
-        from cfrs.envs.cell_env import state_layout
 
-        layout = state_layout("all")
-        if env.observation_space.shape != (layout["obstacle_set"].stop,):
-            raise ValueError(
-                "set_encoder: encodes the obstacle set of the state (obstacles 'all'); this "
-                f"env's observation has none ({env.observation_space})"
-            )
-        start = layout["obstacle_set"].start
+        start = _obstacle_set_block(env)["set_start"]
         for key, value in set_encoder_policy_kwargs(start, config.set_encoder).items():
             policy_kwargs.setdefault(key, value)
     policy: str | type = policy_name(env.observation_space)

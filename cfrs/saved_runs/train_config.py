@@ -194,9 +194,10 @@ class TrainConfig:
     return's updates no longer undo the reach's actions near A. A learner setting, not a
     learning aid."""
     set_encoder: Literal["none", "deepsets", "attention", "flat"] = "none"
-    """Encoder of the obstacle set (obstacles = "all", library sb3; `cfrs.agents.set_encoder`):
-    deepsets or attention (invariant to the obstacles' order), flat (an MLP over the sorted,
-    padded list); none: the MLP reads the whole state."""
+    """Encoder of the obstacle set (obstacles = "all"): deepsets or attention (invariant to the
+    obstacles' order), flat (an MLP over the sorted, padded list), all library sb3
+    (`cfrs.agents.set_encoder`); deepsets also library sbx (`cfrs.agents.jax_set_encoder`);
+    none: the MLP reads the whole state."""
     asymmetric: bool = False
     """Asymmetric actor-critic (obs_mode rgbd, library sb3; ddpg, td3 or sac): the critic
     reads the env's state vector, the actor the cameras, joints and stage as before
@@ -281,8 +282,13 @@ class TrainConfig:
         )
         need(
             "set_encoder",
-            self.set_encoder == "none" or (self.library == "sb3" and self.obstacles == "all"),
-            "none unless library is sb3 and obstacles is all (it encodes the obstacle set)",
+            self.set_encoder == "none"
+            or (
+                self.obstacles == "all"
+                and (self.library == "sb3" or self.set_encoder == "deepsets")
+            ),
+            "none unless obstacles is all (it encodes the obstacle set), and deepsets with "
+            "library sbx (attention and flat are torch, library sb3)",
         )
         need(
             "obstacles",

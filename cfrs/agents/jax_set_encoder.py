@@ -1,0 +1,183 @@
+"""An SBX TD3/DDPG policy whose actor and critics read the obstacle set through DeepSets.
+
+Why. With ``obstacles="all"`` the state ends with every movable obstacle, one row each,
+nearest first (`cfrs.agents.set_encoder` documents the rows). SBX's MLP over those 153
+numbers learned nothing on the cluttered reach in 40k steps (0 of 20 validation layouts at
+every 5k, layer norm or not), where the same recipe on the localized state held 18 of 20 at
+25k (benchmarks/RESULTS.md, issue 28). The rows are re-sorted every step, so an obstacle
+jumps from one slot to another as the arm moves past it, and half the block is padding. The
+torch encoders of `cfrs.agents.set_encoder` fix both, but run on SB3, several times slower
+per update than SBX. This module is the same DeepSets encoder in flax for SBX:
+
+* one per-item MLP on every real row (padding rows are zeroed before it and left out of the
+  pools), masked mean and max pooled, with the fraction of real rows, then a dense layer;
+* the features replace the block; the rest of the state passes through as is;
+* the actor and each critic own an encoder, as SB3's default (``share_features_extractor=
+  False``): the critics' encoders learn from the TD error, the actor's from its loss.
+
+The output is invariant to the order of the rows and to what padding rows hold (tested).
+Not a learning aid: the networks read only the policy's own observation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax.numpy as jnp
+import numpy as np
+
+from cfrs.agents.actor_inputs import PartialInputTD3Policy
+from cfrs.configuration import ConfigError
+
+SET_HIDDEN = 64
+"""Width of the per-item MLP's two layers."""
+
+
+class ObstacleSetFeatures(nn.Module):
+    """Flat state ``(..., dim)`` -> the state without its obstacle block, then ``out_dim``
+    DeepSets features of the block (rows ``[set_start, set_start + n_items * item_dim)``,
+    column 0 the mask)."""
+
+    set_start: int
+    n_items: int
+    item_dim: int
+    out_dim: int = 64
+
+    @nn.compact
+    def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
+        stop = self.set_start + self.n_items * self.item_dim
+        rest = jnp.concatenate([x[..., : self.set_start], x[..., stop:]], axis=-1)
+        rows = x[..., self.set_start : stop].reshape(*x.shape[:-1], self.n_items, self.item_dim)
+        real = (rows[..., :1] > 0.5).astype(x.dtype)
+        h = rows[..., 1:] * real
+        h = nn.relu(nn.Dense(SET_HIDDEN)(h))
+        h = nn.relu(nn.Dense(SET_HIDDEN)(h)) * real
+        count = real.sum(axis=-2)
+        mean = h.sum(axis=-2) / jnp.maximum(count, 1.0)
+        peak = h.max(axis=-2)  # h >= 0 and padding rows are 0, so they never win the max
+        pooled = jnp.concatenate([mean, peak, count / self.n_items], axis=-1)
+        return jnp.concatenate([rest, nn.relu(nn.Dense(self.out_dim)(pooled))], axis=-1)
+
+
+class SetActor(nn.Module):
+    """SBX's TD3 actor (MLP, tanh) on `ObstacleSetFeatures` of its input."""
+
+    net_arch: Sequence[int]
+    action_dim: int
+    set_start: int
+    n_items: int
+    item_dim: int
+    set_features: int = 64
+
+    @nn.compact
+    def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
+        x = ObstacleSetFeatures(self.set_start, self.n_items, self.item_dim, self.set_features)(x)
+        for n_units in self.net_arch:
+            x = nn.relu(nn.Dense(n_units)(x))
+        return nn.tanh(nn.Dense(self.action_dim)(x))
+
+
+class SetCritic(nn.Module):
+    """SBX's continuous critic (MLP on features and action) on `ObstacleSetFeatures`."""
+
+    net_arch: Sequence[int]
+    set_start: int
+    n_items: int
+    item_dim: int
+    set_features: int = 64
+    use_layer_norm: bool = False
+
+    @nn.compact
+    def __call__(self, x: jnp.ndarray, action: jnp.ndarray) -> jnp.ndarray:
+        x = ObstacleSetFeatures(self.set_start, self.n_items, self.item_dim, self.set_features)(x)
+        x = jnp.concatenate([x, action], -1)
+        for n_units in self.net_arch:
+            x = nn.Dense(n_units)(x)
+            if self.use_layer_norm:
+                x = nn.LayerNorm()(x)
+            x = nn.relu(x)
+        return nn.Dense(1)(x)
+
+
+class SetVectorCritic(nn.Module):
+    """``n_critics`` independent `SetCritic`, stacked on axis 0 as SBX's ``VectorCritic``."""
+
+    net_arch: Sequence[int]
+    set_start: int
+    n_items: int
+    item_dim: int
+    set_features: int = 64
+    use_layer_norm: bool = False
+    n_critics: int = 2
+
+    @nn.compact
+    def __call__(self, obs: jnp.ndarray, action: jnp.ndarray) -> jnp.ndarray:
+        critics = nn.vmap(
+            SetCritic,
+            variable_axes={"params": 0},
+            split_rngs={"params": True, "dropout": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=self.n_critics,
+        )
+        return critics(
+            net_arch=self.net_arch,
+            set_start=self.set_start,
+            n_items=self.n_items,
+            item_dim=self.item_dim,
+            set_features=self.set_features,
+            use_layer_norm=self.use_layer_norm,
+        )(obs, action)
+
+
+class SetEncoderTD3Policy(PartialInputTD3Policy):
+    """`PartialInputTD3Policy` whose actor and critics are `SetActor` / `SetVectorCritic`.
+
+    ``set_start`` is the block's index in the env's state; the actor reads ``obs[...,
+    actor_keep]`` (all of it when ``actor_keep`` is empty), in which the block must survive
+    whole."""
+
+    def __init__(
+        self,
+        *args,
+        set_start: int,
+        set_items: int,
+        set_item_dim: int,
+        set_features: int = 64,
+        actor_keep: tuple[int, ...] = (),
+        **kwargs,
+    ):
+        self.set_start, self.set_items = int(set_start), int(set_items)
+        self.set_item_dim, self.set_features = int(set_item_dim), int(set_features)
+        super().__init__(*args, actor_keep=actor_keep, **kwargs)
+
+    def _default_keep(self, dim: int) -> tuple[int, ...]:
+        return tuple(range(dim))
+
+    def _actor_module(self, keep: tuple[int, ...]) -> nn.Module:
+        block = tuple(range(self.set_start, self.set_start + self.set_items * self.set_item_dim))
+        where = [keep.index(i) if i in keep else -1 for i in block]
+        if -1 in where or where != list(range(where[0], where[0] + len(block))):
+            raise ConfigError(
+                "actor_hidden_fields: the set encoder's actor must read the whole obstacle_set"
+            )
+        return SetActor(
+            net_arch=self.net_arch_pi,
+            action_dim=int(np.prod(self.action_space.shape)),
+            set_start=where[0],
+            n_items=self.set_items,
+            item_dim=self.set_item_dim,
+            set_features=self.set_features,
+        )
+
+    def _critic_module(self) -> nn.Module:
+        return SetVectorCritic(
+            net_arch=self.net_arch_qf,
+            set_start=self.set_start,
+            n_items=self.set_items,
+            item_dim=self.set_item_dim,
+            set_features=self.set_features,
+            use_layer_norm=self.layer_norm,
+            n_critics=self.n_critics,
+        )
