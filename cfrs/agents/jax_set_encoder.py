@@ -12,6 +12,11 @@ per update than SBX. This module is the same DeepSets encoder in flax for SBX:
 * one per-item MLP on every real row (padding rows are zeroed before it and left out of the
   pools), masked mean and max pooled, with the fraction of real rows, then a dense layer;
 * the features replace the block; the rest of the state passes through as is;
+* the features are scaled by a learned gate that starts at 0 (ReZero, Bachlechner et al.
+  2020): a fresh learner is the localized-state learner, which learns the cluttered reach,
+  and the set enters as far as the gradient finds it useful. Without the gate, SBX
+  DeepSets learned nothing to 20k steps (0 of 20; the arm drove 0.8-1.3 m away from B in
+  its training episodes at 5-15k, where the localized learner was 0.3 m from it);
 * the actor and each critic own an encoder, as SB3's default (``share_features_extractor=
   False``): the critics' encoders learn from the TD error, the actor's from its loss.
 
@@ -57,7 +62,9 @@ class ObstacleSetFeatures(nn.Module):
         mean = h.sum(axis=-2) / jnp.maximum(count, 1.0)
         peak = h.max(axis=-2)  # h >= 0 and padding rows are 0, so they never win the max
         pooled = jnp.concatenate([mean, peak, count / self.n_items], axis=-1)
-        return jnp.concatenate([rest, nn.relu(nn.Dense(self.out_dim)(pooled))], axis=-1)
+        gate = self.param("gate", nn.initializers.zeros, ())
+        features = gate * nn.relu(nn.Dense(self.out_dim)(pooled))
+        return jnp.concatenate([rest, features], axis=-1)
 
 
 class SetActor(nn.Module):

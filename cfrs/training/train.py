@@ -331,27 +331,59 @@ def _finish(run_dir: Path, config: TrainConfig) -> None:
             **summarise(records),
             "records": records,
         }
+        filmed = _episode_to_film(config, records) if config.final_video else None
+        if filmed is not None:
+            result["filmed"] = filmed
         atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=1) + "\n")
-        if config.final_video:
-            _film_one(run_dir, config, records)
+        if filmed is not None:
+            _film_one(run_dir, config, filmed["seed"])
     plot_learning_curve(run_dir)
 
 
-def _film_one(run_dir: Path, config: TrainConfig, records: Sequence[dict[str, Any]]) -> None:
-    """Film the first successful final-evaluation episode again, by its seed, into videos/."""
+def _episode_to_film(config: TrainConfig, records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """The final-evaluation episode to film: in the cluttered cell the first success on a
+    layout where the blind route follower collides (a detour the policy found), else the
+    first success, else the first episode. ``{"seed", "success", "detour"}``."""
+    successes = [r for r in records if r["success"]]
+    chosen, detour = (successes[0] if successes else records[0]), False
+    if config.env_id.startswith("cfrs/Cluttered") and config.phase_goals:
+        blocked = next((r for r in successes if _blind_route_collides(config, r["seed"])), None)
+        if blocked is not None:
+            chosen, detour = blocked, True
+    return {"seed": int(chosen["seed"]), "success": bool(chosen["success"]), "detour": detour}
+
+
+def _film_one(run_dir: Path, config: TrainConfig, seed: int) -> None:
+    """Film the final-evaluation episode of `seed` again into videos/."""
     from cfrs.evaluation import evaluate
 
-    chosen = next((r for r in records if r["success"]), records[0])
     evaluate.evaluate(
         evaluate.EvalConfig(
             policy=str(run_dir),
             episodes=1,
-            seed=int(chosen["seed"]),
+            seed=int(seed),
             n_obstacles=(config.n_obstacles,),
             video=run_dir / "videos",
             video_episodes=1,
         )
     )
+
+
+def _blind_route_collides(config: TrainConfig, seed: int) -> bool:
+    """Whether the route follower (`scripted.RouteFollower`) on `config`'s env, whose route
+    cannot see the movable obstacles, ends the episode of `seed` in a collision."""
+    from cfrs.envs.scripted import RouteFollower
+
+    env = env_factory(config, monitor=False)()
+    try:
+        follower = RouteFollower(env)
+        env.reset(seed=int(seed))
+        while True:
+            _, _, terminated, truncated, info = env.step(follower())
+            if terminated or truncated:
+                return bool(info["episode_stats"]["collision"])
+    finally:
+        env.close()
 
 
 def main(config: TrainConfig, given: Sequence[str] = ()) -> int:
@@ -386,11 +418,19 @@ def _explanation(run_dir: Path, config: TrainConfig, r: dict[str, Any]) -> str:
         f"{r['collisions']} collided; the brackets above are 95 % Wilson intervals.",
         f"Learning curve: {run_dir / 'learning_curve.png'}",
     ]
+    cluttered = config.env_id.startswith("cfrs/Cluttered")
     if videos:
-        lines.append(f"Video: {videos[0]}")
+        detour = r.get("filmed", {}).get("detour", False)
+        why = " (a detour: the blind route follower collides on this layout)" if detour else ""
+        lines.append(f"Video: {videos[0]}{why}")
+    recipe, segment = (
+        ("clutter_return", "the return among the boxes, C to A")
+        if cluttered
+        else ("cfrs_return", "the return segment, C to A")
+    )
     lines += [
         f"Next: cfrs eval --policy {run_dir} --episodes 200 --n-obstacles 3,4,5,6,7",
-        "      cfrs train --config configs/cfrs_return.toml   (the return segment, C to A)",
+        f"      cfrs train --config configs/{recipe}.toml   ({segment})",
         "      benchmarks/RESULTS.md: results over seeds, the reward ablation, and where "
         "learning in the cluttered cell stands.",
     ]

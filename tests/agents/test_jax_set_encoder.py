@@ -37,9 +37,23 @@ def block(x: np.ndarray) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def features():
+    """The module with its gate opened (a fresh one's gate is 0: see the test below)."""
     module = ObstacleSetFeatures(SET_START, N_ITEMS, ITEM_DIM, out_dim=16)
     params = module.init(jax.random.PRNGKey(3), jnp.zeros((1, DIM)))
+    params = {"params": {**params["params"], "gate": jnp.asarray(0.7)}}
     return lambda x: np.asarray(module.apply(params, jnp.asarray(x)))
+
+
+def test_a_fresh_encoder_is_silent_and_its_gate_gets_a_gradient():
+    """ReZero start: the set features are 0 until the gate moves, and the gate's gradient is
+    not 0, so it can."""
+    module = ObstacleSetFeatures(SET_START, N_ITEMS, ITEM_DIM, out_dim=16)
+    x = jnp.asarray(states(COUNTS))
+    params = module.init(jax.random.PRNGKey(3), x)
+    assert float(params["params"]["gate"]) == 0.0
+    np.testing.assert_array_equal(np.asarray(module.apply(params, x))[:, -16:], 0.0)
+    grad = jax.grad(lambda p: module.apply(p, x)[:, -16:].sum())(params)
+    assert float(grad["params"]["gate"]) > 0.0
 
 
 def test_the_rest_of_the_state_passes_through(features):
@@ -80,6 +94,7 @@ def test_agrees_with_the_torch_deepsets_encoder_given_its_weights():
             }
             for i, layer in enumerate(dense)
         }
+        | {"gate": jnp.asarray(1.0)}
     }
     module = ObstacleSetFeatures(SET_START, N_ITEMS, ITEM_DIM, out_dim=16)
     x = states(COUNTS, seed=4)

@@ -557,6 +557,12 @@ def test_the_newcomer_explanation_names_the_method_and_the_counts(tmp_path):
     assert "ep0000_seed10000000_success.mp4" in text
     aided = TrainConfig(demo_episodes=5, algorithm="td3")
     assert "learning aids demo5 (not the paper's method)" in T._explanation(tmp_path, aided, result)
+    assert "detour" not in text and "configs/cfrs_return.toml" in text
+    clutter = TrainConfig(env_id="cfrs/ClutteredReach-v0", phase_goals=True, total_steps=15000)
+    filmed = {**result, "filmed": {"seed": 10000000, "success": True, "detour": True}}
+    text = T._explanation(tmp_path, clutter, filmed)
+    assert "(a detour: the blind route follower collides on this layout)" in text
+    assert "configs/clutter_return.toml" in text
 
 
 @pytest.mark.slow  # ~90 s on two loaded CPU cores: 300 rgbd steps, then two evaluations
@@ -601,3 +607,32 @@ def test_an_asymmetric_rgbd_run_names_its_aid_and_evaluates(tmp_path):
     result = json.loads(out.read_text())
     assert result["episodes"] == 2 and result["learning_aids"] == ["asymcritic"]
     assert result["trained"][0]["learning_aids"] == ["asymcritic"]
+
+
+def test_the_cluttered_final_video_films_a_detour_the_blind_route_would_not_make():
+    """final_video in the cluttered cell: the first success on a layout where the blind route
+    follower collides, over an earlier success where it does not."""
+    config = TrainConfig(env_id="cfrs/ClutteredReach-v0", phase_goals=True, n_obstacles=7)
+    seeds = range(20_000_000, 20_000_012)
+    outcome = {s: T._blind_route_collides(config, s) for s in seeds}
+    blocked = [s for s in seeds if outcome[s]]
+    clear = [s for s in seeds if not outcome[s]]
+    assert blocked and clear  # at 7 obstacles the follower collides on about half
+    records = [
+        {"seed": clear[0], "success": True},
+        {"seed": blocked[0], "success": True},
+        {"seed": blocked[-1], "success": False},
+    ]
+    assert T._episode_to_film(config, records) == {
+        "seed": blocked[0],
+        "success": True,
+        "detour": True,
+    }
+    assert T._episode_to_film(config, records[:1])["seed"] == clear[0]
+    assert T._episode_to_film(config, records[:1])["detour"] is False
+    failed = [{"seed": clear[1], "success": False}, {"seed": blocked[0], "success": False}]
+    assert T._episode_to_film(config, failed) == {
+        "seed": clear[1],
+        "success": False,
+        "detour": False,
+    }
