@@ -54,8 +54,9 @@ class ObstacleSetFeatures(nn.Module):
         stop = self.set_start + self.n_items * self.item_dim
         rest = jnp.concatenate([x[..., : self.set_start], x[..., stop:]], axis=-1)
         rows = x[..., self.set_start : stop].reshape(*x.shape[:-1], self.n_items, self.item_dim)
-        real = (rows[..., :1] > 0.5).astype(x.dtype)
-        h = rows[..., 1:] * real
+        is_real = rows[..., :1] > 0.5
+        real = is_real.astype(x.dtype)
+        h = jnp.where(is_real, rows[..., 1:], 0.0)  # not a product: NaN * 0 is NaN
         h = nn.relu(nn.Dense(SET_HIDDEN)(h))
         h = nn.relu(nn.Dense(SET_HIDDEN)(h)) * real
         count = real.sum(axis=-2)

@@ -72,6 +72,7 @@ def test_row_order_and_padding_contents_do_not_reach_the_features(features):
     for b in range(len(x)):
         rows = block(x)[b][rng.permutation(N_ITEMS)]  # real rows scattered among padding
         rows[rows[:, 0] < 0.5, 1:] = rng.normal(size=(int((rows[:, 0] < 0.5).sum()), 8)) * 50
+        rows[rows[:, 0] < 0.5, 3] = np.nan  # what a padding row holds cannot reach the output
         shuffled[b, SET_START : SET_START + N_ITEMS * ITEM_DIM] = rows.ravel()
     np.testing.assert_allclose(features(shuffled), out, atol=1e-5)
     # The features do depend on the obstacles: moving one real row changes them.
