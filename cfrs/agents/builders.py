@@ -144,9 +144,10 @@ class AgentConfig:
     (sbx td3/ddpg, state observations; `cfrs.agents.actor_inputs`): one policy for the full
     task without one stage's updates overwriting another's actions."""
     set_encoder: Literal["none", "deepsets", "attention", "flat"] = "none"
-    """Encoder of the obstacle set (``obstacles = "all"``; library sb3,
-    `cfrs.agents.set_encoder`): deepsets or attention (invariant to the obstacles' order),
-    flat (an MLP over the sorted, padded list); none: the MLP reads the whole state."""
+    """Encoder of the obstacle set (``obstacles = "all"``): deepsets or attention (invariant
+    to the obstacles' order), flat (an MLP over the sorted, padded list), library sb3
+    (`cfrs.agents.set_encoder`); deepsets also library sbx td3/ddpg
+    (`cfrs.agents.jax_set_encoder`); none: the MLP reads the whole state."""
     asymmetric: bool = False
     """Critic on the state vector, actor on the images (sb3, rgbd observations that hold
     ``critic_state``; `cfrs.agents.asymmetric`): privileged in training, a learning aid."""

@@ -9,7 +9,10 @@ return). Per segment (CL1 reach, CL2 transfer, CL3 return) and seed of the scale
   ``reward`` changed (each keeps the recipe's phase goals and reward route). ``cfrs_pg`` is
   the recipe itself, Table 6's localized CFRS row (the paper's BS row), trained once;
 - ``cfrs_pg_all``: the recipe with ``obstacles = "all"`` (the whole obstacle set in the
-  state), Table 6's CFRS row "obstacles all".
+  state) read through ``set_encoder = "deepsets"`` (an MLP over the set learned nothing),
+  Table 6's CFRS row "obstacles all". Where its budget was chosen on validation apart from
+  the recipe's (`ALL_OBSTACLES_STEPS`: the reach, 90 % first at 95k against 15-25k), the cpu
+  and paper scales train it that long; elsewhere the recipe's budget.
 
 Then, evaluated only (`trials.EvalTrial`, nothing trained): per seed the full task (CL0) as
 the chain of that seed's three ``cfrs_pg`` runs (``cfrs eval --policy chain:REACH,TRANSFER,
@@ -40,7 +43,10 @@ CFRS): each with phase goals and its recipe's reward route."""
 LOCALIZED_ARM = "cfrs_pg"
 """The recipe itself: CFRS on the localized state (Table 6's BS row); its runs are chained."""
 ALL_OBSTACLES_ARM = "cfrs_pg_all"
-"""The recipe with ``obstacles = "all"``."""
+"""The recipe with ``obstacles = "all"`` and the SBX DeepSets encoder."""
+ALL_OBSTACLES_STEPS: dict[str, int] = {"reach": 100_000}
+"""The obstacle-set arm's budget where validation chose one apart from the recipe's
+(benchmarks/RESULTS.md, issue 28, session 24)."""
 CHAIN_ARM = "chain"
 BUILTIN_ARMS: tuple[str, ...] = ("route", "ompl")
 """Table 6's floor (the blind route follower) and ceiling (OMPL, which sees the obstacles)."""
@@ -120,9 +126,13 @@ def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Trial | Ev
                 training.append(Trial(label, arm, scale, config, s.eval_episodes))
                 if arm == LOCALIZED_ARM:
                     localized[(segment, seed)] = training[-1]
+            steps = common["total_steps"]
+            if s.steps is None:
+                steps = ALL_OBSTACLES_STEPS.get(segment, steps)
             config = dataclasses.replace(
-                arm_config(recipe, LOCALIZED_ARM, seed=seed, **common),
+                arm_config(recipe, LOCALIZED_ARM, seed=seed, **{**common, "total_steps": steps}),
                 obstacles="all",
+                set_encoder="deepsets",
                 exp_name=ALL_OBSTACLES_ARM,
             )
             training.append(Trial(label, ALL_OBSTACLES_ARM, scale, config, s.eval_episodes))

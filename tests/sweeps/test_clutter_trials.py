@@ -72,15 +72,19 @@ def test_a_training_trial_is_its_recipe_with_only_reward_or_obstacles_changed(cp
         c = t.config
         assert c.env_id == f"cfrs/Cluttered{t.segment.capitalize()}-v0" == recipe.env_id
         assert c.phase_goals and c.reward_route == ROUTES[t.segment] == recipe.reward_route
-        assert c.total_steps == recipe.total_steps  # the cpu scale: the recipe's own budget
+        budget = recipe.total_steps  # the cpu scale: the recipe's own budget, or the set's
+        if t.arm == "cfrs_pg_all":
+            budget = C.ALL_OBSTACLES_STEPS.get(t.segment, budget)
+        assert c.total_steps == budget
         as_planned = dataclasses.replace(
             recipe, seed=t.seed, final_eval_episodes=0, progress_bar=False, torch_threads=1,
             n_envs=1,
         )  # fmt: skip
         want, have = config_dict(as_planned), config_dict(c)
-        differ = {k for k in want if want[k] != have[k]} - {"exp_name"}
+        differ = {k for k in want if want[k] != have[k]} - {"exp_name", "total_steps"}
         if t.arm == "cfrs_pg_all":
-            assert differ == {"obstacles"} and c.obstacles == "all" and c.reward == "cfrs"
+            assert differ == {"obstacles", "set_encoder"} and c.obstacles == "all"
+            assert c.set_encoder == "deepsets" and c.reward == "cfrs"
         else:
             assert differ <= {"reward"} and c.reward == t.arm.removesuffix("_pg")
             assert c.obstacles == "nearest"
