@@ -346,8 +346,12 @@ def _episode_to_film(config: TrainConfig, records: Sequence[dict[str, Any]]) -> 
     first success, else the first episode. ``{"seed", "success", "detour"}``."""
     successes = [r for r in records if r["success"]]
     chosen, detour = (successes[0] if successes else records[0]), False
-    if config.env_id.startswith("cfrs/Cluttered") and config.phase_goals:
-        blocked = next((r for r in successes if _blind_route_collides(config, r["seed"])), None)
+    if config.env_id.startswith("cfrs/Cluttered") and config.phase_goals and successes:
+        env = env_factory(config, monitor=False)()
+        try:
+            blocked = next((r for r in successes if _blind_route_collides(env, r["seed"])), None)
+        finally:
+            env.close()
         if blocked is not None:
             chosen, detour = blocked, True
     return {"seed": int(chosen["seed"]), "success": bool(chosen["success"]), "detour": detour}
@@ -369,21 +373,18 @@ def _film_one(run_dir: Path, config: TrainConfig, seed: int) -> None:
     )
 
 
-def _blind_route_collides(config: TrainConfig, seed: int) -> bool:
-    """Whether the route follower (`scripted.RouteFollower`) on `config`'s env, whose route
-    cannot see the movable obstacles, ends the episode of `seed` in a collision."""
+def _blind_route_collides(env: gym.Env, seed: int) -> bool:
+    """Whether the route follower (`scripted.RouteFollower`) on ``env`` (a run's phase-goal
+    env, whose route cannot see the movable obstacles) ends the episode of `seed` in a
+    collision."""
     from cfrs.envs.scripted import RouteFollower
 
-    env = env_factory(config, monitor=False)()
-    try:
-        follower = RouteFollower(env)
-        env.reset(seed=int(seed))
-        while True:
-            _, _, terminated, truncated, info = env.step(follower())
-            if terminated or truncated:
-                return bool(info["episode_stats"]["collision"])
-    finally:
-        env.close()
+    follower = RouteFollower(env)
+    env.reset(seed=int(seed))
+    while True:
+        _, _, terminated, truncated, info = env.step(follower())
+        if terminated or truncated:
+            return bool(info["episode_stats"]["collision"])
 
 
 def main(config: TrainConfig, given: Sequence[str] = ()) -> int:

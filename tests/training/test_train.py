@@ -614,7 +614,11 @@ def test_the_cluttered_final_video_films_a_detour_the_blind_route_would_not_make
     follower collides, over an earlier success where it does not."""
     config = TrainConfig(env_id="cfrs/ClutteredReach-v0", phase_goals=True, n_obstacles=7)
     seeds = range(20_000_000, 20_000_012)
-    outcome = {s: T._blind_route_collides(config, s) for s in seeds}
+    from cfrs.saved_runs.envs import env_factory
+
+    env = env_factory(config, monitor=False)()
+    outcome = {s: T._blind_route_collides(env, s) for s in seeds}
+    env.close()
     blocked = [s for s in seeds if outcome[s]]
     clear = [s for s in seeds if not outcome[s]]
     assert blocked and clear  # at 7 obstacles the follower collides on about half
