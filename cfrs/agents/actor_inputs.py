@@ -84,8 +84,10 @@ class PartialInputTD3Policy(TD3Policy):
                 f"actor_hidden_fields: the actor's inputs {self.actor_keep} do not fit a "
                 f"state of {dim} values"
             )
-        self.actor = self._actor_module(kept)
-        self.actor.apply = jax.jit(self.actor.apply)  # type: ignore[method-assign]
+        actor = self._actor_module(kept)
+        if actor is not self.actor:  # TD3Policy.build jitted its own actor's apply already
+            actor.apply = jax.jit(actor.apply)  # type: ignore[method-assign]
+            self.actor = actor
         self._rebuild_critic(key, qf_learning_rate)
         keep = jnp.asarray(kept)
         obs = jnp.asarray(self.observation_space.sample()[None])[..., keep]

@@ -26,7 +26,9 @@ Not a learning aid: the networks read only the policy's own observation.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import flax.linen as nn
 import jax.numpy as jnp
@@ -68,19 +70,30 @@ class ObstacleSetFeatures(nn.Module):
         return jnp.concatenate([rest, features], axis=-1)
 
 
+@dataclass(frozen=True)
+class SetBlock:
+    """Where the obstacle block lies in a network's input, and how wide its features are."""
+
+    start: int
+    n_items: int
+    item_dim: int
+    features: int = 64
+
+    def encoder(self) -> ObstacleSetFeatures:
+        """A fresh encoder (call it inside the owning module's compact ``__call__``)."""
+        return ObstacleSetFeatures(self.start, self.n_items, self.item_dim, self.features)
+
+
 class SetActor(nn.Module):
     """SBX's TD3 actor (MLP, tanh) on `ObstacleSetFeatures` of its input."""
 
     net_arch: Sequence[int]
     action_dim: int
-    set_start: int
-    n_items: int
-    item_dim: int
-    set_features: int = 64
+    block: SetBlock
 
     @nn.compact
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
-        x = ObstacleSetFeatures(self.set_start, self.n_items, self.item_dim, self.set_features)(x)
+        x = self.block.encoder()(x)
         for n_units in self.net_arch:
             x = nn.relu(nn.Dense(n_units)(x))
         return nn.tanh(nn.Dense(self.action_dim)(x))
@@ -90,15 +103,12 @@ class SetCritic(nn.Module):
     """SBX's continuous critic (MLP on features and action) on `ObstacleSetFeatures`."""
 
     net_arch: Sequence[int]
-    set_start: int
-    n_items: int
-    item_dim: int
-    set_features: int = 64
+    block: SetBlock
     use_layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jnp.ndarray, action: jnp.ndarray) -> jnp.ndarray:
-        x = ObstacleSetFeatures(self.set_start, self.n_items, self.item_dim, self.set_features)(x)
+        x = self.block.encoder()(x)
         x = jnp.concatenate([x, action], -1)
         for n_units in self.net_arch:
             x = nn.Dense(n_units)(x)
@@ -112,10 +122,7 @@ class SetVectorCritic(nn.Module):
     """``n_critics`` independent `SetCritic`, stacked on axis 0 as SBX's ``VectorCritic``."""
 
     net_arch: Sequence[int]
-    set_start: int
-    n_items: int
-    item_dim: int
-    set_features: int = 64
+    block: SetBlock
     use_layer_norm: bool = False
     n_critics: int = 2
 
@@ -130,12 +137,7 @@ class SetVectorCritic(nn.Module):
             axis_size=self.n_critics,
         )
         return critics(
-            net_arch=self.net_arch,
-            set_start=self.set_start,
-            n_items=self.n_items,
-            item_dim=self.item_dim,
-            set_features=self.set_features,
-            use_layer_norm=self.use_layer_norm,
+            net_arch=self.net_arch, block=self.block, use_layer_norm=self.use_layer_norm
         )(obs, action)
 
 
@@ -156,36 +158,30 @@ class SetEncoderTD3Policy(PartialInputTD3Policy):
         actor_keep: tuple[int, ...] = (),
         **kwargs,
     ):
-        self.set_start, self.set_items = int(set_start), int(set_items)
-        self.set_item_dim, self.set_features = int(set_item_dim), int(set_features)
+        self.block = SetBlock(int(set_start), int(set_items), int(set_item_dim), int(set_features))
         super().__init__(*args, actor_keep=actor_keep, **kwargs)
 
     def _default_keep(self, dim: int) -> tuple[int, ...]:
         return tuple(range(dim))
 
     def _actor_module(self, keep: tuple[int, ...]) -> nn.Module:
-        block = tuple(range(self.set_start, self.set_start + self.set_items * self.set_item_dim))
-        where = [keep.index(i) if i in keep else -1 for i in block]
-        if -1 in where or where != list(range(where[0], where[0] + len(block))):
+        b = self.block
+        rows = tuple(range(b.start, b.start + b.n_items * b.item_dim))
+        where = [keep.index(i) if i in keep else -1 for i in rows]
+        if -1 in where or where != list(range(where[0], where[0] + len(rows))):
             raise ConfigError(
                 "actor_hidden_fields: the set encoder's actor must read the whole obstacle_set"
             )
         return SetActor(
             net_arch=self.net_arch_pi,
             action_dim=int(np.prod(self.action_space.shape)),
-            set_start=where[0],
-            n_items=self.set_items,
-            item_dim=self.set_item_dim,
-            set_features=self.set_features,
+            block=dataclasses.replace(self.block, start=where[0]),
         )
 
     def _critic_module(self) -> nn.Module:
         return SetVectorCritic(
             net_arch=self.net_arch_qf,
-            set_start=self.set_start,
-            n_items=self.set_items,
-            item_dim=self.set_item_dim,
-            set_features=self.set_features,
+            block=self.block,
             use_layer_norm=self.layer_norm,
             n_critics=self.n_critics,
         )
