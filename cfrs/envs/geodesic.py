@@ -149,7 +149,29 @@ def fields_towards(
     """One field per goal on one layout; the solids are found once for all of them (they
     were half of a cluttered reset's fields)."""
     blocked = solid_mask(layout, clearance, RESOLUTION, arm_blocked)
-    return [GeodesicField(layout, goal, clearance, blocked=blocked) for goal in goals]
+    holes = HoleFill()
+    return [GeodesicField(layout, goal, clearance, blocked=blocked, holes=holes) for goal in goals]
+
+
+class HoleFill:
+    """The way out of the nodes a field's front does not reach (solids, closed pockets): to
+    the nearest reached node, found by one Euclidean distance transform per distinct mask.
+    The fields of one layout almost always share the mask (the solids, and the same pockets
+    whatever the goal), so their transform is found once (an eighth of a reset's fields)."""
+
+    def __init__(self) -> None:
+        self._found: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def __call__(self, unknown: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+        """(gap, index): `ndimage.distance_transform_edt` of `unknown`, with its indices."""
+        for mask, gap, index in self._found:
+            if np.array_equal(mask, unknown):
+                return gap, index
+        gap, index = ndimage.distance_transform_edt(
+            unknown, sampling=resolution, return_indices=True
+        )
+        self._found.append((unknown.copy(), gap, index))
+        return gap, index
 
 
 class GeodesicField:
@@ -164,9 +186,11 @@ class GeodesicField:
         arm_blocked: np.ndarray | None = None,
         *,
         blocked: np.ndarray | None = None,
+        holes: HoleFill | None = None,
     ):
         """``blocked``: the grid's mask of solids for this layout and clearance, arm
-        included, when the caller has it already (`fields_towards`); else it is found here."""
+        included, when the caller has it already (`fields_towards`); else it is found here.
+        ``holes``: a `HoleFill` shared with the layout's other fields."""
         import skfmm
 
         self.goal = np.asarray(goal, dtype=float)
@@ -202,9 +226,7 @@ class GeodesicField:
         )
         unknown = ~np.isfinite(around)  # solids, and free pockets the front cannot reach
         if unknown.any():  # their way out: to the nearest known node, then on from there
-            gap, index = ndimage.distance_transform_edt(
-                unknown, sampling=resolution, return_indices=True
-            )
+            gap, index = (holes or HoleFill())(unknown, resolution)
             around = around[tuple(index)] + gap
         self._excess = np.maximum(around - straight, 0.0)
 

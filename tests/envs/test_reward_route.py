@@ -141,6 +141,28 @@ def test_fields_on_one_mask_are_the_fields_each_finds_its_own():
     assert not grid_nodes().flags.writeable
 
 
+def test_a_shared_hole_fill_is_the_transform_of_each_mask():
+    """Fields of one layout share the way out of their unknown nodes only where their masks
+    are equal; a different mask (a goal in a closed pocket) gets its own transform."""
+    from scipy import ndimage
+
+    from cfrs.envs.geodesic import HoleFill
+
+    rng = np.random.default_rng(0)
+    masks = [rng.random((9, 8, 7)) < 0.3 for _ in range(2)]
+    holes = HoleFill()
+    for mask in (masks[0], masks[1], masks[0].copy()):
+        gap, index = holes(mask, 0.04)
+        want_gap, want_index = ndimage.distance_transform_edt(
+            mask, sampling=0.04, return_indices=True
+        )
+        np.testing.assert_array_equal(gap, want_gap)
+        np.testing.assert_array_equal(index, want_index)
+    assert len(holes._found) == 2  # the third mask equals the first: found once
+    masks[0][0, 0, 0] ^= True  # the caller's array changing later changes nothing kept
+    assert holes(masks[0], 0.04)[0] is not holes._found[0][1]
+
+
 def test_nothing_passes_under_the_beam_and_a_carried_spool_keeps_its_reach():
     layout = one_post(0.3, -0.6, 0.08, 0.2)
     nodes = np.array([[0.4, -0.2, 0.85], [0.4, 0.1, 0.85], [0.3, -0.6, 0.99], [0.3, -0.6, 1.05]])
