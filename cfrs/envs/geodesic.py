@@ -157,7 +157,7 @@ class HoleFill:
     """The way out of the nodes a field's front does not reach (solids, closed pockets): to
     the nearest reached node, found by one Euclidean distance transform per distinct mask.
     The fields of one layout almost always share the mask (the solids, and the same pockets
-    whatever the goal), so their transform is found once (an eighth of a reset's fields)."""
+    whatever the goal), so their transform is found once."""
 
     def __init__(self) -> None:
         self._found: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []

@@ -9,7 +9,8 @@ generator's state after the draw, so a reset from the store is exactly the reset
 
 An entry is valid only for the code and libraries that drew it: the folder is named by a
 fingerprint of every source and asset file of `cfrs.envs` and the versions of numpy, scipy
-and MuJoCo. A change to any of them starts a fresh folder; nothing stale is ever read.
+and MuJoCo. A change to any of them starts a fresh folder; nothing stale is ever read, and
+the folders of other fingerprints can be deleted at any time (an entry is about 1 kB).
 
 Where: ``$CFRS_LAYOUT_CACHE`` (``off`` turns it off), else ``$XDG_CACHE_HOME/cfrs/layouts``,
 else ``~/.cache/cfrs/layouts``. A folder that cannot be written costs speed only.
