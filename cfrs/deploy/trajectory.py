@@ -143,17 +143,6 @@ def cell_of_digest(digest: str) -> Any:
     return next((s for s in CELLS.values() if cell_digest(s) == digest), None)
 
 
-def layout_dict(layout: Any) -> dict[str, Any]:
-    return {
-        "spool_xy": layout.spool_xy.tolist(),
-        "place_xy": layout.place_xy.tolist(),
-        "start_tcp": layout.start_tcp.tolist(),
-        "obstacles": layout.obstacles.tolist(),
-        "obstacle_sizes": layout.obstacle_sizes.tolist(),
-        "obstacle_bottoms": layout.obstacle_bottoms.tolist(),
-    }
-
-
 def layout_from_dict(data: Any, source: str, spec: Any = None) -> Any:
     """The `Layout` of a file's layout record in cell ``spec`` (default the paper's), or
     `TrajectoryError` saying why not."""
@@ -213,7 +202,7 @@ def trajectory_text(traj: Trajectory, fmt: str) -> str:
             "format": FORMAT,
             "version": FORMAT_VERSION,
             "meta": meta,
-            "layout": layout_dict(traj.layout),
+            "layout": traj.layout.as_dict(),
             "columns": _header_names(),
             "rows": [[*row.tolist(), s] for row, s in zip(traj.data, traj.stages, strict=True)],
             "events": list(traj.events),
@@ -226,7 +215,7 @@ def trajectory_text(traj: Trajectory, fmt: str) -> str:
         buffer.write(f"# {FORMAT} {FORMAT_VERSION}\n")
         if not traj.meta["success"]:
             buffer.write(f"# NOTE: this episode did not succeed ({traj.meta['outcome']})\n")
-        record = {"meta": meta, "layout": layout_dict(traj.layout), "events": list(traj.events)}
+        record = {"meta": meta, "layout": traj.layout.as_dict(), "events": list(traj.events)}
         buffer.write(f"# meta: {json.dumps(record, allow_nan=False)}\n")
         units = ", ".join(f"{c} [{u}]" for c, u in COLUMNS)
         buffer.write(f"# units: {units}; quaternion (w, x, y, z); world frame\n")

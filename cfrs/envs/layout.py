@@ -314,6 +314,18 @@ class Layout:
     def n_obstacles(self) -> int:
         return int(self.obstacles.shape[0])
 
+    def as_dict(self) -> dict[str, list]:
+        """Its arrays as (nested) lists of floats, for a JSON record: JSON writes a float by
+        repr, which reads back to the same float64. The spec is the reader's to supply."""
+        return {
+            "spool_xy": self.spool_xy.tolist(),
+            "place_xy": self.place_xy.tolist(),
+            "start_tcp": self.start_tcp.tolist(),
+            "obstacles": self.obstacles.tolist(),
+            "obstacle_sizes": self.obstacle_sizes.tolist(),
+            "obstacle_bottoms": self.obstacle_bottoms.tolist(),
+        }
+
     def without_obstacles(self) -> Layout:
         """The same targets and start with no obstacles: what a controller knows of the
         scene without sensing (the fixtures, A, B and C)."""

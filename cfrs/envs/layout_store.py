@@ -95,7 +95,7 @@ class LayoutStore:
         """Write the entry atomically; a generator state JSON cannot hold, or a folder that
         cannot be written, leaves the store without it (one warning per store)."""
         try:
-            text = json.dumps({"layout": _layout_dict(layout), "rng_state": rng_state})
+            text = json.dumps({"layout": layout.as_dict(), "rng_state": rng_state})
         except TypeError:
             return
         try:
@@ -115,18 +115,6 @@ def default_store() -> LayoutStore | None:
     """The process's store from the environment (read once); None when turned off."""
     root = default_root()
     return None if root is None else LayoutStore(root)
-
-
-def _layout_dict(layout: Layout) -> dict[str, Any]:
-    # json writes a float by repr, which reads back to the same float64
-    return {
-        "spool_xy": layout.spool_xy.tolist(),
-        "place_xy": layout.place_xy.tolist(),
-        "start_tcp": layout.start_tcp.tolist(),
-        "obstacles": layout.obstacles.tolist(),
-        "obstacle_sizes": layout.obstacle_sizes.tolist(),
-        "obstacle_bottoms": layout.obstacle_bottoms.tolist(),
-    }
 
 
 def _layout_from(entry: dict[str, Any], spec: CellSpec, n_obstacles: int) -> Layout:
