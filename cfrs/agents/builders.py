@@ -12,8 +12,9 @@ Algorithm 1, line 14 prints the critic loss with a state-value critic, ``C(s)`` 
 ``C'(s')``; lines 15-16 then differentiate ``C(s, a)`` with respect to the action, which only
 an action-value critic allows. A DDPG critic is ``Q(s, a)`` (Lillicrap et al. 2016), and so is
 SB3's: the target is ``r + gamma (1 - done) Q'(s', A'(s'))``. Line 14 is read as a typo.
-One gradient step per env step (``train_freq=1``, ``gradient_steps=-1``: as many as the env
-steps just collected, so also one per transition with several envs). Table 5's values are
+By default one gradient step per env step (``train_freq=1``, ``gradient_steps=-1``: as many
+as the env steps just collected, so also one per transition with several envs); fewer
+(``gradient_steps`` < ``train_freq * n_envs``) trade samples for wall-clock. Table 5's values are
 the defaults (`AgentConfig`); Table 5's learning rate of 0.003 is used for actor and critic
 alike (SB3 has one rate) although it is high for Adam on a DDPG actor; configs may override.
 
@@ -154,6 +155,11 @@ class AgentConfig:
     n_steps: int = 1
     """TD targets over n steps (SB3's NStepReplayBuffer; 1: the paper's one-step target).
     State observations only: SB3 has no n-step buffer for Dict spaces."""
+    train_freq: int = 1
+    """Env steps (of every env) between two rounds of updates."""
+    gradient_steps: int = -1
+    """Gradient steps per round of updates; -1: one per transition just collected
+    (train_freq * n_envs). SBX runs a round's steps in one jitted loop."""
     demo_episodes: int = 0
     """Scripted demonstrations (ddpg/td3 only): > 0 builds the learner with the cloning term
     of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
@@ -190,6 +196,8 @@ class AgentConfig:
             ("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes"),
             ("features_dim", self.features_dim >= 1, ">= 1"),
             ("n_steps", self.n_steps >= 1, ">= 1"),
+            ("train_freq", self.train_freq >= 1, ">= 1"),
+            ("gradient_steps", self.gradient_steps == -1 or self.gradient_steps >= 1, "-1 or >= 1"),
             ("actor_squash_penalty", self.actor_squash_penalty >= 0, ">= 0"),
             ("actor_temporal_smoothness", self.actor_temporal_smoothness >= 0, ">= 0"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
@@ -442,7 +450,7 @@ def _with_temporal_smoothness(algorithm: type, config: AgentConfig, env, kwargs:
 
 
 def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, verbose: int):
-    """The hyper-parameters both libraries take alike (one gradient step per env step)."""
+    """The hyper-parameters both libraries take alike."""
     kwargs = dict(
         learning_rate=config.learning_rate,
         buffer_size=size,
@@ -450,8 +458,8 @@ def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, ve
         batch_size=config.batch_size,
         tau=config.tau,
         gamma=config.gamma,
-        train_freq=1,
-        gradient_steps=-1,
+        train_freq=config.train_freq,
+        gradient_steps=config.gradient_steps,
         n_steps=config.n_steps,
         policy_kwargs=policy_kwargs,
         seed=config.seed,

@@ -204,6 +204,13 @@ class TrainConfig:
     (`cfrs.agents.asymmetric`). The critic is used only in training, so the deployed policy
     still acts on images alone; but it learned from privileged state: a learning aid, named
     asymcritic in the run folder and reported apart."""
+    train_freq: int = 1
+    """Env steps (of every env) between two rounds of gradient steps; 1: after every step,
+    as the paper's Algorithm 1."""
+    gradient_steps: int = -1
+    """Gradient steps per round; -1: one per transition collected in it (train_freq * n_envs,
+    Algorithm 1's ratio of one). Fewer trade samples for wall-clock; with library sbx a
+    round runs in one jitted call (benchmarks/RESULTS.md, time to a working planner)."""
     n_steps: int = 1
     """n-step TD targets (SB3's NStepReplayBuffer), state observations only; 1 is the paper's
     one-step DDPG target. Longer targets carry the success bonus back along a ~46-step path
@@ -267,6 +274,8 @@ class TrainConfig:
         need("total_steps", self.total_steps >= 1, ">= 1")
         need("seed", 0 <= self.seed < EVAL_SEED_BASE - 1000, "in [0, 9 999 000)")
         need("n_envs", 1 <= self.n_envs <= 256, "in 1..256")
+        need("train_freq", self.train_freq >= 1, ">= 1")
+        need("gradient_steps", self.gradient_steps == -1 or self.gradient_steps >= 1, "-1 or >= 1")
         need("n_obstacles", 0 <= self.n_obstacles <= 10, "in 0..10")
         need("cell", self.cell in (None, "paper", "cluttered"), "paper, cluttered or unset")
         need(
@@ -485,6 +494,9 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append("leg" + "".join(config.leg_frame_stages))
     if config.stage_step_limits:
         choices.append("sl" + "-".join(map(str, config.stage_step_limits)))
+    if (config.train_freq, config.gradient_steps) != (1, -1):
+        updates = "" if config.gradient_steps == -1 else f"gs{config.gradient_steps}"
+        choices.append(f"tf{config.train_freq}{updates}")
     return "_".join(
         [f"{config.algorithm}_{config.reward}_{config.obs_mode}", *choices, *learning_aids(config)]
     )

@@ -60,10 +60,12 @@ NEUTRAL_ADDITIONS: dict[str, Any] = {
     "actor_temporal_smoothness": 0.0,
     "align_step_clamp": False,
     "cell": None,
+    "gradient_steps": -1,
     "obstacles": "nearest",
     "planned_route": False,
     "reward_route": "straight",
     "set_encoder": "none",
+    "train_freq": 1,
 }
 """TrainConfig fields added after trials were first hashed, each with the value that trains
 exactly as before the field existed: at that value a field is left out of the trial id, so a

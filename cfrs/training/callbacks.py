@@ -161,7 +161,9 @@ class Checkpointer(BaseCallback):
 
 
 class PeriodicEval(BaseCallback):
-    """Deterministic episodes on validation seeds every `every` env steps."""
+    """Deterministic episodes on validation seeds every `every` env steps; each record of
+    eval_history.jsonl holds the wall-clock time (``time``, Unix seconds) it was written, so
+    the time to a working planner is read from it (benchmarks/time_to_success.py)."""
 
     def __init__(
         self,
@@ -197,7 +199,7 @@ class PeriodicEval(BaseCallback):
             self.env = env_factory(self.config, monitor=False)()
         seeds = range(VALIDATION_SEED_BASE, VALIDATION_SEED_BASE + self.episodes)
         summary = summarise(run_episodes(self.model, self.env, seeds))
-        record = {"step": int(self.num_timesteps), **summary}
+        record = {"step": int(self.num_timesteps), "time": time.time(), **summary}
         with self.path.open("a", encoding="utf-8") as fh:
             fh.write(json.dumps(record) + "\n")
         if self.best is not None and _score(summary) >= self.best_score:

@@ -143,6 +143,20 @@ def test_hyperparameters_reach_sbx():
     assert sac.policy.n_critics == 2
 
 
+def test_fewer_gradient_steps_than_env_steps_count_as_configured():
+    """train_freq 4, gradient_steps 2: after learning_starts (50), a round of 2 updates
+    every 4 env steps. SB3 collects whole rounds, so learn(150) stops at 152: rounds end at
+    52, 56, ..., 152 (26 of them), 52 updates, against 100 at the default ratio of one."""
+    config = _config("td3", train_freq=4, gradient_steps=2)
+    model = make_agent(config, _env())
+    assert model.train_freq.frequency == 4 and model.gradient_steps == 2
+    _learn(model, config, 150)
+    assert (model.num_timesteps, model._n_updates) == (152, 52)
+    plain = make_agent(_config("td3"), _env())
+    _learn(plain, _config("td3"), 150)
+    assert (plain.num_timesteps, plain._n_updates) == (150, 100)
+
+
 def test_mismatched_or_damaged_checkpoints_are_refused(tmp_path):
     path = tmp_path / "small.npz"
     save_checkpoint(make_agent(_config("td3"), _env()), path)

@@ -49,6 +49,9 @@ def test_defaults_follow_table5_and_every_field_is_documented():
         ({"demo_noise": -0.1}, "demo_noise"),
         ({"demo_bc_decay_steps": -1}, "demo_bc_decay_steps"),
         ({"n_steps": 0}, "n_steps"),
+        ({"train_freq": 0}, "train_freq: must be >= 1"),
+        ({"gradient_steps": 0}, "gradient_steps: must be -1 or >= 1"),
+        ({"gradient_steps": -2}, "gradient_steps"),
         ({"n_steps": 3, "obs_mode": "rgbd"}, "n_steps"),
         ({"ou_sigma": math.inf}, "ou_sigma: must be a finite number, got inf"),
         ({"ou_theta": "inf"}, "ou_theta: must be a finite number, got inf"),
@@ -150,6 +153,16 @@ def test_actor_temporal_smoothness_reaches_the_learner_and_the_run_name():
     assert "caps" not in default_exp_name(TrainConfig(library="sbx", algorithm="td3"))
     with pytest.raises(ConfigError, match="actor_temporal_smoothness: needs library sbx"):
         TrainConfig(library="sb3", algorithm="td3", actor_temporal_smoothness=0.3)
+
+
+def test_the_update_ratio_reaches_the_learner_and_the_run_name():
+    from cfrs.saved_runs.train_config import agent_config, default_exp_name
+
+    config = TrainConfig(library="sbx", algorithm="td3", train_freq=8, gradient_steps=4)
+    assert (agent_config(config).train_freq, agent_config(config).gradient_steps) == (8, 4)
+    assert default_exp_name(config).endswith("_tf8gs4")
+    assert default_exp_name(TrainConfig(train_freq=8)).endswith("_tf8")
+    assert "_tf" not in default_exp_name(TrainConfig())
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,425 @@
+"""Time to a working planner: wall-clock and env steps to 90 % validation success, side by side.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/time_to_success.py --config configs/cfrs_full.toml \
+        --variant 'recipe:' --variant 'tf8gs4: train_freq = 8, gradient_steps = 4' \
+        --seeds 0,1,2 --parallel 2 --eval-episodes 200 --json benchmarks/time_to_success_full.json
+
+A variant is ``NAME: CHANGES``, CHANGES the body of a TOML inline table of `TrainConfig`
+fields (``net_arch = [128, 128], algorithm = "sac"``); its key ``env`` is a table of
+environment variables for the process instead (``env = {XLA_FLAGS = "..."}``). The first
+variant is the baseline the others are compared with.
+
+Every (variant, seed) is one `cfrs train` process of the recipe with the changes (and
+``keep_best``, no final evaluation: the held-out one below replaces it). The processes run
+``--parallel`` at a time, seed by seed with the variants in turn, so the variants of a seed
+train beside each other under the same load. While they run, each run's eval_history.jsonl
+(validation on seeds 20,000,000 + k, timed) is read: the first record at or above
+``--target`` gives the env steps and the wall-clock from the launch of the process (its
+imports, JIT compilation and validations included: what a user waits). With
+``--stop-at-target`` the run is stopped there; else it trains its recipe's budget. The kept
+model (model.zip, or best.npz of a stopped run: keep_best's choice so far) is then evaluated
+by `cfrs eval` on ``--eval-episodes`` held-out layouts (seeds 10,000,000 + k, 3-7 obstacles).
+
+The JSON names the machine and its load (the 1-minute load average while the runs trained,
+and the other `cfrs` processes found at the start); the table prints per run and per variant
+(median over seeds) env steps/s, gradient updates/s, steps and wall-clock to the target, and
+held-out success and collisions with 95 % Wilson intervals.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import signal
+import statistics
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from cfrs.atomic import atomic_write_text
+from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
+from cfrs.evaluation.stats import wilson_interval
+from cfrs.saved_runs.folder import read_jsonl
+from cfrs.saved_runs.train_config import TrainConfig
+
+POLL_S = 5.0
+"""Seconds between two reads of the running runs' validation histories."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    changes: dict[str, Any]
+    env: dict[str, str]
+
+
+@dataclass
+class Job:
+    variant: Variant
+    seed: int
+    config: TrainConfig
+    config_path: Path
+    process: subprocess.Popen | None = None
+    launched: float = 0.0
+    ended: float = 0.0
+    reached: dict[str, Any] | None = None
+    """The first validation record at or above the target, with ``wall_s`` added."""
+    last: dict[str, Any] | None = None
+    stopped: bool = False
+    loads: list[float] = field(default_factory=list)
+
+
+def parse_variant(text: str) -> Variant:
+    """``NAME: CHANGES`` (see the module docstring) as a Variant; a bad one is named."""
+    name, sep, body = text.partition(":")
+    name = name.strip()
+    if not sep or not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise SystemExit(f"--variant {text!r}: want NAME: CHANGES (NAME of letters, digits, _ -)")
+    try:
+        changes = tomllib.loads(f"v = {{{body}}}")["v"]
+    except tomllib.TOMLDecodeError as error:
+        raise SystemExit(f"--variant {name}: {body!r} is not a TOML table body ({error})") from None
+    env = changes.pop("env", {})
+    if not isinstance(env, dict) or not all(isinstance(v, str) for v in env.values()):
+        raise SystemExit(f"--variant {name}: env must be a table of strings, got {env!r}")
+    return Variant(name, changes, env)
+
+
+def job_config(recipe: Path, variant: Variant, seed: int, out: Path) -> TrainConfig:
+    """The recipe with the variant's changes, trained into OUT/NAME, kept by validation."""
+    values = {
+        **load_toml(TrainConfig, recipe),
+        **variant.changes,
+        "seed": seed,
+        "out": str(out / variant.name),
+        "keep_best": True,
+        "final_eval_episodes": 0,
+        "final_video": False,
+        "progress_bar": False,
+        "explain": False,
+    }
+    try:
+        config = from_dict(TrainConfig, values, source=f"{recipe} + variant {variant.name}")
+    except ConfigError as error:
+        raise SystemExit(str(error)) from None
+    if config.eval_every <= 0:
+        raise SystemExit(f"{recipe}: eval_every is 0; the time to success needs validations")
+    return config
+
+
+def run_folder(job: Job) -> Path | None:
+    """The run folder the job's process created (the newest of its seed under OUT/NAME)."""
+    found = [
+        p
+        for p in Path(job.config.out).glob(f"*__{job.seed}__*")
+        if (p / "config.toml").is_file() and p.stat().st_mtime >= job.launched - 1
+    ]
+    found.sort(key=lambda p: p.stat().st_mtime)
+    return found[-1] if found else None
+
+
+def watch(job: Job, target: float) -> None:
+    """Read the job's validation history: the latest record, and the first at the target."""
+    folder = run_folder(job)
+    history = folder / "eval_history.jsonl" if folder else None
+    if history is None or not history.is_file():
+        return
+    records = read_jsonl(history)
+    if records:
+        job.last = records[-1]
+    if job.reached is None:
+        for record in records:
+            if record["success_rate"] >= target:
+                job.reached = {**record, "wall_s": record["time"] - job.launched}
+                break
+
+
+def launch(job: Job) -> None:
+    job.config_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(job.config_path, to_toml(job.config))
+    command = [sys.executable, "-m", "cfrs.cli", "train", "--config", str(job.config_path)]
+    log = (job.config_path.with_suffix(".log")).open("w")
+    job.launched = time.time()
+    job.process = subprocess.Popen(
+        command, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **job.variant.env}
+    )
+
+
+def train_all(jobs: list[Job], parallel: int, target: float, stop: bool) -> None:
+    queue, running = list(jobs), []
+    while queue or running:
+        while queue and len(running) < parallel:
+            launch(queue[0])
+            running.append(queue.pop(0))
+        time.sleep(POLL_S)
+        load = os.getloadavg()[0]
+        for job in list(running):
+            job.loads.append(load)
+            watch(job, target)
+            if stop and job.reached is not None and job.process.poll() is None:
+                job.process.send_signal(signal.SIGINT)
+                job.process.wait()
+                job.stopped = True
+            if job.process.poll() is not None:
+                job.ended = time.time()
+                watch(job, target)
+                running.remove(job)
+                if job.process.returncode != 0 and not job.stopped:
+                    print(
+                        f"{job.variant.name} seed {job.seed}: cfrs train exited "
+                        f"{job.process.returncode}; see {job.config_path.with_suffix('.log')}"
+                    )
+
+
+def kept_model(folder: Path) -> Path:
+    """model.zip of a finished run, else best.npz (keep_best's choice at the stop)."""
+    for name in ("model.zip", "best.npz"):
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(f"{folder}: neither model.zip nor best.npz")
+
+
+def evaluate_all(jobs: list[Job], episodes: int, parallel: int) -> dict[int, dict[str, Any]]:
+    """`cfrs eval` of every job's kept model on the same held-out layouts, `parallel` at once."""
+    pending = [(k, j) for k, j in enumerate(jobs) if run_folder(j) is not None]
+    running: list[tuple[int, subprocess.Popen, Path]] = []
+    results: dict[int, dict[str, Any]] = {}
+    while pending or running:
+        while pending and len(running) < parallel:
+            k, job = pending.pop(0)
+            out = job.config_path.with_suffix(".eval.json")
+            command = [
+                sys.executable,
+                "-m",
+                "cfrs.cli",
+                "eval",
+                "--policy",
+                str(kept_model(run_folder(job))),
+                "--episodes",
+                str(episodes),
+                "--json",
+                str(out),
+            ]
+            running.append((k, subprocess.Popen(command, stdout=subprocess.DEVNULL), out))
+        time.sleep(POLL_S)
+        for item in list(running):
+            k, process, out = item
+            if process.poll() is not None:
+                running.remove(item)
+                if out.is_file():
+                    results[k] = json.loads(out.read_text())
+    return results
+
+
+def updates_per_step(config: TrainConfig) -> float:
+    """Gradient steps per env step of the config (Algorithm 1's is one)."""
+    if config.gradient_steps == -1:
+        return 1.0
+    return config.gradient_steps / (config.train_freq * config.n_envs)
+
+
+def row(job: Job, evaluation: dict[str, Any] | None) -> dict[str, Any]:
+    steps = int(job.last["step"]) if job.last else 0
+    wall = (job.last["time"] - job.launched) if job.last else None
+    updates = max(0, steps - job.config.learning_starts) * updates_per_step(job.config)
+    out: dict[str, Any] = {
+        "variant": job.variant.name,
+        "seed": job.seed,
+        "steps_to_target": None if job.reached is None else int(job.reached["step"]),
+        "wall_to_target_s": None if job.reached is None else round(job.reached["wall_s"], 1),
+        "last_validation_step": steps,
+        "env_steps_per_s": None if not wall else round(steps / wall, 1),
+        "updates_per_s": None if not wall else round(updates / wall, 1),
+        "stopped_at_target": job.stopped,
+        "train_wall_s": round(job.ended - job.launched, 1),
+        "load_1min_mean": round(statistics.fmean(job.loads), 2) if job.loads else None,
+        "config": job.config_path.name,
+    }
+    if evaluation is not None:
+        n = int(evaluation["episodes"])
+        s, c = int(evaluation["successes"]), int(evaluation["collisions"])
+        out.update(
+            held_out_episodes=n,
+            held_out_successes=s,
+            held_out_collisions=c,
+            held_out_success_ci95=list(wilson_interval(s, n)),
+            held_out_collision_ci95=list(wilson_interval(c, n)),
+        )
+    return out
+
+
+def summary(rows: list[dict[str, Any]], variants: list[Variant]) -> list[dict[str, Any]]:
+    """Per variant: medians over seeds (a seed that never reached the target counts as
+    slower than any that did: its time is None and the median is of the rest, with the
+    count of misses beside it), and the ratio of the median wall-clock to the baseline's."""
+    out = []
+    for variant in variants:
+        mine = [r for r in rows if r["variant"] == variant.name]
+        walls = [r["wall_to_target_s"] for r in mine if r["wall_to_target_s"] is not None]
+        steps = [r["steps_to_target"] for r in mine if r["steps_to_target"] is not None]
+        sps = [r["env_steps_per_s"] for r in mine if r["env_steps_per_s"]]
+        ups = [r["updates_per_s"] for r in mine if r["updates_per_s"] is not None]
+        held = [r for r in mine if "held_out_episodes" in r]
+        n = sum(r["held_out_episodes"] for r in held)
+        s = sum(r["held_out_successes"] for r in held)
+        c = sum(r["held_out_collisions"] for r in held)
+        out.append(
+            {
+                "variant": variant.name,
+                "changes": variant.changes,
+                "env": variant.env,
+                "seeds": len(mine),
+                "missed_target": len(mine) - len(walls),
+                "median_wall_to_target_s": statistics.median(walls) if walls else None,
+                "median_steps_to_target": statistics.median(steps) if steps else None,
+                "median_env_steps_per_s": statistics.median(sps) if sps else None,
+                "median_updates_per_s": statistics.median(ups) if ups else None,
+                "held_out_success": s / n if n else None,
+                "held_out_success_ci95": list(wilson_interval(s, n)) if n else None,
+                "held_out_collision": c / n if n else None,
+                "worst_seed_success": min(
+                    (r["held_out_successes"] / r["held_out_episodes"] for r in held), default=None
+                ),
+            }
+        )
+    base = out[0]["median_wall_to_target_s"] if out else None
+    for entry in out:
+        wall = entry["median_wall_to_target_s"]
+        entry["wall_ratio_to_baseline"] = round(wall / base, 3) if wall and base else None
+    return out
+
+
+def cfrs_command(args: str) -> str:
+    """``cfrs SUBCOMMAND ...`` of a process's command line (no interpreter or install path),
+    or "" for a process that is not a cfrs command (or is this benchmark)."""
+    words = args.split()
+    for k, word in enumerate(words):
+        if Path(word).name in ("cfrs", "cfrs.cli") and k + 1 < len(words):
+            return " ".join(["cfrs", *words[k + 1 :]])[:160]
+    return ""
+
+
+def machine() -> dict[str, Any]:
+    model = ""
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        model = next(
+            (
+                line.split(":", 1)[1].strip()
+                for line in cpuinfo.read_text().splitlines()
+                if line.startswith("model name")
+            ),
+            "",
+        )
+    beside = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    others = [command for line in beside.splitlines() if (command := cfrs_command(line))]
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu": model,
+        "cores": os.cpu_count(),
+        "cfrs_processes_at_start": others,
+    }
+
+
+def text_table(rows: list[dict[str, Any]], totals: list[dict[str, Any]]) -> str:
+    def fmt(v, unit=""):
+        return "never" if v is None else f"{v:g}{unit}"
+
+    def held(r):
+        if r.get("held_out_episodes") is None and r.get("held_out_success") is None:
+            return "-"
+        if "held_out_episodes" in r:
+            lo, hi = r["held_out_success_ci95"]
+            return (
+                f"{r['held_out_successes']}/{r['held_out_episodes']} [{lo:.3f}, {hi:.3f}], "
+                f"{r['held_out_collisions']} coll."
+            )
+        lo, hi = r["held_out_success_ci95"]
+        rate, collided = r["held_out_success"], r["held_out_collision"]
+        return f"{rate:.3f} [{lo:.3f}, {hi:.3f}], coll. {collided:.3f}"
+
+    lines = [
+        "| variant | seed | env steps/s | updates/s | steps to target | wall to target "
+        "| held out |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['variant']} | {r['seed']} | {fmt(r['env_steps_per_s'])} | "
+            f"{fmt(r['updates_per_s'])} | {fmt(r['steps_to_target'])} | "
+            f"{fmt(r['wall_to_target_s'], ' s')} | {held(r)} |"
+        )
+    for t in totals:
+        factor = t["wall_ratio_to_baseline"]
+        ratio = "" if factor is None else f" ({factor:g}x)"
+        lines.append(
+            f"| **{t['variant']}** (median; {t['missed_target']} missed) | all | "
+            f"{fmt(t['median_env_steps_per_s'])} | {fmt(t['median_updates_per_s'])} | "
+            f"{fmt(t['median_steps_to_target'])} | "
+            f"{fmt(t['median_wall_to_target_s'], ' s')}{ratio} | {held(t)} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--config", type=Path, required=True, help="the recipe (a TrainConfig TOML)")
+    p.add_argument("--variant", action="append", required=True, help="NAME: CHANGES (repeat)")
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--parallel", type=int, default=2, help="runs (and evaluations) at once")
+    p.add_argument("--target", type=float, default=0.9, help="validation success to reach")
+    p.add_argument("--stop-at-target", action="store_true", help="stop a run once it reaches it")
+    p.add_argument("--eval-episodes", type=int, default=200, help="held-out episodes; 0: none")
+    p.add_argument("--out", type=Path, default=Path("runs/time_to_success"))
+    p.add_argument("--json", type=Path, required=True)
+    p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
+    args = p.parse_args()
+    if not args.config.is_file():
+        raise SystemExit(f"--config {args.config}: no such file")
+    variants = [parse_variant(v) for v in args.variant]
+    if len({v.name for v in variants}) != len(variants):
+        raise SystemExit("--variant: two variants have the same NAME")
+    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    host = machine()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    jobs = []
+    for seed in seeds:
+        for variant in variants:
+            config = job_config(args.config, variant, seed, args.out)
+            path = args.out / f"{variant.name}__{seed}__{stamp}.toml"
+            jobs.append(Job(variant, seed, config, path))
+    train_all(jobs, args.parallel, args.target, args.stop_at_target)
+    evaluations = {}
+    if args.eval_episodes:
+        evaluations = evaluate_all(jobs, args.eval_episodes, args.parallel)
+    rows = [row(job, evaluations.get(k)) for k, job in enumerate(jobs)]
+    totals = summary(rows, variants)
+    result = {
+        "recipe": str(args.config),
+        "target": args.target,
+        "stop_at_target": args.stop_at_target,
+        "eval_episodes": args.eval_episodes,
+        "seeds": seeds,
+        "parallel": args.parallel,
+        "machine": host,
+        "note": args.note,
+        "runs": rows,
+        "variants": totals,
+    }
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    print(text_table(rows, totals))
+    print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
