@@ -19,6 +19,9 @@ imports, JIT compilation and validations included: what a user waits). With
 ``--stop-at-target`` the run is stopped there; else it trains its recipe's budget. The kept
 model (model.zip, or best.npz of a stopped run: keep_best's choice so far) is then evaluated
 by `cfrs eval` on ``--eval-episodes`` held-out layouts (seeds 10,000,000 + k, 3-7 obstacles).
+Run again with the same arguments, the benchmark goes on where it stopped: finished runs
+and evaluations are kept, an unfinished run resumes from its last checkpoint (its
+wall-clock then includes the time it was down, and its row says ``resumed``).
 
 The JSON names the machine and its load (the 1-minute load average while the runs trained,
 and the other `cfrs` processes found at the start); the table prints per run and per variant
@@ -46,7 +49,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, from_dict, load_toml, to_toml
-from cfrs.evaluation.stats import wilson_interval
+from cfrs.evaluation.stats import bootstrap_interval, iqm, wilson_interval
 from cfrs.saved_runs.folder import read_jsonl
 from cfrs.saved_runs.train_config import TrainConfig
 
@@ -67,14 +70,23 @@ class Job:
     seed: int
     config: TrainConfig
     config_path: Path
+    """OUT/NAME__SEED.toml; beside it .log, .launch.json (the first launch's time) and
+    .eval.json (the held-out evaluation)."""
     process: subprocess.Popen | None = None
     launched: float = 0.0
+    """Unix time of the first launch (kept across relaunches of the benchmark)."""
     ended: float = 0.0
+    resumed: bool = False
+    """Trained in more than one process (the benchmark was relaunched): its wall-clock to
+    the target, if reached after the first, includes the time it was down."""
     reached: dict[str, Any] | None = None
     """The first validation record at or above the target, with ``wall_s`` added."""
     last: dict[str, Any] | None = None
     stopped: bool = False
     loads: list[float] = field(default_factory=list)
+
+    def beside(self, suffix: str) -> Path:
+        return self.config_path.with_suffix(suffix)
 
 
 def parse_variant(text: str) -> Variant:
@@ -116,11 +128,9 @@ def job_config(recipe: Path, variant: Variant, seed: int, out: Path) -> TrainCon
 
 
 def run_folder(job: Job) -> Path | None:
-    """The run folder the job's process created (the newest of its seed under OUT/NAME)."""
+    """The job's run folder (the newest of its seed under OUT/NAME), once it exists."""
     found = [
-        p
-        for p in Path(job.config.out).glob(f"*__{job.seed}__*")
-        if (p / "config.toml").is_file() and p.stat().st_mtime >= job.launched - 1
+        p for p in Path(job.config.out).glob(f"*__{job.seed}__*") if (p / "config.toml").is_file()
     ]
     found.sort(key=lambda p: p.stat().st_mtime)
     return found[-1] if found else None
@@ -138,27 +148,57 @@ def watch(job: Job, target: float) -> None:
     if job.reached is None:
         for record in records:
             if record["success_rate"] >= target:
-                job.reached = {**record, "wall_s": record["time"] - job.launched}
+                wall = record["time"] - job.launched if "time" in record else None
+                job.reached = {**record, "wall_s": wall}
                 break
 
 
-def launch(job: Job) -> None:
+def launch(job: Job, target: float, stop: bool) -> bool:
+    """Start (or resume) the job's `cfrs train`; False when there is nothing left to train:
+    its run is finished, or it reached the target and runs stop there. A relaunched
+    benchmark finds its jobs' folders and goes on from their last checkpoints."""
     job.config_path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(job.config_path, to_toml(job.config))
-    command = [sys.executable, "-m", "cfrs.cli", "train", "--config", str(job.config_path)]
-    log = (job.config_path.with_suffix(".log")).open("w")
-    job.launched = time.time()
+    text = to_toml(job.config)
+    if job.config_path.is_file() and job.config_path.read_text() != text:
+        raise SystemExit(
+            f"{job.config_path}: holds another config for variant {job.variant.name}; "
+            "give the changed variant a new NAME or another --out"
+        )
+    atomic_write_text(job.config_path, text)
+    stamp = job.beside(".launch.json")
+    first = json.loads(stamp.read_text()) if stamp.is_file() else {"launched": time.time()}
+    job.launched, job.resumed = first["launched"], first.get("resumed", False)
+    folder = run_folder(job)
+    if folder is not None and not stamp.is_file():
+        raise SystemExit(
+            f"{folder}: a run of seed {job.seed} this benchmark did not launch; "
+            "remove it or give another --out"
+        )
+    watch(job, target)
+    if folder is not None and ((folder / "model.zip").is_file() or (stop and job.reached)):
+        job.stopped = job.reached is not None and not (folder / "model.zip").is_file()
+        return False
+    command = [sys.executable, "-m", "cfrs.cli", "train", "--progress-bar", "false"]
+    if folder is None:
+        command += ["--config", str(job.config_path)]
+    else:
+        command += ["--resume", str(folder)]
+        job.resumed = True
+    atomic_write_text(stamp, json.dumps({"launched": job.launched, "resumed": job.resumed}))
+    log = job.beside(".log").open("a")
     job.process = subprocess.Popen(
         command, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **job.variant.env}
     )
+    return True
 
 
 def train_all(jobs: list[Job], parallel: int, target: float, stop: bool) -> None:
     queue, running = list(jobs), []
     while queue or running:
         while queue and len(running) < parallel:
-            launch(queue[0])
-            running.append(queue.pop(0))
+            job = queue.pop(0)
+            if launch(job, target, stop):
+                running.append(job)
         time.sleep(POLL_S)
         load = os.getloadavg()[0]
         for job in list(running):
@@ -195,14 +235,20 @@ def evaluate_all(jobs: list[Job], episodes: int, parallel: int) -> dict[int, dic
     while pending or running:
         while pending and len(running) < parallel:
             k, job = pending.pop(0)
-            out = job.config_path.with_suffix(".eval.json")
+            out = job.beside(".eval.json")
+            model = kept_model(run_folder(job))
+            if out.is_file() and out.stat().st_mtime > model.stat().st_mtime:
+                earlier = json.loads(out.read_text())  # evaluated before a relaunch
+                if earlier.get("episodes") == episodes:
+                    results[k] = earlier
+                    continue
             command = [
                 sys.executable,
                 "-m",
                 "cfrs.cli",
                 "eval",
                 "--policy",
-                str(kept_model(run_folder(job))),
+                str(model),
                 "--episodes",
                 str(episodes),
                 "--json",
@@ -228,18 +274,22 @@ def updates_per_step(config: TrainConfig) -> float:
 
 def row(job: Job, evaluation: dict[str, Any] | None) -> dict[str, Any]:
     steps = int(job.last["step"]) if job.last else 0
-    wall = (job.last["time"] - job.launched) if job.last else None
+    wall = (job.last["time"] - job.launched) if job.last and "time" in job.last else None
+    ended = job.ended or job.launched + (wall or 0.0)
     updates = max(0, steps - job.config.learning_starts) * updates_per_step(job.config)
     out: dict[str, Any] = {
         "variant": job.variant.name,
         "seed": job.seed,
         "steps_to_target": None if job.reached is None else int(job.reached["step"]),
-        "wall_to_target_s": None if job.reached is None else round(job.reached["wall_s"], 1),
+        "wall_to_target_s": None
+        if job.reached is None or job.reached["wall_s"] is None
+        else round(job.reached["wall_s"], 1),
         "last_validation_step": steps,
         "env_steps_per_s": None if not wall else round(steps / wall, 1),
         "updates_per_s": None if not wall else round(updates / wall, 1),
         "stopped_at_target": job.stopped,
-        "train_wall_s": round(job.ended - job.launched, 1),
+        "train_wall_s": round(ended - job.launched, 1),
+        "resumed": job.resumed,
         "load_1min_mean": round(statistics.fmean(job.loads), 2) if job.loads else None,
         "config": job.config_path.name,
     }
@@ -254,6 +304,23 @@ def row(job: Job, evaluation: dict[str, Any] | None) -> dict[str, Any]:
             held_out_collision_ci95=list(wilson_interval(c, n)),
         )
     return out
+
+
+def seed_spread(held: list[dict[str, Any]]) -> dict[str, Any]:
+    """Over the seeds of one variant (Agarwal et al. 2021): the IQM of the held-out success
+    rates with a percentile-bootstrap interval, the worst seed, how many seeds reach 95 %
+    success, and the worst seed's collision rate."""
+    if not held:
+        return {}
+    success = [r["held_out_successes"] / r["held_out_episodes"] for r in held]
+    collision = [r["held_out_collisions"] / r["held_out_episodes"] for r in held]
+    return {
+        "iqm_success": iqm(success),
+        "iqm_success_ci95": list(bootstrap_interval(success)),
+        "worst_seed_success": min(success),
+        "seeds_at_or_above_95": sum(rate >= 0.95 for rate in success),
+        "worst_seed_collision": max(collision),
+    }
 
 
 def summary(rows: list[dict[str, Any]], variants: list[Variant]) -> list[dict[str, Any]]:
@@ -285,9 +352,7 @@ def summary(rows: list[dict[str, Any]], variants: list[Variant]) -> list[dict[st
                 "held_out_success": s / n if n else None,
                 "held_out_success_ci95": list(wilson_interval(s, n)) if n else None,
                 "held_out_collision": c / n if n else None,
-                "worst_seed_success": min(
-                    (r["held_out_successes"] / r["held_out_episodes"] for r in held), default=None
-                ),
+                **seed_spread(held),
             }
         )
     base = out[0]["median_wall_to_target_s"] if out else None
@@ -370,11 +435,64 @@ def text_table(rows: list[dict[str, Any]], totals: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def run(
+    recipe: Path,
+    variants: list[Variant],
+    seeds: list[int],
+    out: Path,
+    *,
+    parallel: int = 2,
+    target: float = 0.9,
+    stop: bool = False,
+    eval_episodes: int = 200,
+    note: str = "",
+) -> dict[str, Any]:
+    """Train every (variant, seed), read its time to `target`, evaluate the kept models:
+    the result the JSON holds (`benchmarks/seed_sweep.py` runs it with one variant)."""
+    if not recipe.is_file():
+        raise SystemExit(f"--config {recipe}: no such file")
+    if len({v.name for v in variants}) != len(variants):
+        raise SystemExit("--variant: two variants have the same NAME")
+    host = machine()
+    jobs = [
+        Job(v, seed, job_config(recipe, v, seed, out), out / f"{v.name}__{seed}.toml")
+        for seed in seeds
+        for v in variants
+    ]
+    train_all(jobs, parallel, target, stop)
+    evaluations = evaluate_all(jobs, eval_episodes, parallel) if eval_episodes else {}
+    rows = [row(job, evaluations.get(k)) for k, job in enumerate(jobs)]
+    return {
+        "recipe": str(recipe),
+        "target": target,
+        "stop_at_target": stop,
+        "eval_episodes": eval_episodes,
+        "seeds": seeds,
+        "parallel": parallel,
+        "machine": host,
+        "note": note,
+        "runs": rows,
+        "variants": summary(rows, variants),
+    }
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0,1,2`` or ``0-9`` (or a mix: ``0-4,7``)."""
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        first, _, last = part.partition("-")
+        try:
+            seeds += list(range(int(first), int(last or first) + 1))
+        except ValueError:
+            raise SystemExit(f"--seeds: {part!r} is not a seed or a range A-B") from None
+    return seeds
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--config", type=Path, required=True, help="the recipe (a TrainConfig TOML)")
     p.add_argument("--variant", action="append", required=True, help="NAME: CHANGES (repeat)")
-    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--seeds", default="0,1,2", help="0,1,2 or 0-9")
     p.add_argument("--parallel", type=int, default=2, help="runs (and evaluations) at once")
     p.add_argument("--target", type=float, default=0.9, help="validation success to reach")
     p.add_argument("--stop-at-target", action="store_true", help="stop a run once it reaches it")
@@ -383,41 +501,20 @@ def main() -> None:
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
     args = p.parse_args()
-    if not args.config.is_file():
-        raise SystemExit(f"--config {args.config}: no such file")
-    variants = [parse_variant(v) for v in args.variant]
-    if len({v.name for v in variants}) != len(variants):
-        raise SystemExit("--variant: two variants have the same NAME")
-    seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
-    host = machine()
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    jobs = []
-    for seed in seeds:
-        for variant in variants:
-            config = job_config(args.config, variant, seed, args.out)
-            path = args.out / f"{variant.name}__{seed}__{stamp}.toml"
-            jobs.append(Job(variant, seed, config, path))
-    train_all(jobs, args.parallel, args.target, args.stop_at_target)
-    evaluations = {}
-    if args.eval_episodes:
-        evaluations = evaluate_all(jobs, args.eval_episodes, args.parallel)
-    rows = [row(job, evaluations.get(k)) for k, job in enumerate(jobs)]
-    totals = summary(rows, variants)
-    result = {
-        "recipe": str(args.config),
-        "target": args.target,
-        "stop_at_target": args.stop_at_target,
-        "eval_episodes": args.eval_episodes,
-        "seeds": seeds,
-        "parallel": args.parallel,
-        "machine": host,
-        "note": args.note,
-        "runs": rows,
-        "variants": totals,
-    }
+    result = run(
+        args.config,
+        [parse_variant(v) for v in args.variant],
+        parse_seeds(args.seeds),
+        args.out,
+        parallel=args.parallel,
+        target=args.target,
+        stop=args.stop_at_target,
+        eval_episodes=args.eval_episodes,
+        note=args.note,
+    )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
-    print(text_table(rows, totals))
+    print(text_table(result["runs"], result["variants"]))
     print(f"wrote {args.json}")
 
 
