@@ -113,13 +113,15 @@ class RouteTeacher:
 
 
 class RunTeacher:
-    """A trained state model acting on the env's state vector (`state_observation`)."""
+    """A trained state model acting on the env's state vector (`state_observation`), with
+    the obstacles as it was trained to see them (``obstacles``: nearest or all)."""
 
-    def __init__(self, model: Any) -> None:
-        self.model = model
+    def __init__(self, model: Any, obstacles: str = "nearest") -> None:
+        self.model, self.obstacles = model, obstacles
 
     def __call__(self, cell: Any) -> np.ndarray:
-        action, _ = self.model.predict(cell.state_observation(), deterministic=True)
+        state = cell.state_observation(obstacles=self.obstacles)
+        action, _ = self.model.predict(state, deterministic=True)
         return np.asarray(action, dtype=np.float32)
 
 
@@ -129,8 +131,8 @@ def make_teacher(config: DistillConfig, env: gym.Env, device: str = "cpu") -> Te
         return RouteTeacher(env)
     from cfrs.saved_runs.models import load_model
 
-    model, _ = load_model(config.teacher, device=device)
-    return RunTeacher(model)
+    model, taught = load_model(config.teacher, device=device)
+    return RunTeacher(model, taught.obstacles)
 
 
 # ---- the aggregated buffer ------------------------------------------------------------------

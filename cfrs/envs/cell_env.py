@@ -594,20 +594,31 @@ class TextileCellEnv(gym.Env):
             obs[observations.CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
         return obs, info
 
-    def state_observation(self) -> np.ndarray:
+    def state_observation(self, obstacles: str | None = None) -> np.ndarray:
         """The `obs_mode="state"` observation (`state_fields(obstacles)`) of the current
         state, whatever `obs_mode` is: what a privileged teacher trained on the state reads
         while an image student acts (`cfrs.distillation.distill`). In the frame of the
-        current `action_mode`, as the state observation itself."""
+        current `action_mode`, as the state observation itself. ``obstacles``: the view of
+        the obstacles in it (nearest or all); unset, the env's own. An image env is always
+        "nearest" (its observation holds no obstacle pose), so a teacher trained on the
+        whole obstacle set asks for "all" here: privileged, never the student's input."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_observation()")
-        return self._state_vector(observations.stage_one_hot(self.stage), self._phase_weights())
+        view = self.obstacles if obstacles is None else obstacles
+        if view not in observations.OBSTACLE_VIEWS:
+            views = list(observations.OBSTACLE_VIEWS)
+            raise ValueError(f"obstacles must be one of {views}, got {view!r}")
+        stage_hot = observations.stage_one_hot(self.stage)
+        return self._state_vector(stage_hot, self._phase_weights(), view)
 
-    def _state_vector(self, stage_hot: np.ndarray, weights: np.ndarray) -> np.ndarray:
-        """`observations.state_vector` of the last measurements, in the action's frame."""
+    def _state_vector(
+        self, stage_hot: np.ndarray, weights: np.ndarray, view: str | None = None
+    ) -> np.ndarray:
+        """`observations.state_vector` of the last measurements, in the action's frame, with
+        the obstacles as `view` (default: the env's `obstacles`)."""
         last, frame = self._last, self._policy_frame()
         obstacles = None
-        if self.obstacles == "all":
+        if (view or self.obstacles) == "all":
             obstacles = observations.obstacle_set(
                 self.layout, last["pos"], np.eye(3) if frame is None else frame
             )

@@ -4,11 +4,13 @@ Its own module (as `train_config`) so that the CLI's ``--help`` and `cfrs eval` 
 distill run's config without importing torch or the DAgger loop.
 
 The student's env is the teacher's env with image observations: every env setting of the
-teacher run (action mode and its frames, phase goals and route, reward, obstacles, step
+teacher run (action mode and its frames, phase goals and route, reward, obstacle count, step
 limit) is taken from the teacher's config.toml (`teacher_env_config`), so the two read the
 same state in the same frame; a setting given here that differs from the teacher's is refused
-by name. The scripted route teacher ("route") has no run: its env is built from the fields
-here, with phase goals and a TCP action mode.
+by name. A teacher trained on the whole obstacle set (``obstacles = "all"``) still reads it,
+privileged, while the student sees the obstacles only in its images. The scripted route
+teacher ("route") has no run: its env is built from the fields here, with phase goals and a
+TCP action mode.
 
 Seeds: the layout of DAgger episode k (counted over the run) comes from ``(seed, k)``
 (`layout_seed`, below 10 000 000); periodic evaluations use 20 000 000 + k and the final
@@ -255,11 +257,14 @@ def teacher_env_config(config: DistillConfig) -> TrainConfig:
 
 def student_env_kwargs(config: DistillConfig, teacher: TrainConfig) -> dict[str, Any]:
     """``gym.make`` keyword arguments of the student's env: the teacher's env
-    (`train_envs.env_kwargs`: frames, route, reward, step limit) with the rgbd cameras."""
+    (`train_envs.env_kwargs`: frames, route, reward, step limit) with the rgbd cameras, and
+    the localized obstacle view whatever the teacher's (an image observation holds no
+    obstacle pose; a teacher on the whole set reads it through `state_observation`)."""
     from cfrs.saved_runs.envs import env_kwargs
 
     return {
         **env_kwargs(teacher),
+        "obstacles": "nearest",
         "obs_mode": "rgbd",
         "camera_width": config.image_size,
         "camera_height": config.image_size,

@@ -127,6 +127,26 @@ def test_state_observation_of_an_image_env_is_its_state_vector(action_mode):
         make().unwrapped.state_observation()
 
 
+def test_state_observation_can_hold_the_obstacle_set_of_an_image_env():
+    """A teacher trained on the whole obstacle set reads it from an image env that has
+    none: `state_observation(obstacles="all")` equals the observation of a state env with
+    obstacles "all" on the same seeded layout (in tcp_leg's frame), and the image env's own
+    view stays the localized one."""
+    kwargs = {"action_mode": "tcp_leg", "phase_goals": True, "n_obstacles": 5}
+    state_env = make(obstacles="all", **kwargs)
+    image_env = make(obs_mode="rgbd", renderer="raycast", camera_width=8, camera_height=8, **kwargs)
+    obs, _ = state_env.reset(seed=3)
+    image_env.reset(seed=3)
+    for action in np.random.default_rng(2).uniform(-1, 1, (4, 6)):
+        np.testing.assert_array_equal(image_env.unwrapped.state_observation("all"), obs)
+        assert image_env.unwrapped.state_observation().shape == (STATE_DIM,)
+        obs, *_ = state_env.step(action)
+        image_env.step(action)
+    assert obs.shape == (STATE_DIM + 90,)
+    with pytest.raises(ValueError, match=r"obstacles must be one of.*'some'"):
+        image_env.unwrapped.state_observation("some")
+
+
 @pytest.mark.parametrize("action_mode", ["joint", "tcp_leg"])
 def test_critic_state_is_the_state_observation(action_mode):
     """``critic_state=True`` adds to the rgbd Dict the state env's observation along the same

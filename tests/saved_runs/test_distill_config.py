@@ -90,6 +90,22 @@ def test_a_teacher_run_gives_its_env_settings(tmp_path):
     teacher_env_config(resolved)  # a resolved config agrees with its teacher
 
 
+def test_a_teacher_on_the_obstacle_set_gets_a_student_that_sees_them_only_in_images(tmp_path):
+    run = _teacher_run(
+        tmp_path,
+        "ClutteredReach-v0__td3_obsall__1__20261221-000000",
+        env_id="cfrs/ClutteredReach-v0",
+        library="sbx",
+        obstacles="all",
+        set_encoder="deepsets",
+    )
+    config = DistillConfig(teacher=str(run), env_id="cfrs/ClutteredReach-v0")
+    taught = teacher_env_config(config)
+    assert taught.obstacles == "all"
+    kwargs = student_env_kwargs(resolve(config, taught), taught)
+    assert kwargs["obstacles"] == "nearest" and kwargs["obs_mode"] == "rgbd"
+
+
 @pytest.mark.parametrize(
     ("run_kw", "given", "field"),
     [
