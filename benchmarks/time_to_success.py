@@ -192,6 +192,17 @@ def launch(job: Job, target: float, stop: bool) -> bool:
     return True
 
 
+def stop_process(process: subprocess.Popen) -> None:
+    """SIGTERM (a process started in the background ignores SIGINT), then SIGKILL if it
+    has not gone in a minute. The run keeps its checkpoints and best.npz."""
+    process.send_signal(signal.SIGTERM)
+    try:
+        process.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
 def train_all(jobs: list[Job], parallel: int, target: float, stop: bool) -> None:
     queue, running = list(jobs), []
     while queue or running:
@@ -205,8 +216,7 @@ def train_all(jobs: list[Job], parallel: int, target: float, stop: bool) -> None
             job.loads.append(load)
             watch(job, target)
             if stop and job.reached is not None and job.process.poll() is None:
-                job.process.send_signal(signal.SIGINT)
-                job.process.wait()
+                stop_process(job.process)
                 job.stopped = True
             if job.process.poll() is not None:
                 job.ended = time.time()
