@@ -7,7 +7,8 @@ state (no env), in one process with alternating blocks so that the variants shar
 - ``per_step``: one gradient step per `train` call, as `train_freq = 1` runs it;
 - ``fused K``: K gradient steps in one call (`train_freq = gradient_steps = K`: SBX samples
   K batches at once and runs them in one jitted loop);
-- the same per-step call at batch 512 and with 128 x 128 networks.
+- the same per-step call at batch 512 and with 128 x 128 networks;
+- the obstacle-set learner (153-dim state, SBX DeepSets encoder) per step and fused.
 
     XLA_FLAGS=--xla_cpu_multi_thread_eigen=false python benchmarks/update_speed.py \
         --blocks 3 --updates 512 --json benchmarks/update_speed.json
@@ -29,26 +30,30 @@ import numpy as np
 
 from cfrs.agents import AgentConfig, make_agent
 from cfrs.atomic import atomic_write_text
+from cfrs.envs.observations import state_layout
 
 STATE_DIM, ACTION_DIM = 63, 6
 
 
 class StateSpaces(gym.Env):
-    """The spaces of the state env, for building the learner; never stepped."""
+    """The spaces of the state env (`dim` 63, or 153 with the obstacle set), for building
+    the learner; never stepped."""
 
-    observation_space = gym.spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32)
-    action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+    def __init__(self, dim: int = STATE_DIM):
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
 
     def reset(self, *, seed=None, options=None):
-        return np.zeros(STATE_DIM, np.float32), {}
+        return np.zeros(self.observation_space.shape, np.float32), {}
 
     def step(self, action):
-        return np.zeros(STATE_DIM, np.float32), 0.0, False, False, {}
+        return np.zeros(self.observation_space.shape, np.float32), 0.0, False, False, {}
 
 
-def learner(batch_size: int, net_arch: tuple[int, ...]):
+def learner(batch_size: int, net_arch: tuple[int, ...], set_encoder: str = "none"):
     """The shipped recipes' SBX TD3 (learning rate 3e-4, gamma 0.95), its buffer filled with
-    20,000 random transitions."""
+    20,000 random transitions; with ``set_encoder="deepsets"`` on the 153-dim state of
+    ``obstacles = "all"`` (the cluttered obstacle-set recipes)."""
     config = AgentConfig(
         library="sbx",
         algorithm="td3",
@@ -60,8 +65,10 @@ def learner(batch_size: int, net_arch: tuple[int, ...]):
         learning_starts=0,
         noise="gaussian",
         seed=0,
+        set_encoder=set_encoder,
     )
-    model = make_agent(config, StateSpaces())
+    dim = STATE_DIM if set_encoder == "none" else state_layout("all")["obstacle_set"].stop
+    model = make_agent(config, StateSpaces(dim))
     from stable_baselines3.common.logger import configure
 
     model.set_logger(configure(None, []))
@@ -96,6 +103,7 @@ def main() -> None:
         "batch256_net256": learner(256, (256, 256)),
         "batch512_net256": learner(512, (256, 256)),
         "batch256_net128": learner(256, (128, 128)),
+        "deepsets": learner(256, (256, 256), "deepsets"),
     }
     variants = {
         "per_step": ("batch256_net256", 1),
@@ -103,6 +111,8 @@ def main() -> None:
         "fused 32": ("batch256_net256", 32),
         "per_step, batch 512": ("batch512_net256", 1),
         "per_step, net 128 x 128": ("batch256_net128", 1),
+        "per_step, obstacle set (DeepSets)": ("deepsets", 1),
+        "fused 8, obstacle set (DeepSets)": ("deepsets", 8),
     }
     rates: dict[str, list[float]] = {name: [] for name in variants}
     for _ in range(args.blocks):

@@ -55,12 +55,17 @@ class ObstacleSetFeatures(nn.Module):
     def __call__(self, x: jnp.ndarray) -> jnp.ndarray:
         stop = self.set_start + self.n_items * self.item_dim
         rest = jnp.concatenate([x[..., : self.set_start], x[..., stop:]], axis=-1)
-        rows = x[..., self.set_start : stop].reshape(*x.shape[:-1], self.n_items, self.item_dim)
-        is_real = rows[..., :1] > 0.5
+        # The per-item MLP runs on one (rows, item_dim) matrix: the same numbers as on the
+        # (..., n_items, item_dim) block, and XLA's CPU matmul on it is 1.5-1.9x faster
+        # forward and backward (benchmarks/RESULTS.md, time to a working planner).
+        rows = x[..., self.set_start : stop].reshape(-1, self.item_dim)
+        is_real = rows[:, :1] > 0.5
         real = is_real.astype(x.dtype)
-        h = jnp.where(is_real, rows[..., 1:], 0.0)  # not a product: NaN * 0 is NaN
+        h = jnp.where(is_real, rows[:, 1:], 0.0)  # not a product: NaN * 0 is NaN
         h = nn.relu(nn.Dense(SET_HIDDEN)(h))
         h = nn.relu(nn.Dense(SET_HIDDEN)(h)) * real
+        h = h.reshape(*x.shape[:-1], self.n_items, SET_HIDDEN)
+        real = real.reshape(*x.shape[:-1], self.n_items, 1)
         count = real.sum(axis=-2)
         mean = h.sum(axis=-2) / jnp.maximum(count, 1.0)
         peak = h.max(axis=-2)  # h >= 0 and padding rows are 0, so they never win the max
