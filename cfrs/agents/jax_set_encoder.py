@@ -56,8 +56,8 @@ class ObstacleSetFeatures(nn.Module):
         stop = self.set_start + self.n_items * self.item_dim
         rest = jnp.concatenate([x[..., : self.set_start], x[..., stop:]], axis=-1)
         # The per-item MLP runs on one (rows, item_dim) matrix: the same numbers as on the
-        # (..., n_items, item_dim) block, and XLA's CPU matmul on it is 1.5-1.9x faster
-        # forward and backward (benchmarks/RESULTS.md, time to a working planner).
+        # (..., n_items, item_dim) block, and the encoder's gradient 1.5-1.9x faster on
+        # XLA's CPU (benchmarks/RESULTS.md, time to a working planner).
         rows = x[..., self.set_start : stop].reshape(-1, self.item_dim)
         is_real = rows[:, :1] > 0.5
         real = is_real.astype(x.dtype)
