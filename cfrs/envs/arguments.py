@@ -115,7 +115,8 @@ def check_arguments(
 ) -> CheckedArguments:
     """`TextileCellEnv`'s arguments checked in the order the env has always checked them
     (the first thing wrong is the one named), and the ones it normalises. ``unchecked``:
-    the rest (depth_noise, cost_params), taken as they are."""
+    the rest (depth_noise, blank_cameras, cost_params), taken as they are, blank_cameras
+    checked here."""
     if segment not in tasks.SEGMENTS:
         raise ValueError(f"unknown segment {segment!r}; one of {list(tasks.SEGMENTS)}")
     if obs_mode not in ("state", "rgbd"):
@@ -130,6 +131,14 @@ def check_arguments(
         if not (isinstance(value, int | np.integer) and 8 <= value <= 4096):
             raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
     camera_jitter = check_camera_jitter(camera_jitter, obs_mode)
+    blank = unchecked.get("blank_cameras", False)
+    if not isinstance(blank, bool | np.bool_):
+        raise ValueError(f"blank_cameras must be True or False, got {blank!r}")
+    if blank and obs_mode != "rgbd":
+        raise ValueError(
+            f"blank_cameras blanks the cameras, which obs_mode {obs_mode!r} does not read: "
+            "it probes policies on rgbd observations"
+        )
     if not (isinstance(frame_skip, int | np.integer) and frame_skip >= 1):
         raise ValueError(f"frame_skip must be a positive integer, got {frame_skip!r}")
     if action_mode not in ACTION_MODES:

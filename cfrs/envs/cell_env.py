@@ -172,7 +172,8 @@ class TextileCellEnv(gym.Env):
     segment, obs_mode, reward, n_obstacles (0-10; the paper uses 3-7), camera_width,
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     camera_jitter ((m, deg): every reset moves each camera up to that far along each axis
-    and turns it up to that much about each of its axes; rgbd only),
+    and turns it up to that much about each of its axes; rgbd only), blank_cameras (every
+    pixel zero, nothing rendered: does an rgbd policy look? rgbd only),
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
     fraction; tcp modes), align_step_clamp (tcp_task / tcp_leg: an align-phase step never
@@ -202,6 +203,7 @@ class TextileCellEnv(gym.Env):
         renderer: Literal["egl", "raycast"] = "egl",
         depth_noise: bool = False,
         camera_jitter: tuple[float, float] = (0.0, 0.0),
+        blank_cameras: bool = False,
         max_joint_step: float = 0.05,
         action_mode: Literal["joint", "tcp", "tcp_task", "tcp_leg"] = "joint",
         max_tcp_step: float = 0.02,
@@ -252,6 +254,9 @@ class TextileCellEnv(gym.Env):
         self.renderer = renderer
         self.critic_state = bool(critic_state)
         self.depth_noise = depth_noise
+        self.blank_cameras = bool(blank_cameras)
+        """Every pixel of every camera (depth and RGB) is zero; nothing is rendered: a probe
+        of whether an rgbd policy looks (`cfrs eval --blank-cameras`)."""
         self.camera_jitter = checked.camera_jitter
         """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.max_joint_step = float(max_joint_step)
@@ -589,7 +594,12 @@ class TextileCellEnv(gym.Env):
         rng = self.np_random if self.depth_noise else None
         w, h = self.camera_width, self.camera_height
         route = self._route_features()
-        obs = observations.images(self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route)
+        if self.blank_cameras:
+            obs = observations.blank_images(self.observation_space, last["q"], stage_hot, route)
+        else:
+            obs = observations.images(
+                self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route
+            )
         if self.critic_state:
             obs[observations.CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
         return obs, info

@@ -246,6 +246,19 @@ def depth_millimetres(depth: np.ndarray) -> np.ndarray:
     return np.rint(mm, out=mm).astype(np.uint16)
 
 
+def blank_images(
+    space: spaces.Dict, q: np.ndarray, stage_hot: np.ndarray, route: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The rgbd observation of `images` with every camera pixel zero (depth 0 reads as
+    invalid, as a Kinect's missing pixels): joints, stage and route as they are."""
+    cameras = [k for k in ("rgb", "depth") if k in space.spaces]
+    out = {k: np.zeros(space[k].shape, space[k].dtype) for k in cameras}
+    out["joints"] = q.astype(np.float32)
+    out["stage"] = stage_hot
+    out["route"] = route[:7].astype(np.float32)
+    return out
+
+
 def images(
     sim: Simulation,
     renderer: str,

@@ -131,6 +131,10 @@ class EvalConfig:
     """(m, deg): every reset moves each camera up to that far along each world axis and turns
     it up to that much about each of its own axes, for trained runs and students too: a
     robustness test of policies on rgbd observations (the layouts stay those of no jitter)."""
+    blank_cameras: bool = False
+    """Every pixel of every camera zero (depth and RGB; nothing is rendered), the joints,
+    stage and route unchanged, for trained runs and students too: does a policy on rgbd
+    observations look? One that succeeds as often blanked does not need its cameras."""
     video: Path | None = None
     """Folder (created if missing) for videos of the first video_episodes episodes; unset: no
     video. One file per episode, epKKKK_seedS_OUTCOME.FORMAT, OUTCOME being success or the
@@ -172,8 +176,8 @@ def eval_cell(config: EvalConfig) -> str | None:
 
 def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str, Any]:
     """`kwargs` of an env with the eval's changes to it: the cell and the scene, and the
-    camera perturbations (depth_noise, camera_jitter); a ConfigError when those are asked of
-    a policy that does not read the cameras."""
+    camera perturbations (depth_noise, camera_jitter, blank_cameras); a ConfigError when
+    those are asked of a policy that does not read the cameras."""
     changes: dict[str, Any] = {}
     if config.cell is not None:
         changes["cell"] = config.cell
@@ -192,6 +196,8 @@ def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str,
         sensors["depth_noise"] = True
     if any(config.camera_jitter):
         sensors["camera_jitter"] = tuple(config.camera_jitter)
+    if config.blank_cameras:
+        sensors["blank_cameras"] = True
     obs_mode = kwargs.get("obs_mode", "state")
     if sensors and obs_mode != "rgbd":
         raise ConfigError(

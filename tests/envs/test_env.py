@@ -147,6 +147,31 @@ def test_state_observation_can_hold_the_obstacle_set_of_an_image_env():
         image_env.unwrapped.state_observation("some")
 
 
+@pytest.mark.parametrize("renderer", ["raycast", "egl"])
+def test_blank_cameras_zero_every_pixel_and_change_nothing_else(renderer):
+    """`blank_cameras`: every depth (and RGB) pixel is 0, the joints, stage and route are
+    those of the same env with cameras, along the same seeded trajectory."""
+    kwargs = {"obs_mode": "rgbd", "renderer": renderer, "camera_width": 16, "camera_height": 16}
+    seeing = make(phase_goals=True, **kwargs)
+    blind = make(phase_goals=True, blank_cameras=True, **kwargs)
+    assert blind.observation_space == seeing.observation_space
+    obs, _ = seeing.reset(seed=4)
+    dark, _ = blind.reset(seed=4)
+    assert obs["depth"].any()
+    for action in np.random.default_rng(3).uniform(-1, 1, (5, 6)):
+        assert set(dark) == set(obs) and dark in blind.observation_space
+        for key in ("rgb", "depth"):
+            if key in obs:
+                assert dark[key].dtype == obs[key].dtype and not dark[key].any()
+        for key in ("joints", "stage", "route"):
+            np.testing.assert_array_equal(dark[key], obs[key])
+        obs, reward, *_ = seeing.step(action)
+        dark, dark_reward, *_ = blind.step(action)
+        assert dark_reward == reward
+    with pytest.raises(ValueError, match=r"blank_cameras .* obs_mode 'state'"):
+        make(blank_cameras=True)
+
+
 @pytest.mark.parametrize("action_mode", ["joint", "tcp_leg"])
 def test_critic_state_is_the_state_observation(action_mode):
     """``critic_state=True`` adds to the rgbd Dict the state env's observation along the same

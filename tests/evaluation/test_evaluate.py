@@ -114,6 +114,7 @@ def test_random_policy_is_reproducible():
         ({"camera_jitter": (0.02,)}, "camera_jitter must be two numbers"),
         ({"camera_jitter": (0.02, 2.0)}, "camera_jitter perturb the cameras, but this policy"),
         ({"depth_noise": True}, "depth_noise perturb the cameras, but this policy reads"),
+        ({"blank_cameras": True}, "blank_cameras perturb the cameras, but this policy reads"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
