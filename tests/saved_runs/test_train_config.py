@@ -170,15 +170,18 @@ def test_the_update_ratio_reaches_the_learner_and_the_run_name():
 )
 def test_shipped_configs_load(path):
     """Every shipped config loads as the config of its command (`cfrs distill` configs name
-    a teacher; the rest are `cfrs train` configs)."""
+    a teacher or, where the teacher is given on the command line, DAgger iterations; the
+    rest are `cfrs train` configs)."""
     import tomllib
 
     from cfrs.configuration import load_toml
     from cfrs.saved_runs.distill_config import DistillConfig
 
-    if "teacher" in tomllib.loads(path.read_text(encoding="utf-8")):
+    if {"teacher", "iterations"} & set(tomllib.loads(path.read_text(encoding="utf-8"))):
         config = from_dict(DistillConfig, load_toml(DistillConfig, path))
-        assert config.iterations >= 1 and config.env_id.startswith("cfrs/Textile")
+        assert config.iterations >= 1 and config.env_id.startswith(
+            ("cfrs/Textile", "cfrs/Cluttered")
+        )
         return
     config = from_dict(TrainConfig, load_toml(TrainConfig, path))
     assert config.total_steps >= 1000 and config.env_id.startswith(
