@@ -12,7 +12,7 @@ from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
 from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout
-from cfrs.envs.observations import OBSTACLE_VIEWS
+from cfrs.envs.observations import check_obstacle_view
 from cfrs.rewards import RewardConfig
 
 __all__ = [
@@ -206,8 +206,7 @@ def check_arguments(
                 f"{cell!r}: pass cell={scene.spec.name!r}"
             )
         n_obstacles = scene.n_obstacles
-    if obstacles not in OBSTACLE_VIEWS:
-        raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
+    check_obstacle_view(obstacles)
     if obstacles == "all" and obs_mode != "state":
         raise ValueError(
             "obstacles='all' puts the obstacles' poses in the state; an rgbd observation "

@@ -614,10 +614,7 @@ class TextileCellEnv(gym.Env):
         whole obstacle set asks for "all" here: privileged, never the student's input."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_observation()")
-        view = self.obstacles if obstacles is None else obstacles
-        if view not in observations.OBSTACLE_VIEWS:
-            views = list(observations.OBSTACLE_VIEWS)
-            raise ValueError(f"obstacles must be one of {views}, got {view!r}")
+        view = observations.check_obstacle_view(self.obstacles if obstacles is None else obstacles)
         stage_hot = observations.stage_one_hot(self.stage)
         return self._state_vector(stage_hot, self._phase_weights(), view)
 

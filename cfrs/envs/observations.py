@@ -88,10 +88,16 @@ CRITIC_STATE_KEY = "critic_state"
 only by an asymmetric critic in training (`cfrs.agents.asymmetric`), never by the actor."""
 
 
-def state_fields(obstacles: str = "nearest") -> tuple[tuple[str, int, str], ...]:
-    """The state vector's fields (name, length, meaning) for an obstacle view."""
+def check_obstacle_view(obstacles: Any) -> str:
+    """`obstacles` if it is one of `OBSTACLE_VIEWS`, else a ValueError that names it."""
     if obstacles not in OBSTACLE_VIEWS:
         raise ValueError(f"obstacles must be one of {list(OBSTACLE_VIEWS)}, got {obstacles!r}")
+    return obstacles
+
+
+def state_fields(obstacles: str = "nearest") -> tuple[tuple[str, int, str], ...]:
+    """The state vector's fields (name, length, meaning) for an obstacle view."""
+    check_obstacle_view(obstacles)
     return STATE_FIELDS + ((OBSTACLE_SET_FIELD,) if obstacles == "all" else ())
 
 
