@@ -12,6 +12,7 @@ from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
 from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout
+from cfrs.envs.lighting import MAX_LIGHTING
 from cfrs.envs.observations import check_obstacle_view
 from cfrs.rewards import RewardConfig
 
@@ -21,6 +22,7 @@ __all__ = [
     "CheckedArguments",
     "check_arguments",
     "check_camera_jitter",
+    "check_lighting",
 ]
 
 REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic", "arm_geodesic")
@@ -53,6 +55,26 @@ def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
     return shift, angle
 
 
+def check_lighting(strength: Any, obs_mode: str, renderer: str = "egl") -> float:
+    """`lighting` as a float in [0, MAX_LIGHTING], or a ValueError that names what is wrong."""
+    if isinstance(strength, bool) or not isinstance(strength, int | float | np.number):
+        raise ValueError(f"lighting must be a number in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    strength = float(strength)
+    if not 0.0 <= strength <= MAX_LIGHTING:  # also refuses NaN
+        raise ValueError(f"lighting must be in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    if strength and obs_mode != "rgbd":
+        raise ValueError(
+            f"lighting changes the cameras' RGB images, which obs_mode {obs_mode!r} does not "
+            "read: use obs_mode 'rgbd'"
+        )
+    if strength and renderer != "egl":
+        raise ValueError(
+            f"lighting changes RGB images, which renderer {renderer!r} does not make (depth "
+            "only): use renderer 'egl'"
+        )
+    return strength
+
+
 def _check_range(name: str, value: float, top: float, interval: str) -> None:
     """A ValueError unless 0 < value <= top (``interval`` as the message writes it)."""
     if not 0.0 < value <= top:
@@ -63,6 +85,7 @@ class CheckedArguments(NamedTuple):
     """The arguments `check_arguments` normalises, in the form the env keeps."""
 
     camera_jitter: tuple[float, float]
+    lighting: float
     leg_frame_stages: tuple[str, ...]
     stage_step_limits: dict[str, int]
     stages: tuple[str, ...]
@@ -115,8 +138,8 @@ def check_arguments(
 ) -> CheckedArguments:
     """`TextileCellEnv`'s arguments checked in the order the env has always checked them
     (the first thing wrong is the one named), and the ones it normalises. ``unchecked``:
-    the rest (depth_noise, blank_cameras, cost_params), taken as they are, blank_cameras
-    checked here."""
+    the rest (depth_noise, blank_cameras, lighting, cost_params), taken as they are,
+    blank_cameras and lighting checked here."""
     if segment not in tasks.SEGMENTS:
         raise ValueError(f"unknown segment {segment!r}; one of {list(tasks.SEGMENTS)}")
     if obs_mode not in ("state", "rgbd"):
@@ -131,6 +154,7 @@ def check_arguments(
         if not (isinstance(value, int | np.integer) and 8 <= value <= 4096):
             raise ValueError(f"{name} must be an integer in 8..4096, got {value!r}")
     camera_jitter = check_camera_jitter(camera_jitter, obs_mode)
+    lighting = check_lighting(unchecked.get("lighting", 0.0), obs_mode, renderer)
     blank = unchecked.get("blank_cameras", False)
     if not isinstance(blank, bool | np.bool_):
         raise ValueError(f"blank_cameras must be True or False, got {blank!r}")
@@ -235,6 +259,7 @@ def check_arguments(
         raise ValueError("planned_route applies to the scripted route (phase_route 'scripted')")
     return CheckedArguments(
         camera_jitter,
+        lighting,
         leg_frame_stages,
         stage_step_limits,
         stages,

@@ -20,6 +20,7 @@ from cfrs.envs.cameras import jittered_poses
 from cfrs.envs.layout import CELLS, Layout
 from cfrs.envs.layout import MAX_OBSTACLES as MAX_OBSTACLES  # re-exported
 from cfrs.envs.layout_draws import LayoutDraws
+from cfrs.envs.lighting import varied_lighting
 from cfrs.envs.measurements import measure, support_of_goal
 from cfrs.envs.observations import *  # noqa: F403  (re-exported: STATE_FIELDS, state_fields ...)
 from cfrs.envs.simulation import HOME_Q, Simulation
@@ -173,7 +174,10 @@ class TextileCellEnv(gym.Env):
     camera_height (Kinect: 640 x 480), renderer ("egl" or "raycast"), depth_noise,
     camera_jitter ((m, deg): every reset moves each camera up to that far along each axis
     and turns it up to that much about each of its axes; rgbd only), blank_cameras (every
-    pixel zero, nothing rendered: does an rgbd policy look? rgbd only),
+    pixel zero, nothing rendered: does an rgbd policy look? rgbd only), lighting (0-0.9:
+    every reset changes each light's brightness and colour and turns the directional ones
+    about the vertical, by up to that strength, `lighting.varied_lighting`; RGB only, so
+    rgbd with the egl renderer),
     max_joint_step, action_mode ("joint" or "tcp"), max_tcp_step, max_tcp_rotation,
     max_task_tilt, leg_frame_stages, align_step_scale (TCP step in the align phase, as a
     fraction; tcp modes), align_step_clamp (tcp_task / tcp_leg: an align-phase step never
@@ -204,6 +208,7 @@ class TextileCellEnv(gym.Env):
         depth_noise: bool = False,
         camera_jitter: tuple[float, float] = (0.0, 0.0),
         blank_cameras: bool = False,
+        lighting: float = 0.0,
         max_joint_step: float = 0.05,
         action_mode: Literal["joint", "tcp", "tcp_task", "tcp_leg"] = "joint",
         max_tcp_step: float = 0.02,
@@ -258,6 +263,8 @@ class TextileCellEnv(gym.Env):
         """Every pixel of every camera (depth and RGB) is zero; nothing is rendered: a probe
         of whether an rgbd policy looks (`cfrs eval --blank-cameras`)."""
         self.camera_jitter = checked.camera_jitter
+        self.lighting = checked.lighting
+        """Strength of each reset's lighting change (`lighting.varied_lighting`); 0: none."""
         """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
@@ -330,6 +337,10 @@ class TextileCellEnv(gym.Env):
                 self.np_random, sim.nominal_camera_pos, sim.nominal_camera_quat, *self.camera_jitter
             )
             sim.set_camera_poses(*poses)
+        if self.lighting:  # drawn last: the same seed, the same layout and camera poses
+            self.sim.set_lighting(
+                varied_lighting(self.np_random, self.sim.nominal_lighting, self.lighting)
+            )
         self._stage_index = 0
         tasks.start_state(self.sim, layout, self.stage)
         self._begin_stage()

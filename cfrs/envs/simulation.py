@@ -48,6 +48,7 @@ from cfrs.envs.cell_model import ARM_BODIES, HOME_Q, model_path  # re-exported
 from cfrs.envs.grasp import CLAW_CLOSED, CLAW_OPEN, GraspResult, claws_in_core
 from cfrs.envs.kinematics import JOINT_NAMES  # the arm's joints and their servos
 from cfrs.envs.layout import CELL, MAX_OBSTACLES, CellSpec, Layout
+from cfrs.envs.lighting import Lighting
 from cfrs.envs.proximity import (
     CollisionReport,
     ContactRules,
@@ -199,6 +200,13 @@ class Simulation:
         self.nominal_camera_pos = m.cam_pos[list(self.camera_ids)].copy()
         self.nominal_camera_quat = m.cam_quat[list(self.camera_ids)].copy()
         """The cameras' poses as built (`set_camera_poses` moves them, this does not change)."""
+        self.nominal_lighting = Lighting(
+            m.light_diffuse.copy(),
+            m.light_dir.copy(),
+            m.vis.headlight.ambient.copy(),
+            m.vis.headlight.diffuse.copy(),
+        )
+        """The lights as built (`set_lighting` changes them, this does not change)."""
 
         # ---- geom sets ----------------------------------------------------------------------
         def body_geoms(names: tuple[str, ...]) -> np.ndarray:
@@ -629,6 +637,15 @@ class Simulation:
         ids = list(self.camera_ids)
         self.model.cam_pos[ids] = pos
         self.model.cam_quat[ids] = quat
+
+    def set_lighting(self, lighting: Lighting) -> None:
+        """Light the cell with ``lighting`` (`cfrs.envs.lighting`): the next RGB render sees
+        it (the directions from the next ``mj_forward`` or step). Depth does not change."""
+        m = self.model
+        m.light_diffuse[:] = lighting.diffuse
+        m.light_dir[:] = lighting.direction
+        m.vis.headlight.ambient[:] = lighting.headlight_ambient
+        m.vis.headlight.diffuse[:] = lighting.headlight_diffuse
 
     def camera_intrinsics(self, width: int, height: int) -> tuple[Intrinsics, ...]:
         """Kinect intrinsics (fx, fy, cx, cy) of every camera at this resolution."""

@@ -135,6 +135,12 @@ class EvalConfig:
     """Every pixel of every camera zero (depth and RGB; nothing is rendered), the joints,
     stage and route unchanged, for trained runs and students too: does a policy on rgbd
     observations look? One that succeeds as often blanked does not need its cameras."""
+    lighting: float = 0.0
+    """Strength (0-0.9) of a lighting change drawn at every reset: each light's brightness
+    scaled by up to that fraction, its colour tinted by up to a third of it, and the
+    directional lights turned about the vertical by up to 90 deg times it
+    (`cfrs.envs.lighting`), for trained runs and students too: a robustness test of policies
+    on RGB images (depth and layouts unchanged)."""
     video: Path | None = None
     """Folder (created if missing) for videos of the first video_episodes episodes; unset: no
     video. One file per episode, epKKKK_seedS_OUTCOME.FORMAT, OUTCOME being success or the
@@ -176,7 +182,7 @@ def eval_cell(config: EvalConfig) -> str | None:
 
 def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str, Any]:
     """`kwargs` of an env with the eval's changes to it: the cell and the scene, and the
-    camera perturbations (depth_noise, camera_jitter, blank_cameras); a ConfigError when
+    camera perturbations (depth_noise, camera_jitter, blank_cameras, lighting); a ConfigError when
     those are asked of a policy that does not read the cameras."""
     changes: dict[str, Any] = {}
     if config.cell is not None:
@@ -198,6 +204,8 @@ def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str,
         sensors["camera_jitter"] = tuple(config.camera_jitter)
     if config.blank_cameras:
         sensors["blank_cameras"] = True
+    if config.lighting:
+        sensors["lighting"] = float(config.lighting)
     obs_mode = kwargs.get("obs_mode", "state")
     if sensors and obs_mode != "rgbd":
         raise ConfigError(
@@ -256,10 +264,11 @@ def _validate(config: EvalConfig) -> None:
         raise ConfigError(f"video_camera must be one of {cameras}, got {config.video_camera!r}")
     if config.video is not None and Path(config.video).exists() and not Path(config.video).is_dir():
         raise ConfigError(f"video must be a folder, but {config.video} is a file")
-    from cfrs.envs.cell_env import check_camera_jitter
+    from cfrs.envs.cell_env import check_camera_jitter, check_lighting
 
     try:
         check_camera_jitter(config.camera_jitter, "rgbd")
+        check_lighting(config.lighting, "rgbd")
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
     kind_of(config.policy).check(config.policy, policy_settings(config))

@@ -115,6 +115,8 @@ def test_random_policy_is_reproducible():
         ({"camera_jitter": (0.02, 2.0)}, "camera_jitter perturb the cameras, but this policy"),
         ({"depth_noise": True}, "depth_noise perturb the cameras, but this policy reads"),
         ({"blank_cameras": True}, "blank_cameras perturb the cameras, but this policy reads"),
+        ({"lighting": 0.95}, "lighting must be in \\[0, 0.9\\]"),
+        ({"lighting": 0.3}, "lighting perturb the cameras, but this policy reads"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(tmp_path, changes, message):
