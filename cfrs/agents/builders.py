@@ -1,4 +1,4 @@
-"""Builds the learners: DDPG (the paper's), TD3 and SAC from Stable-Baselines3 or SBX.
+"""Builds the learners: DDPG (the paper's), TD3, SAC (Stable-Baselines3 or SBX) and CrossQ (SBX).
 
 State-based and image-based agents differ only in the feature extractor: ``MlpPolicy`` on the
 63-dim state vector (153 with obstacles = "all", optionally through an obstacle-set encoder,
@@ -20,6 +20,11 @@ alike (SB3 has one rate) although it is high for Adam on a DDPG actor; configs m
 
 TD3 uses the same OU exploration noise as DDPG (for a like-for-like comparison; the TD3 paper
 used Gaussian noise). SAC explores through its own stochastic policy and gets no action noise.
+CrossQ (Bhatt et al. 2024; SBX only) is SAC without target networks: its critics
+batch-renormalise the current and next state-action pairs in one pass, which keeps the
+bootstrap bounded, and are updated three times per actor update. It takes the config's
+``net_arch`` for actor and critics alike (its paper's critics are 2048 wide: 64x the cost
+of a 256-wide layer pair on a CPU) and SBX's other defaults.
 
 Replay-buffer size
 ------------------
@@ -73,8 +78,12 @@ from cfrs.agents.extractors import RGBDExtractor
 from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
 from cfrs.configuration import ConfigError
 
-Algorithm = Literal["ddpg", "td3", "sac"]
+Algorithm = Literal["ddpg", "td3", "sac", "crossq"]
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
+"""SB3's learners; SBX has these and CrossQ (`sbx_class`)."""
+ALGORITHM_NAMES: tuple[str, ...] = ("ddpg", "td3", "sac", "crossq")
+STOCHASTIC: tuple[str, ...] = ("sac", "crossq")
+"""Learners that explore through their own stochastic policy (no action noise, no epsilon)."""
 """Algorithm name -> SB3 class."""
 Library = Literal["sb3", "sbx"]
 LIBRARIES: tuple[str, ...] = ("sb3", "sbx")
@@ -90,7 +99,7 @@ class AgentConfig:
     """Everything `make_agent` needs (the learner's half of a training config)."""
 
     algorithm: Algorithm = "ddpg"
-    """ddpg (the paper's), td3 or sac."""
+    """ddpg (the paper's), td3, sac or crossq (sbx only)."""
     library: Library = "sb3"
     """sb3 (Stable-Baselines3, torch) or sbx (Stable-Baselines-Jax: faster on CPU; state
     observations only, no demonstrations)."""
@@ -178,7 +187,7 @@ class AgentConfig:
 
     def __post_init__(self) -> None:
         checks = [
-            ("algorithm", self.algorithm in ALGORITHMS, f"one of {list(ALGORITHMS)}"),
+            ("algorithm", self.algorithm in ALGORITHM_NAMES, f"one of {list(ALGORITHM_NAMES)}"),
             ("library", self.library in LIBRARIES, f"one of {list(LIBRARIES)}"),
             ("learning_rate", self.learning_rate > 0, "> 0"),
             ("gamma", 0.0 < self.gamma <= 1.0, "in (0, 1]"),
@@ -207,8 +216,12 @@ class AgentConfig:
         for name, ok, expected in checks:
             if not ok:
                 raise ConfigError(f"{name}: must be {expected}, got {getattr(self, name)!r}")
-        if self.demo_episodes > 0 and self.algorithm == "sac":
-            raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.demo_episodes > 0 and self.algorithm in STOCHASTIC:
+            raise ConfigError(
+                f"demo_episodes: demonstrations need algorithm ddpg or td3, not {self.algorithm}"
+            )
+        if self.algorithm == "crossq" and self.library != "sbx":
+            raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
         if self.actor_squash_penalty > 0 and (
             self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
         ):
@@ -366,7 +379,7 @@ def sbx_class(algorithm: str) -> type[OffPolicyAlgorithm]:
     """The SBX class of `algorithm` (imports sbx, and with it JAX)."""
     import sbx
 
-    return {"ddpg": sbx.DDPG, "td3": sbx.TD3, "sac": sbx.SAC}[algorithm]
+    return {"ddpg": sbx.DDPG, "td3": sbx.TD3, "sac": sbx.SAC, "crossq": sbx.CrossQ}[algorithm]
 
 
 def _action_noise(config: AgentConfig, env) -> ScaledNoise:
@@ -467,6 +480,8 @@ def _learner_kwargs(config: AgentConfig, env, size: int, policy_kwargs: dict, ve
     )
     if config.algorithm in ("ddpg", "td3"):
         kwargs["action_noise"] = _action_noise(config, env)
+    if config.algorithm == "crossq":
+        del kwargs["tau"]  # no target networks: batch renormalisation keeps Q bounded
     return kwargs
 
 
@@ -518,7 +533,7 @@ def make_agent(
 
 
 def exploration_callback(config: AgentConfig) -> NoiseScheduleCallback | None:
-    """The epsilon noise-decay callback (None for SAC, which has no action noise)."""
-    if config.algorithm == "sac":
+    """The epsilon noise-decay callback (None for SAC and CrossQ: no action noise)."""
+    if config.algorithm in STOCHASTIC:
         return None
     return NoiseScheduleCallback(EpsilonDecay(config.epsilon, config.epsilon_decay_steps))

@@ -42,8 +42,9 @@ class TrainConfig:
     """Reward system: urs (Eq. 2), ufrs (one rule base) or cfrs (the cascade)."""
     obs_mode: Literal["state", "rgbd"] = "state"
     """state: the 63-dim hand-crafted state (MLP); rgbd: three RGB-D cameras + joints (CNN)."""
-    algorithm: Literal["ddpg", "td3", "sac"] = "ddpg"
-    """Learner: ddpg (the paper's), td3 or sac."""
+    algorithm: Literal["ddpg", "td3", "sac", "crossq"] = "ddpg"
+    """Learner: ddpg (the paper's), td3, sac, or crossq (SBX's CrossQ: SAC without target
+    networks, batch-renormalised critics; library sbx)."""
     library: Literal["sb3", "sbx"] = "sb3"
     """sb3 (Stable-Baselines3, PyTorch; every feature) or sbx (Stable-Baselines-Jax: the same
     algorithms 1.4x (TD3) to 1.9x (SAC) faster per second on a CPU; state observations, no
@@ -256,7 +257,7 @@ class TrainConfig:
         for name, choices in (
             ("reward", ("urs", "ufrs", "cfrs")),
             ("obs_mode", ("state", "rgbd")),
-            ("algorithm", ("ddpg", "td3", "sac")),
+            ("algorithm", ("ddpg", "td3", "sac", "crossq")),
             ("renderer", ("egl", "raycast")),
             ("finisher", ("none", "servo")),
             ("action_mode", ("joint", "tcp", "tcp_task", "tcp_leg")),
@@ -376,8 +377,12 @@ class TrainConfig:
         need("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0")
         need("demo_noise", 0 <= self.demo_noise <= 2, "in [0, 2]")
         need("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0")
-        if self.demo_episodes > 0 and self.algorithm == "sac":
-            raise ConfigError("demo_episodes: demonstrations need algorithm ddpg or td3, not sac")
+        if self.demo_episodes > 0 and self.algorithm in ("sac", "crossq"):
+            raise ConfigError(
+                f"demo_episodes: demonstrations need algorithm ddpg or td3, not {self.algorithm}"
+            )
+        if self.algorithm == "crossq" and self.library != "sbx":
+            raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
         if self.phase_route is not None:
             from cfrs.envs.phase_goals import PhaseGoalError, load_routes
 

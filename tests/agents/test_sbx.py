@@ -82,7 +82,7 @@ def _assert_same_leaves(a, b) -> None:
             np.testing.assert_array_equal(x, y, err_msg=f"{name}{path}")
 
 
-@pytest.mark.parametrize("algorithm", ["sac", "td3"])
+@pytest.mark.parametrize("algorithm", ["sac", "td3", "crossq"])
 def test_restored_copy_acts_and_trains_exactly_like_the_original(tmp_path, algorithm):
     """Actions, counters and every leaf survive the file; then the restored copy and the
     original, reseeded alike, stay bit-identical through 40 more steps. That needs the
@@ -141,6 +141,32 @@ def test_hyperparameters_reach_sbx():
     assert isinstance(sac, sbx.SAC) and sac.action_noise is None
     assert sac.policy.actor_state.opt_state.hyperparams["learning_rate"] == np.float32(0.001)
     assert sac.policy.n_critics == 2
+
+
+def test_crossq_is_sbx_crossq_on_the_configs_networks_with_batch_renormalised_critics():
+    """CrossQ: no action noise and no epsilon schedule (it explores by its own policy), no
+    target networks (no tau, no target parameters among the checkpoint's leaves), the
+    config's net_arch for actor and critics, and the critics' batch statistics checkpointed
+    (a restore without them would normalise by the wrong moments)."""
+    import sbx
+
+    config = _config("crossq", learning_rate=0.002)
+    model = make_agent(config, _env())
+    assert isinstance(model, sbx.CrossQ) and model.action_noise is None
+    assert exploration_callback(config) is None
+    assert model.lr_schedule(1) == model.qf_learning_rate == 0.002
+    assert model.policy.net_arch_pi == model.policy.net_arch_qf == [32, 32]
+    leaves = model_leaves(model)
+    paths = [p for p, _ in leaves["qf_state"]]
+    assert any("batch_stats" in p for p in paths)
+    assert not any("target" in p for name in leaves for p, _ in leaves[name])
+    _learn(model, config, 120)
+    stats = [x for p, x in model_leaves(model)["qf_state"] if "batch_stats" in p and "mean" in p]
+    assert stats and any(np.abs(x).max() > 0 for x in stats)  # the moments have moved
+    with pytest.raises(ValueError, match="algorithm: crossq is SBX's"):
+        AgentConfig(library="sb3", algorithm="crossq")
+    with pytest.raises(ValueError, match="demonstrations need algorithm ddpg or td3, not crossq"):
+        AgentConfig(library="sbx", algorithm="crossq", demo_episodes=2)
 
 
 def test_fewer_gradient_steps_than_env_steps_count_as_configured():

@@ -107,6 +107,11 @@ def test_sbx_refuses_what_it_cannot_do():
         TrainConfig(library="sbx", obs_mode="rgbd")
     with pytest.raises(ConfigError, match="library"):
         TrainConfig(library="jax")
+    with pytest.raises(ConfigError, match="algorithm: crossq is SBX's"):
+        TrainConfig(algorithm="crossq", library="sb3")
+    with pytest.raises(ConfigError, match="algorithm: 'redq' is not one of ddpg, td3, sac, crossq"):
+        TrainConfig(algorithm="redq")  # type: ignore[arg-type]
+    assert TrainConfig(algorithm="crossq", library="sbx").algorithm == "crossq"
 
 
 def test_actor_hidden_fields_are_checked_before_training():
