@@ -5,7 +5,9 @@
 
 Each seed is one `cfrs train` of the recipe unchanged (keep_best, its own budget), run two at a
 time by `time_to_success.run` (relaunched, it goes on where it stopped); its kept model is
-evaluated on the same held-out layouts (seeds 10,000,000 + k, 3-7 obstacles). Printed and
+evaluated on the same held-out layouts (seeds 10,000,000 + k, 3-7 obstacles); with
+``--carry`` the seeds an earlier JSON measured (on this machine or another) are kept, so ten
+seeds can be spread over several sessions (``--carry F --json F``). Printed and
 written: per seed the held-out success and collisions with Wilson intervals and the steps to
 90 % validation success; over the seeds the IQM of the success rates with a bootstrap
 interval (Agarwal et al. 2021), the worst seed, and how many seeds reach 95 %. The verdict
@@ -20,7 +22,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from time_to_success import Variant, parse_seeds, run
+from time_to_success import Variant, parse_seeds, read_prior, run
 
 from cfrs.atomic import atomic_write_text
 
@@ -78,6 +80,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, help="folder of the runs; unset: runs/seed_sweep/RECIPE")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
+    p.add_argument("--carry", type=Path, help="an earlier JSON: its measured seeds are kept")
     args = p.parse_args()
     seeds = parse_seeds(args.seeds)
     out = args.out or Path("runs/seed_sweep") / args.config.stem
@@ -89,6 +92,7 @@ def main() -> None:
         parallel=args.parallel,
         eval_episodes=args.eval_episodes,
         note=args.note,
+        prior=read_prior(args.carry),
     )
     spread = result["variants"][0]
     result["verdict"] = verdict(spread, len(seeds)) if "iqm_success" in spread else None

@@ -21,7 +21,10 @@ model (model.zip, or best.npz of a stopped run: keep_best's choice so far) is th
 by `cfrs eval` on ``--eval-episodes`` held-out layouts (seeds 10,000,000 + k, 3-7 obstacles).
 Run again with the same arguments, the benchmark goes on where it stopped: finished runs
 and evaluations are kept, an unfinished run resumes from its last checkpoint (its
-wall-clock then includes the time it was down, and its row says ``resumed``).
+wall-clock then includes the time it was down, and its row says ``resumed``). On a machine
+without the run folders (a fresh one), ``--carry EARLIER.json`` keeps the rows of a result
+this benchmark wrote before for the jobs it measured (same variant, seed and config; rows
+say ``carried`` and the machine they were measured on) and runs the rest.
 
 The JSON names the machine and its load (the 1-minute load average while the runs trained,
 and the other `cfrs` processes found at the start); the table prints per run and per variant
@@ -32,6 +35,8 @@ held-out success and collisions with 95 % Wilson intervals.
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
 import json
 import os
 import platform
@@ -282,6 +287,40 @@ def updates_per_step(config: TrainConfig) -> float:
     return config.gradient_steps / (config.train_freq * config.n_envs)
 
 
+def config_digest(config: TrainConfig) -> str:
+    """16 hex digits over every field of the job's config but ``out``: a row measured from
+    this config on another machine, or into another --out, may be carried (`carry`)."""
+    values = {k: v for k, v in dataclasses.asdict(config).items() if k != "out"}
+    text = json.dumps(values, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def carry(
+    jobs: list[Job], prior: dict[str, Any] | None, target: float, stop: bool, episodes: int
+) -> dict[int, dict[str, Any]]:
+    """Rows of an earlier result (a JSON this benchmark wrote, maybe on another machine) for
+    the jobs it already measured: same variant, seed and config digest, same target, stop
+    and held-out episodes. Those jobs are neither trained nor evaluated again, so a sweep
+    can be spread over machines whose run folders do not survive; each carried row says so
+    and names the machine it was measured on."""
+    if not prior:
+        return {}
+    if (prior.get("target"), prior.get("stop_at_target"), prior.get("eval_episodes")) != (
+        target,
+        stop,
+        episodes,
+    ):
+        return {}
+    done = {(r["variant"], r["seed"], r.get("config_digest")): r for r in prior.get("runs", [])}
+    cpu = prior.get("machine", {}).get("cpu", "")
+    out = {}
+    for k, job in enumerate(jobs):
+        earlier = done.get((job.variant.name, job.seed, config_digest(job.config)))
+        if earlier is not None and (not episodes or "held_out_episodes" in earlier):
+            out[k] = {**earlier, "carried": True, "measured_on": earlier.get("measured_on", cpu)}
+    return out
+
+
 def row(job: Job, evaluation: dict[str, Any] | None) -> dict[str, Any]:
     steps = int(job.last["step"]) if job.last else 0
     wall = (job.last["time"] - job.launched) if job.last and "time" in job.last else None
@@ -302,6 +341,7 @@ def row(job: Job, evaluation: dict[str, Any] | None) -> dict[str, Any]:
         "resumed": job.resumed,
         "load_1min_mean": round(statistics.fmean(job.loads), 2) if job.loads else None,
         "config": job.config_path.name,
+        "config_digest": config_digest(job.config),
     }
     if evaluation is not None:
         n = int(evaluation["episodes"])
@@ -456,9 +496,11 @@ def run(
     stop: bool = False,
     eval_episodes: int = 200,
     note: str = "",
+    prior: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train every (variant, seed), read its time to `target`, evaluate the kept models:
-    the result the JSON holds (`benchmarks/seed_sweep.py` runs it with one variant)."""
+    the result the JSON holds (`benchmarks/seed_sweep.py` runs it with one variant). The
+    jobs that `prior` (an earlier result) already measured are carried, not run."""
     if not recipe.is_file():
         raise SystemExit(f"--config {recipe}: no such file")
     if len({v.name for v in variants}) != len(variants):
@@ -469,9 +511,12 @@ def run(
         for seed in seeds
         for v in variants
     ]
-    train_all(jobs, parallel, target, stop)
-    evaluations = evaluate_all(jobs, eval_episodes, parallel) if eval_episodes else {}
-    rows = [row(job, evaluations.get(k)) for k, job in enumerate(jobs)]
+    carried = carry(jobs, prior, target, stop, eval_episodes)
+    todo = [job for k, job in enumerate(jobs) if k not in carried]
+    train_all(todo, parallel, target, stop)
+    evaluations = evaluate_all(todo, eval_episodes, parallel) if eval_episodes else {}
+    fresh = iter(row(job, evaluations.get(k)) for k, job in enumerate(todo))
+    rows = [carried[k] if k in carried else next(fresh) for k in range(len(jobs))]
     return {
         "recipe": str(recipe),
         "target": target,
@@ -484,6 +529,16 @@ def run(
         "runs": rows,
         "variants": summary(rows, variants),
     }
+
+
+def read_prior(path: Path | None) -> dict[str, Any] | None:
+    """The earlier result --carry names (None: none given); a missing one is refused."""
+    if path is None:
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise SystemExit(f"--carry {path}: not a readable result JSON ({error})") from None
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -510,6 +565,7 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("runs/time_to_success"))
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
+    p.add_argument("--carry", type=Path, help="an earlier JSON: its measured jobs are kept")
     args = p.parse_args()
     result = run(
         args.config,
@@ -521,6 +577,7 @@ def main() -> None:
         stop=args.stop_at_target,
         eval_episodes=args.eval_episodes,
         note=args.note,
+        prior=read_prior(args.carry),
     )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
