@@ -74,7 +74,7 @@ from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from cfrs.agents.demonstrations import with_demonstrations
-from cfrs.agents.extractors import RGBDExtractor
+from cfrs.agents.extractors import ROUTE_FEATURES, RGBDExtractor
 from cfrs.agents.noise import EpsilonDecay, NoiseScheduleCallback, ScaledNoise, ou_noise
 from cfrs.configuration import ConfigError
 
@@ -169,6 +169,16 @@ class AgentConfig:
     gradient_steps: int = -1
     """Gradient steps per round of updates; -1: one per transition just collected
     (train_freq * n_envs). SBX runs a round's steps in one jitted loop."""
+    route_features: Literal["none", "vector", "phase"] = "none"
+    """What an rgbd learner's extractor reads of the route besides the images (sb3;
+    `cfrs.agents.fine_tune.RouteRGBDExtractor`): none (the paper's end-to-end agent), vector
+    (a distilled student's route inputs) or phase (its phase only): a student fits it."""
+    critic_warmup_steps: int = 0
+    """Gradient steps at the start in which only the critics learn (sb3 td3/ddpg;
+    `cfrs.agents.fine_tune`): an actor loaded from a student is not undone by a blank critic."""
+    warmup_actions: Literal["random", "policy"] = "random"
+    """What acts before learning_starts (sb3 td3/ddpg): uniform random actions (SB3's), or
+    the policy with its exploration noise (a loaded student fills the buffer)."""
     demo_episodes: int = 0
     """Scripted demonstrations (ddpg/td3 only): > 0 builds the learner with the cloning term
     of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
@@ -184,6 +194,12 @@ class AgentConfig:
     """Torch device; auto picks CUDA when present."""
     policy_kwargs: dict = field(default_factory=dict, compare=False)
     """Extra SB3 policy kwargs (not part of the file config)."""
+
+    @property
+    def fine_tunes(self) -> bool:
+        """Whether the learner is `cfrs.agents.fine_tune`'s (critic warm-up or policy
+        warm-up actions)."""
+        return self.critic_warmup_steps > 0 or self.warmup_actions == "policy"
 
     def __post_init__(self) -> None:
         checks = [
@@ -210,6 +226,9 @@ class AgentConfig:
             ("actor_squash_penalty", self.actor_squash_penalty >= 0, ">= 0"),
             ("actor_temporal_smoothness", self.actor_temporal_smoothness >= 0, ">= 0"),
             ("demo_episodes", self.demo_episodes >= 0, ">= 0"),
+            ("route_features", self.route_features in ROUTE_FEATURES, f"one of {ROUTE_FEATURES}"),
+            ("critic_warmup_steps", self.critic_warmup_steps >= 0, ">= 0"),
+            ("warmup_actions", self.warmup_actions in ("random", "policy"), "random or policy"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
             ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
         ]
@@ -222,6 +241,13 @@ class AgentConfig:
             )
         if self.algorithm == "crossq" and self.library != "sbx":
             raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
+        if self.fine_tunes and (self.library != "sb3" or self.algorithm not in ("td3", "ddpg")):
+            raise ConfigError(
+                "critic_warmup_steps, warmup_actions: need library sb3 and algorithm td3 or "
+                f"ddpg, got {self.library} {self.algorithm}"
+            )
+        if self.route_features != "none" and self.library != "sb3":
+            raise ConfigError("route_features: the route-reading extractor is sb3's (torch)")
         if self.actor_squash_penalty > 0 and (
             self.library != "sbx" or self.algorithm not in ("td3", "ddpg")
         ):
@@ -499,7 +525,18 @@ def make_agent(
     cls = ALGORITHMS[config.algorithm]
     if config.demo_episodes > 0:
         cls = with_demonstrations(cls)
+    if config.fine_tunes:
+        from cfrs.agents.fine_tune import fine_tune_class
+
+        cls = fine_tune_class(cls, config.critic_warmup_steps, config.warmup_actions == "policy")
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
+    if config.route_features != "none":
+        if not isinstance(env.observation_space, gym.spaces.Dict):
+            raise ValueError("route_features: reads the route beside the images (obs_mode rgbd)")
+        from cfrs.agents.fine_tune import route_policy_kwargs
+
+        for key, value in route_policy_kwargs(config.route_features, config.features_dim).items():
+            policy_kwargs.setdefault(key, value)
     if isinstance(env.observation_space, gym.spaces.Dict):
         if config.n_steps > 1:
             raise ValueError(

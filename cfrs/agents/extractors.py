@@ -44,6 +44,10 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+ROUTE_FEATURES: tuple[str, ...] = ("none", "vector", "phase")
+"""What an rgbd learner's extractor reads of the route besides the images: nothing (this
+module's `RGBDExtractor`: the paper's end-to-end agent), a distilled student's route inputs
+with the vector to the active goal, or its phase only (`cfrs.agents.fine_tune`)."""
 DEPTH_SCALE_MM = 1000.0
 """The env stores depth as uint16 millimetres."""
 DEPTH_RANGE_M = 4.5

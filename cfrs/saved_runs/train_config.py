@@ -23,6 +23,8 @@ EVAL_SEED_BASE = 10_000_000
 VALIDATION_SEED_BASE = 20_000_000
 """Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
 ASYMMETRIC_CRITIC = "asymcritic"
+FINE_TUNED_STUDENT = "ftstudent"
+"""The learning aid of a learner whose actor starts as a distilled student."""
 PLANNED_ROUTE = "plannedroute"
 """The learning aid of a phase-goal route planned around the movable obstacles."""
 """The learning aid of ``asymmetric = true`` (a critic on the privileged state), as run folders
@@ -205,6 +207,22 @@ class TrainConfig:
     (`cfrs.agents.asymmetric`). The critic is used only in training, so the deployed policy
     still acts on images alone; but it learned from privileged state: a learning aid, named
     asymcritic in the run folder and reported apart."""
+    route_features: Literal["none", "vector", "phase"] = "none"
+    """What the rgbd learner's extractor reads of the route besides the images (library sb3;
+    `cfrs.agents.fine_tune`): none (the paper's end-to-end agent), vector or phase (a
+    distilled student's route inputs, with or without the vector to the active goal)."""
+    init_student: str | None = None
+    """A distilled student (`cfrs distill` run folder or student.npz) whose weights start
+    the actor and the critics' image encoders (obs_mode rgbd, library sb3, td3 or ddpg;
+    features_dim, net_arch, route_features and image_size its own): RL fine-tuning of the
+    student, issue 29. The student learned from a privileged teacher: a learning aid, named
+    ftstudent in the run folder and reported apart."""
+    critic_warmup_steps: int = 0
+    """Gradient steps at the start in which only the critics learn (sb3 td3/ddpg): a loaded
+    student is not undone by a critic that knows nothing yet."""
+    warmup_actions: Literal["random", "policy"] = "random"
+    """What acts in the first learning_starts steps (sb3 td3/ddpg): uniform random actions,
+    or the policy with its exploration noise (a loaded student fills the buffer)."""
     train_freq: int = 1
     """Env steps (of every env) between two rounds of gradient steps; 1: after every step,
     as the paper's Algorithm 1."""
@@ -383,6 +401,31 @@ class TrainConfig:
             )
         if self.algorithm == "crossq" and self.library != "sbx":
             raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
+        need(
+            "route_features",
+            self.route_features in ("none", "vector", "phase"),
+            "none, vector or phase",
+        )
+        need("critic_warmup_steps", self.critic_warmup_steps >= 0, ">= 0")
+        need("warmup_actions", self.warmup_actions in ("random", "policy"), "random or policy")
+        if self.route_features != "none" and (self.obs_mode != "rgbd" or self.library != "sb3"):
+            raise ConfigError(
+                "route_features: reads the route beside the images: needs obs_mode 'rgbd' and "
+                f"library 'sb3', got {self.obs_mode!r}, {self.library!r}"
+            )
+        tuning = self.critic_warmup_steps > 0 or self.warmup_actions == "policy"
+        if (tuning or self.init_student is not None) and (
+            self.library != "sb3" or self.algorithm not in ("td3", "ddpg")
+        ):
+            raise ConfigError(
+                "init_student, critic_warmup_steps, warmup_actions: need library sb3 and "
+                f"algorithm td3 or ddpg, got {self.library} {self.algorithm}"
+            )
+        if self.init_student is not None:
+            if self.obs_mode != "rgbd":
+                raise ConfigError("init_student: a student acts on images: needs obs_mode 'rgbd'")
+            if not Path(self.init_student).exists():
+                raise ConfigError(f"init_student: {self.init_student}: no such file or folder")
         if self.phase_route is not None:
             from cfrs.envs.phase_goals import PhaseGoalError, load_routes
 
@@ -470,6 +513,8 @@ def learning_aids(config: TrainConfig) -> list[str]:
         aids.append(ASYMMETRIC_CRITIC)
     if config.planned_route:
         aids.append(PLANNED_ROUTE)
+    if config.init_student is not None:
+        aids.append(FINE_TUNED_STUDENT)
     return aids
 
 

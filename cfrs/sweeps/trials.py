@@ -60,12 +60,16 @@ NEUTRAL_ADDITIONS: dict[str, Any] = {
     "actor_temporal_smoothness": 0.0,
     "align_step_clamp": False,
     "cell": None,
+    "critic_warmup_steps": 0,
     "gradient_steps": -1,
+    "init_student": None,
     "obstacles": "nearest",
     "planned_route": False,
     "reward_route": "straight",
+    "route_features": "none",
     "set_encoder": "none",
     "train_freq": 1,
+    "warmup_actions": "random",
 }
 """TrainConfig fields added after trials were first hashed, each with the value that trains
 exactly as before the field existed: at that value a field is left out of the trial id, so a

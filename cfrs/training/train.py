@@ -40,7 +40,7 @@ from typing import Any
 import gymnasium as gym
 
 from cfrs.atomic import atomic_write_text
-from cfrs.configuration import ConfigError, to_toml
+from cfrs.configuration import ConfigError, from_dict, to_toml
 from cfrs.evaluation.stats import rates_line, summarise
 from cfrs.saved_runs.envs import env_factory, env_kwargs, make_vec_env
 from cfrs.saved_runs.folder import (
@@ -87,6 +87,45 @@ def resolve(config: TrainConfig) -> TrainConfig:
     )
 
 
+def check_student(config: TrainConfig) -> None:
+    """A ConfigError naming each setting that must be the student's (`init_student`) for
+    its networks to fit the learner's: checked before the run folder is made."""
+    from cfrs.saved_runs.distill_config import DistillConfig
+    from cfrs.saved_runs.students import read_student, student_file
+
+    try:
+        _, meta = read_student(student_file(Path(config.init_student)))
+    except Exception as error:
+        raise ConfigError(f"init_student: {config.init_student}: {error}") from None
+    student_config = from_dict(DistillConfig, {**meta["config"], "resume": None})
+    route = None if meta["env_kwargs"].get("phase_goals") else "none"  # no route to read
+    wanted = {
+        "image_size": student_config.image_size,
+        "features_dim": student_config.features_dim,
+        "net_arch": tuple(student_config.net_arch),
+        "route_features": route or ("vector" if student_config.route_vector else "phase"),
+    }
+    differ = {k: v for k, v in wanted.items() if getattr(config, k) != v}
+    if differ:
+        fix = ", ".join(
+            f"{k} = {list(v) if isinstance(v, tuple) else v!r}" for k, v in differ.items()
+        )
+        raise ConfigError(f"init_student: {config.init_student} needs {fix}")
+
+
+def start_from_student(model, config: TrainConfig) -> None:
+    """Put the distilled student `config.init_student` (checked by `check_student`) into a
+    fresh `model` (`cfrs.agents.fine_tune.copy_student`)."""
+    from cfrs.agents.fine_tune import copy_student
+    from cfrs.saved_runs.students import load_student
+
+    student, _, _ = load_student(config.init_student, env=model.env)
+    try:
+        copy_student(model, student)
+    except ValueError as error:
+        raise ConfigError(f"init_student: {config.init_student}: {error}") from None
+
+
 def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence[str] = ()) -> Path:
     """Train (or resume) one run; returns its folder. Extra SB3 `callbacks` run last.
 
@@ -112,6 +151,8 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
         config = resume_config(run_dir, {k: getattr(config, k) for k in given})
     else:
         config = resolve(config)
+        if config.init_student is not None:
+            check_student(config)
         run_dir = new_run_dir(config)
         atomic_write_text(run_dir / "config.toml", to_toml(config))
     if config.torch_threads > 0:
@@ -167,6 +208,8 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
                 config, seed=seed % EVAL_SEED_BASE, learning_starts=learning_starts
             )
             model = make_agent(agent, env, buffer_size=config.buffer_size)
+            if checkpoint is None and config.init_student is not None:
+                start_from_student(model, config)
             if checkpoint is not None:
                 restore_checkpoint(model, checkpoint)
                 if not resumed_without_replay:
