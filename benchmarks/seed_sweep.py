@@ -22,7 +22,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from time_to_success import Variant, parse_seeds, read_prior, run
+from time_to_success import Variant, parse_seeds, read_priors, run
 
 from cfrs.atomic import atomic_write_text
 
@@ -80,7 +80,9 @@ def main() -> None:
     p.add_argument("--out", type=Path, help="folder of the runs; unset: runs/seed_sweep/RECIPE")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
-    p.add_argument("--carry", type=Path, help="an earlier JSON: its measured seeds are kept")
+    p.add_argument(
+        "--carry", type=Path, action="append", help="an earlier JSON: its seeds are kept (repeat)"
+    )
     args = p.parse_args()
     seeds = parse_seeds(args.seeds)
     out = args.out or Path("runs/seed_sweep") / args.config.stem
@@ -92,7 +94,7 @@ def main() -> None:
         parallel=args.parallel,
         eval_episodes=args.eval_episodes,
         note=args.note,
-        prior=read_prior(args.carry),
+        priors=read_priors(args.carry),
     )
     spread = result["variants"][0]
     result["verdict"] = verdict(spread, len(seeds)) if "iqm_success" in spread else None

@@ -23,8 +23,9 @@ Run again with the same arguments, the benchmark goes on where it stopped: finis
 and evaluations are kept, an unfinished run resumes from its last checkpoint (its
 wall-clock then includes the time it was down, and its row says ``resumed``). On a machine
 without the run folders (a fresh one), ``--carry EARLIER.json`` keeps the rows of a result
-this benchmark wrote before for the jobs it measured (same variant, seed and config; rows
-say ``carried`` and the machine they were measured on) and runs the rest.
+this benchmark wrote before (repeat it for several) for the jobs it measured (same variant,
+seed and config; rows say ``carried`` and the machine they were measured on) and runs the
+rest.
 
 The JSON names the machine and its load (the 1-minute load average while the runs trained,
 and the other `cfrs` processes found at the start); the table prints per run and per variant
@@ -163,16 +164,19 @@ def launch(job: Job, target: float, stop: bool) -> bool:
     its run is finished, or it reached the target and runs stop there. A relaunched
     benchmark finds its jobs' folders and goes on from their last checkpoints."""
     job.config_path.parent.mkdir(parents=True, exist_ok=True)
-    text = to_toml(job.config)
-    if job.config_path.is_file() and job.config_path.read_text() != text:
-        raise SystemExit(
-            f"{job.config_path}: holds another config for variant {job.variant.name}; "
-            "give the changed variant a new NAME or another --out"
-        )
-    atomic_write_text(job.config_path, text)
+    if job.config_path.is_file():  # by value: a newer cfrs documents its fields otherwise
+        earlier = from_dict(TrainConfig, load_toml(TrainConfig, job.config_path))
+        if earlier != job.config:
+            raise SystemExit(
+                f"{job.config_path}: holds another config for variant {job.variant.name}; "
+                "give the changed variant a new NAME or another --out"
+            )
+    else:
+        atomic_write_text(job.config_path, to_toml(job.config))
     stamp = job.beside(".launch.json")
     first = json.loads(stamp.read_text()) if stamp.is_file() else {"launched": time.time()}
     job.launched, job.resumed = first["launched"], first.get("resumed", False)
+    job.loads, job.ended = list(first.get("loads", [])), first.get("ended", 0.0)
     folder = run_folder(job)
     if folder is not None and not stamp.is_file():
         raise SystemExit(
@@ -189,12 +193,19 @@ def launch(job: Job, target: float, stop: bool) -> bool:
     else:
         command += ["--resume", str(folder)]
         job.resumed = True
-    atomic_write_text(stamp, json.dumps({"launched": job.launched, "resumed": job.resumed}))
+    remember(job)
     log = job.beside(".log").open("a")
     job.process = subprocess.Popen(
         command, stdout=log, stderr=subprocess.STDOUT, env={**os.environ, **job.variant.env}
     )
     return True
+
+
+def remember(job: Job) -> None:
+    """Keep the job's launch time, load samples and end in OUT/NAME__SEED.launch.json, so a
+    relaunched benchmark reports a finished run as the run that measured it did."""
+    record = {"launched": job.launched, "resumed": job.resumed, "ended": job.ended}
+    atomic_write_text(job.beside(".launch.json"), json.dumps({**record, "loads": job.loads}))
 
 
 def stop_process(process: subprocess.Popen) -> None:
@@ -227,6 +238,7 @@ def train_all(jobs: list[Job], parallel: int, target: float, stop: bool) -> None
                 job.ended = time.time()
                 watch(job, target)
                 running.remove(job)
+                remember(job)
                 if job.process.returncode != 0 and not job.stopped:
                     print(
                         f"{job.variant.name} seed {job.seed}: cfrs train exited "
@@ -296,28 +308,32 @@ def config_digest(config: TrainConfig) -> str:
 
 
 def carry(
-    jobs: list[Job], prior: dict[str, Any] | None, target: float, stop: bool, episodes: int
+    jobs: list[Job], priors: list[dict[str, Any]], target: float, stop: bool, episodes: int
 ) -> dict[int, dict[str, Any]]:
-    """Rows of an earlier result (a JSON this benchmark wrote, maybe on another machine) for
-    the jobs it already measured: same variant, seed and config digest, same target, stop
-    and held-out episodes. Those jobs are neither trained nor evaluated again, so a sweep
-    can be spread over machines whose run folders do not survive; each carried row says so
-    and names the machine it was measured on."""
-    if not prior:
-        return {}
-    if (prior.get("target"), prior.get("stop_at_target"), prior.get("eval_episodes")) != (
-        target,
-        stop,
-        episodes,
-    ):
-        return {}
-    done = {(r["variant"], r["seed"], r.get("config_digest")): r for r in prior.get("runs", [])}
-    cpu = prior.get("machine", {}).get("cpu", "")
+    """Rows of earlier results (JSONs this benchmark wrote, maybe on other machines) for the
+    jobs they already measured: same variant, seed and config digest, same target, stop and
+    held-out episodes. Those jobs are neither trained nor evaluated again, so a sweep can be
+    spread over machines whose run folders do not survive; each carried row says so and
+    names the machine it was measured on."""
+    done: dict[tuple, dict[str, Any]] = {}
+    for prior in priors:
+        if (prior.get("target"), prior.get("stop_at_target"), prior.get("eval_episodes")) != (
+            target,
+            stop,
+            episodes,
+        ):
+            continue
+        cpu = prior.get("machine", {}).get("cpu", "")
+        for r in prior.get("runs", []):
+            done[(r["variant"], r["seed"], r.get("config_digest"))] = {
+                **r,
+                "measured_on": r.get("measured_on", cpu),
+            }
     out = {}
     for k, job in enumerate(jobs):
         earlier = done.get((job.variant.name, job.seed, config_digest(job.config)))
         if earlier is not None and (not episodes or "held_out_episodes" in earlier):
-            out[k] = {**earlier, "carried": True, "measured_on": earlier.get("measured_on", cpu)}
+            out[k] = {**earlier, "carried": True}
     return out
 
 
@@ -496,11 +512,11 @@ def run(
     stop: bool = False,
     eval_episodes: int = 200,
     note: str = "",
-    prior: dict[str, Any] | None = None,
+    priors: list[dict[str, Any]] = (),
 ) -> dict[str, Any]:
     """Train every (variant, seed), read its time to `target`, evaluate the kept models:
     the result the JSON holds (`benchmarks/seed_sweep.py` runs it with one variant). The
-    jobs that `prior` (an earlier result) already measured are carried, not run."""
+    jobs that `priors` (earlier results) already measured are carried, not run."""
     if not recipe.is_file():
         raise SystemExit(f"--config {recipe}: no such file")
     if len({v.name for v in variants}) != len(variants):
@@ -511,7 +527,7 @@ def run(
         for seed in seeds
         for v in variants
     ]
-    carried = carry(jobs, prior, target, stop, eval_episodes)
+    carried = carry(jobs, list(priors), target, stop, eval_episodes)
     todo = [job for k, job in enumerate(jobs) if k not in carried]
     train_all(todo, parallel, target, stop)
     evaluations = evaluate_all(todo, eval_episodes, parallel) if eval_episodes else {}
@@ -531,14 +547,15 @@ def run(
     }
 
 
-def read_prior(path: Path | None) -> dict[str, Any] | None:
-    """The earlier result --carry names (None: none given); a missing one is refused."""
-    if path is None:
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError) as error:
-        raise SystemExit(f"--carry {path}: not a readable result JSON ({error})") from None
+def read_priors(paths: list[Path] | None) -> list[dict[str, Any]]:
+    """The earlier results --carry names; one that cannot be read is refused by name."""
+    priors = []
+    for path in paths or []:
+        try:
+            priors.append(json.loads(path.read_text()))
+        except (OSError, ValueError) as error:
+            raise SystemExit(f"--carry {path}: not a readable result JSON ({error})") from None
+    return priors
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -565,7 +582,9 @@ def main() -> None:
     p.add_argument("--out", type=Path, default=Path("runs/time_to_success"))
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--note", default="", help="what else ran on the machine (for the JSON)")
-    p.add_argument("--carry", type=Path, help="an earlier JSON: its measured jobs are kept")
+    p.add_argument(
+        "--carry", type=Path, action="append", help="an earlier JSON: its jobs are kept (repeat)"
+    )
     args = p.parse_args()
     result = run(
         args.config,
@@ -577,7 +596,7 @@ def main() -> None:
         stop=args.stop_at_target,
         eval_episodes=args.eval_episodes,
         note=args.note,
-        prior=read_prior(args.carry),
+        priors=read_priors(args.carry),
     )
     args.json.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
