@@ -80,11 +80,10 @@ from cfrs.configuration import ConfigError
 
 Algorithm = Literal["ddpg", "td3", "sac", "crossq"]
 ALGORITHMS: dict[str, type[OffPolicyAlgorithm]] = {"ddpg": DDPG, "td3": TD3, "sac": SAC}
-"""SB3's learners; SBX has these and CrossQ (`sbx_class`)."""
+"""Algorithm name -> SB3 class; SBX has these and CrossQ (`sbx_class`)."""
 ALGORITHM_NAMES: tuple[str, ...] = ("ddpg", "td3", "sac", "crossq")
 STOCHASTIC: tuple[str, ...] = ("sac", "crossq")
 """Learners that explore through their own stochastic policy (no action noise, no epsilon)."""
-"""Algorithm name -> SB3 class."""
 Library = Literal["sb3", "sbx"]
 LIBRARIES: tuple[str, ...] = ("sb3", "sbx")
 """The learner libraries: Stable-Baselines3 (torch) or SBX (JAX)."""
