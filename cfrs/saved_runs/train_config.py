@@ -23,12 +23,12 @@ EVAL_SEED_BASE = 10_000_000
 VALIDATION_SEED_BASE = 20_000_000
 """Periodic evaluation episode k uses seed VALIDATION_SEED_BASE + k."""
 ASYMMETRIC_CRITIC = "asymcritic"
-FINE_TUNED_STUDENT = "ftstudent"
-"""The learning aid of a learner whose actor starts as a distilled student."""
-PLANNED_ROUTE = "plannedroute"
-"""The learning aid of a phase-goal route planned around the movable obstacles."""
 """The learning aid of ``asymmetric = true`` (a critic on the privileged state), as run folders
 and evaluation results name it: one token, like the others, so it can stand in a folder name."""
+PLANNED_ROUTE = "plannedroute"
+"""The learning aid of a phase-goal route planned around the movable obstacles."""
+FINE_TUNED_STUDENT = "ftstudent"
+"""The learning aid of a learner whose actor starts as a distilled student (`init_student`)."""
 STAGES = ("reach", "transfer", "return")
 """The full task's stages in order (`cfrs.envs.tasks.STAGES`, without importing MuJoCo)."""
 
