@@ -18,13 +18,10 @@ collisions at or under 2 % on every seed.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Any
 
-from time_to_success import Variant, parse_seeds, read_priors, run
-
-from cfrs.atomic import atomic_write_text
+from time_to_success import Variant, parse_seeds, read_priors, run, write_result
 
 TARGET_SEEDS_AT_95 = 0.9
 """Fraction of seeds at or above 95 % held-out success the target asks for (9 of 10)."""
@@ -41,6 +38,15 @@ def verdict(spread: dict[str, Any], seeds: int) -> dict[str, Any]:
         "no_seed_under_80": spread["worst_seed_success"] >= FLOOR,
         "collisions_at_most_2pct": spread["worst_seed_collision"] <= MAX_COLLISION,
     }
+
+
+def judged(result: dict[str, Any], seeds: int) -> dict[str, Any]:
+    """`result` with issue 32's verdict, once every seed has a held-out evaluation (None
+    before: a partial result judges nothing)."""
+    spread = result["variants"][0]
+    complete = all("held_out_episodes" in r for r in result["runs"])
+    ready = complete and "iqm_success" in spread
+    return {**result, "verdict": verdict(spread, seeds) if ready else None}
 
 
 def table(result: dict[str, Any]) -> str:
@@ -95,11 +101,10 @@ def main() -> None:
         eval_episodes=args.eval_episodes,
         note=args.note,
         priors=read_priors(args.carry),
+        on_progress=lambda partial: write_result(args.json, judged(partial, len(seeds))),
     )
-    spread = result["variants"][0]
-    result["verdict"] = verdict(spread, len(seeds)) if "iqm_success" in spread else None
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    result = judged(result, len(seeds))
+    write_result(args.json, result)
     print(table(result))
     print(f"wrote {args.json}")
 

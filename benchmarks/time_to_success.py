@@ -254,8 +254,11 @@ def kept_model(folder: Path) -> Path:
     raise FileNotFoundError(f"{folder}: neither model.zip nor best.npz")
 
 
-def evaluate_all(jobs: list[Job], episodes: int, parallel: int) -> dict[int, dict[str, Any]]:
-    """`cfrs eval` of every job's kept model on the same held-out layouts, `parallel` at once."""
+def evaluate_all(
+    jobs: list[Job], episodes: int, parallel: int, on_result=None
+) -> dict[int, dict[str, Any]]:
+    """`cfrs eval` of every job's kept model on the same held-out layouts, `parallel` at once;
+    ``on_result(results)`` after each one that finishes (a partial result is written)."""
     pending = [(k, j) for k, j in enumerate(jobs) if run_folder(j) is not None]
     running: list[tuple[int, subprocess.Popen, Path]] = []
     results: dict[int, dict[str, Any]] = {}
@@ -289,6 +292,8 @@ def evaluate_all(jobs: list[Job], episodes: int, parallel: int) -> dict[int, dic
                 running.remove(item)
                 if out.is_file():
                     results[k] = json.loads(out.read_text())
+                    if on_result is not None:
+                        on_result(results)
     return results
 
 
@@ -513,10 +518,13 @@ def run(
     eval_episodes: int = 200,
     note: str = "",
     priors: list[dict[str, Any]] = (),
+    on_progress=None,
 ) -> dict[str, Any]:
     """Train every (variant, seed), read its time to `target`, evaluate the kept models:
     the result the JSON holds (`benchmarks/seed_sweep.py` runs it with one variant). The
-    jobs that `priors` (earlier results) already measured are carried, not run."""
+    jobs that `priors` (earlier results) already measured are carried, not run;
+    ``on_progress(result)`` gets the result so far after training and after each evaluation,
+    so what is measured survives a machine that goes before the sweep ends."""
     if not recipe.is_file():
         raise SystemExit(f"--config {recipe}: no such file")
     if len({v.name for v in variants}) != len(variants):
@@ -530,21 +538,37 @@ def run(
     carried = carry(jobs, list(priors), target, stop, eval_episodes)
     todo = [job for k, job in enumerate(jobs) if k not in carried]
     train_all(todo, parallel, target, stop)
-    evaluations = evaluate_all(todo, eval_episodes, parallel) if eval_episodes else {}
-    fresh = iter(row(job, evaluations.get(k)) for k, job in enumerate(todo))
-    rows = [carried[k] if k in carried else next(fresh) for k in range(len(jobs))]
-    return {
-        "recipe": str(recipe),
-        "target": target,
-        "stop_at_target": stop,
-        "eval_episodes": eval_episodes,
-        "seeds": seeds,
-        "parallel": parallel,
-        "machine": host,
-        "note": note,
-        "runs": rows,
-        "variants": summary(rows, variants),
-    }
+
+    def result(evaluations: dict[int, dict[str, Any]]) -> dict[str, Any]:
+        fresh = iter(row(job, evaluations.get(k)) for k, job in enumerate(todo))
+        rows = [carried[k] if k in carried else next(fresh) for k in range(len(jobs))]
+        return {
+            "recipe": str(recipe),
+            "target": target,
+            "stop_at_target": stop,
+            "eval_episodes": eval_episodes,
+            "seeds": seeds,
+            "parallel": parallel,
+            "machine": host,
+            "note": note,
+            "runs": rows,
+            "variants": summary(rows, variants),
+        }
+
+    report = on_progress or (lambda _: None)
+    report(result({}))
+    evaluations = {}
+    if eval_episodes:
+        evaluations = evaluate_all(
+            todo, eval_episodes, parallel, on_result=lambda done: report(result(done))
+        )
+    return result(evaluations)
+
+
+def write_result(path: Path, result: dict[str, Any]) -> None:
+    """The result JSON, atomically (a partial one while the benchmark runs)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(path, json.dumps(result, indent=2) + "\n")
 
 
 def read_priors(paths: list[Path] | None) -> list[dict[str, Any]]:
@@ -597,9 +621,9 @@ def main() -> None:
         eval_episodes=args.eval_episodes,
         note=args.note,
         priors=read_priors(args.carry),
+        on_progress=lambda partial: write_result(args.json, partial),
     )
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(args.json, json.dumps(result, indent=2) + "\n")
+    write_result(args.json, result)
     print(text_table(result["runs"], result["variants"]))
     print(f"wrote {args.json}")
 
