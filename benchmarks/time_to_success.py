@@ -305,9 +305,17 @@ def updates_per_step(config: TrainConfig) -> float:
 
 
 def config_digest(config: TrainConfig) -> str:
-    """16 hex digits over every field of the job's config but ``out``: a row measured from
-    this config on another machine, or into another --out, may be carried (`carry`)."""
-    values = {k: v for k, v in dataclasses.asdict(config).items() if k != "out"}
+    """16 hex digits over every field of the job's config but ``out``, leaving out a field
+    added later while it has the value that trains as before it existed (as trial ids do,
+    `cfrs.sweeps.trials.NEUTRAL_ADDITIONS`): a row measured from this config on another
+    machine, into another --out or by an older cfrs may be carried (`carry`)."""
+    from cfrs.sweeps.trials import NEUTRAL_ADDITIONS
+
+    values = {
+        k: v
+        for k, v in dataclasses.asdict(config).items()
+        if k != "out" and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
+    }
     text = json.dumps(values, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
