@@ -12,7 +12,7 @@ from cfrs.envs import phase_goals as pg
 from cfrs.envs import tasks
 from cfrs.envs.action_modes import ACTION_MODES, TCP_STEP_MODES
 from cfrs.envs.layout import CELLS, MAX_OBSTACLES, Layout
-from cfrs.envs.lighting import MAX_LIGHTING
+from cfrs.envs.lighting import checked_strength
 from cfrs.envs.observations import check_obstacle_view
 from cfrs.rewards import RewardConfig
 
@@ -56,12 +56,9 @@ def check_camera_jitter(jitter: Any, obs_mode: str) -> tuple[float, float]:
 
 
 def check_lighting(strength: Any, obs_mode: str, renderer: str = "egl") -> float:
-    """`lighting` as a float in [0, MAX_LIGHTING], or a ValueError that names what is wrong."""
-    if isinstance(strength, bool) or not isinstance(strength, int | float | np.number):
-        raise ValueError(f"lighting must be a number in [0, {MAX_LIGHTING:g}], got {strength!r}")
-    strength = float(strength)
-    if not 0.0 <= strength <= MAX_LIGHTING:  # also refuses NaN
-        raise ValueError(f"lighting must be in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    """`lighting` as a float in [0, MAX_LIGHTING] (`lighting.checked_strength`) that the
+    observation can show, or a ValueError that names what is wrong."""
+    strength = checked_strength(strength)
     if strength and obs_mode != "rgbd":
         raise ValueError(
             f"lighting changes the cameras' RGB images, which obs_mode {obs_mode!r} does not "

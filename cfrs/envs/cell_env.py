@@ -263,9 +263,9 @@ class TextileCellEnv(gym.Env):
         """Every pixel of every camera (depth and RGB) is zero; nothing is rendered: a probe
         of whether an rgbd policy looks (`cfrs eval --blank-cameras`)."""
         self.camera_jitter = checked.camera_jitter
+        """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.lighting = checked.lighting
         """Strength of each reset's lighting change (`lighting.varied_lighting`); 0: none."""
-        """(m, deg): how far each reset moves and turns every camera (`cameras.jittered_poses`)."""
         self.max_joint_step = float(max_joint_step)
         self.action_mode = action_mode
         self.leg_frame_stages = checked.leg_frame_stages

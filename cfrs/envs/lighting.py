@@ -10,11 +10,11 @@ Pure NumPy, like ``cameras.py``.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
-__all__ = ["MAX_LIGHTING", "Lighting", "varied_lighting"]
+__all__ = ["MAX_LIGHTING", "Lighting", "checked_strength", "varied_lighting"]
 
 MAX_LIGHTING = 0.9
 """Largest strength: at 1 a light could go out altogether, which is a blind test, not a
@@ -38,6 +38,16 @@ class Lighting(NamedTuple):
     """(3,) the headlight's diffuse colour (shines along the camera's view)."""
 
 
+def checked_strength(strength: Any) -> float:
+    """``strength`` as a float in [0, MAX_LIGHTING], or a ValueError that names it."""
+    if isinstance(strength, bool) or not isinstance(strength, int | float | np.number):
+        raise ValueError(f"lighting must be a number in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    strength = float(strength)
+    if not 0.0 <= strength <= MAX_LIGHTING:  # also refuses NaN
+        raise ValueError(f"lighting must be in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    return strength
+
+
 def varied_lighting(rng: np.random.Generator, nominal: Lighting, strength: float) -> Lighting:
     """The nominal lighting as changed by ``strength`` in [0, MAX_LIGHTING].
 
@@ -48,8 +58,7 @@ def varied_lighting(rng: np.random.Generator, nominal: Lighting, strength: float
     degrees, keeping its elevation. Colours are clipped to [0, 1], as MuJoCo's are. At
     strength 0 nothing is drawn and the nominal lighting comes back unchanged.
     """
-    if not 0.0 <= strength <= MAX_LIGHTING:  # also refuses NaN
-        raise ValueError(f"lighting must be in [0, {MAX_LIGHTING:g}], got {strength!r}")
+    strength = checked_strength(strength)
     if strength == 0.0:
         return Lighting(*(np.array(part, dtype=float) for part in nominal))
     colours = np.vstack(

@@ -281,6 +281,8 @@ class TrainConfig:
             ("action_mode", ("joint", "tcp", "tcp_task", "tcp_leg")),
             ("library", ("sb3", "sbx")),
             ("noise", ("ou", "gaussian")),
+            ("route_features", ("none", "vector", "phase")),
+            ("warmup_actions", ("random", "policy")),
         ):
             if getattr(self, name) not in choices:
                 raise ConfigError(
@@ -401,13 +403,7 @@ class TrainConfig:
             )
         if self.algorithm == "crossq" and self.library != "sbx":
             raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
-        need(
-            "route_features",
-            self.route_features in ("none", "vector", "phase"),
-            "none, vector or phase",
-        )
         need("critic_warmup_steps", self.critic_warmup_steps >= 0, ">= 0")
-        need("warmup_actions", self.warmup_actions in ("random", "policy"), "random or policy")
         if self.route_features != "none" and (self.obs_mode != "rgbd" or self.library != "sb3"):
             raise ConfigError(
                 "route_features: reads the route beside the images: needs obs_mode 'rgbd' and "
