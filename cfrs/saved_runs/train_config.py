@@ -132,7 +132,8 @@ class TrainConfig:
     """Print a newcomer's reading of the results and what to run next (`make demo`)."""
     keep_best: bool = False
     """Model selection: model.zip is the periodic-evaluation model with the best success
-    rate minus collision rate (the latest among equals), saved as best.npz when it is
+    rate minus collision rate (equal rates ranked by the mean validation return, the latest
+    among full ties), saved as best.npz when it is
     evaluated; the last model is kept as model_last.zip. Validation seeds (20 000 000 + k)
     are disjoint from the final evaluation's, so eval.json stays a held-out estimate.
     Guards against TD3's late collapses (benchmarks/RESULTS.md)."""

@@ -179,10 +179,10 @@ class PeriodicEval(BaseCallback):
         self.best = best
         """(best.npz, checkpoint meta) with keep_best; the best score is read back from
         the history, so a resumed run keeps comparing against it."""
-        self.best_score = -math.inf
+        self.best_score: tuple[float, float] = (-math.inf, -math.inf)
         if best is not None and path.is_file():
             scores = [_score(r) for r in read_jsonl(path)]
-            self.best_score = max(scores, default=-math.inf)
+            self.best_score = max(scores, default=self.best_score)
 
     def _on_training_start(self) -> None:
         self._mark = self.num_timesteps // self.every
@@ -242,6 +242,11 @@ class ProgressBar(BaseCallback):
         self.bar.close()
 
 
-def _score(summary: dict[str, Any]) -> float:
-    """Model-selection score of a periodic evaluation: success rate minus collision rate."""
-    return float(summary["success_rate"]) - float(summary["collision_rate"])
+def _score(summary: dict[str, Any]) -> tuple[float, float]:
+    """Model-selection score of a periodic evaluation: success rate minus collision rate,
+    ties broken by the mean validation return. Twenty layouts cannot tell 92 % from 100 %,
+    so a run that holds 20 of 20 ties at every validation; the return still ranks how the
+    episodes went (benchmarks/RESULTS.md, "Every seed learns"), where the latest of equal
+    rates kept a model that had begun to fall."""
+    rate = float(summary["success_rate"]) - float(summary["collision_rate"])
+    return rate, float(summary["mean_return"])

@@ -532,7 +532,7 @@ def test_sbx_phase_goal_run_keeps_the_best_evaluation_and_resumes(tmp_path):
     T.train(TrainConfig(resume=run))
     history = read_jsonl(run / "eval_history.jsonl")
     assert [h["step"] for h in history] == [100, 200, 300]
-    scores = [h["success_rate"] - h["collision_rate"] for h in history]
+    scores = [(h["success_rate"] - h["collision_rate"], h["mean_return"]) for h in history]
     best_step = max(h["step"] for h, s in zip(history, scores, strict=True) if s == max(scores))
     from cfrs.agents import read_checkpoint
 
@@ -544,6 +544,36 @@ def test_sbx_phase_goal_run_keeps_the_best_evaluation_and_resumes(tmp_path):
     assert result["selected_step"] == best_step and result["learning_aids"] == []
     model, loaded = load_model(run)
     assert loaded.library == "sbx" and type(model).__module__.startswith("sbx")
+
+
+def test_keep_best_breaks_equal_rates_by_the_validation_return(tmp_path):
+    """Seed 0 of the full task held 20 of 20 from 15k to 40k (RESULTS, "Every seed learns"):
+    the return ranks tied rates, a higher rate outranks any return, and a resumed run reads
+    its best back from eval_history.jsonl in the same order."""
+    from cfrs.training.callbacks import PeriodicEval, _score
+
+    def record(step, success, collision, ret):
+        return {
+            "step": step,
+            "success_rate": success,
+            "collision_rate": collision,
+            "mean_return": ret,
+        }
+
+    history = [
+        record(15000, 1.0, 0.0, 202.097),
+        record(30000, 1.0, 0.0, 202.433),
+        record(40000, 1.0, 0.0, 202.419),
+        record(45000, 0.95, 0.0, 260.0),
+        record(50000, 1.0, 0.05, 250.0),
+    ]
+    ranked = sorted(history, key=_score, reverse=True)
+    assert [r["step"] for r in ranked] == [30000, 40000, 15000, 45000, 50000]
+    path = tmp_path / "eval_history.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in history))
+    resumed = PeriodicEval(TrainConfig(), 100, 2, path, best=(tmp_path / "best.npz", {}))
+    assert resumed.best_score == (1.0, 202.433)
+    assert PeriodicEval(TrainConfig(), 100, 2, path).best_score[0] == -float("inf")
 
 
 def test_the_newcomer_explanation_names_the_method_and_the_counts(tmp_path):
