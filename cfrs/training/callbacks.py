@@ -202,10 +202,11 @@ class PeriodicEval(BaseCallback):
         record = {"step": int(self.num_timesteps), "time": time.time(), **summary}
         with self.path.open("a", encoding="utf-8") as fh:
             fh.write(json.dumps(record) + "\n")
-        if self.best is not None and _score(summary) >= self.best_score:
+        score = _score(summary)
+        if self.best is not None and score >= self.best_score:
             from cfrs.agents.checkpoints import save_checkpoint
 
-            self.best_score = _score(summary)
+            self.best_score = score
             path, meta = self.best
             save_checkpoint(self.model, path, {**meta, "validation": summary})
         self.logger.record("eval/success_rate", summary["success_rate"])
