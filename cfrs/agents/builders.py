@@ -178,6 +178,11 @@ class AgentConfig:
     warmup_actions: Literal["random", "policy"] = "random"
     """What acts before learning_starts (sb3 td3/ddpg): uniform random actions (SB3's), or
     the policy with its exploration noise (a loaded student fills the buffer)."""
+    student_bc_weight: float = 0.0
+    """Weight of the term pulling the actor towards the student it started as (sb3 td3/ddpg,
+    `cfrs.agents.fine_tune.StudentAnchor`, TD3+BC's form); 0: off."""
+    student_bc_decay_steps: int = 0
+    """Env steps over which student_bc_weight falls linearly to 0 (0: constant)."""
     demo_episodes: int = 0
     """Scripted demonstrations (ddpg/td3 only): > 0 builds the learner with the cloning term
     of `cfrs.agents.demonstrations` (privileged; not the paper's method)."""
@@ -196,9 +201,13 @@ class AgentConfig:
 
     @property
     def fine_tunes(self) -> bool:
-        """Whether the learner is `cfrs.agents.fine_tune`'s (critic warm-up or policy
-        warm-up actions)."""
-        return self.critic_warmup_steps > 0 or self.warmup_actions == "policy"
+        """Whether the learner is `cfrs.agents.fine_tune`'s (critic warm-up, policy warm-up
+        actions or the cloning term towards a student)."""
+        return (
+            self.critic_warmup_steps > 0
+            or self.warmup_actions == "policy"
+            or self.student_bc_weight > 0
+        )
 
     def __post_init__(self) -> None:
         checks = [
@@ -230,6 +239,8 @@ class AgentConfig:
             ("warmup_actions", self.warmup_actions in ("random", "policy"), "random or policy"),
             ("demo_bc_weight", self.demo_bc_weight >= 0, ">= 0"),
             ("demo_bc_decay_steps", self.demo_bc_decay_steps >= 0, ">= 0"),
+            ("student_bc_weight", self.student_bc_weight >= 0, ">= 0"),
+            ("student_bc_decay_steps", self.student_bc_decay_steps >= 0, ">= 0"),
         ]
         for name, ok, expected in checks:
             if not ok:
@@ -242,7 +253,8 @@ class AgentConfig:
             raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
         if self.fine_tunes and (self.library != "sb3" or self.algorithm not in ("td3", "ddpg")):
             raise ConfigError(
-                "critic_warmup_steps, warmup_actions: need library sb3 and algorithm td3 or "
+                "critic_warmup_steps, warmup_actions, student_bc_weight: need library sb3 and "
+                "algorithm td3 or "
                 f"ddpg, got {self.library} {self.algorithm}"
             )
         if self.route_features != "none" and self.library != "sb3":
@@ -527,7 +539,12 @@ def make_agent(
     if config.fine_tunes:
         from cfrs.agents.fine_tune import fine_tune_class
 
-        cls = fine_tune_class(cls, config.critic_warmup_steps, config.warmup_actions == "policy")
+        cls = fine_tune_class(
+            cls,
+            config.critic_warmup_steps,
+            config.warmup_actions == "policy",
+            anchored=config.student_bc_weight > 0,
+        )
     policy_kwargs = {"net_arch": list(config.net_arch), **config.policy_kwargs}
     if config.route_features != "none":
         if not isinstance(env.observation_space, gym.spaces.Dict):
@@ -565,6 +582,9 @@ def make_agent(
         model.demo_bc_weight = config.demo_bc_weight
         model.demo_bc_decay_steps = config.demo_bc_decay_steps
         model.demo_q_filter = config.demo_q_filter
+    if config.student_bc_weight > 0:  # the student itself comes with init_student
+        model.student_bc_weight = config.student_bc_weight
+        model.student_bc_decay_steps = config.student_bc_decay_steps
     return model
 
 

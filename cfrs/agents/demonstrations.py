@@ -224,9 +224,12 @@ class DemonstrationLearner:
     def cloning_weight(self) -> float:
         """`demo_bc_weight`, decayed linearly to 0 over `demo_bc_decay_steps` env steps (0:
         constant); once it is 0 the actor follows the critic of its own reward alone."""
-        if self.demo_bc_decay_steps <= 0:
-            return self.demo_bc_weight
-        return self.demo_bc_weight * max(0.0, 1.0 - self.num_timesteps / self.demo_bc_decay_steps)
+        return linear_decay(self.demo_bc_weight, self.demo_bc_decay_steps, self.num_timesteps)
+
+    def clones(self) -> bool:
+        """Whether there is something to clone (a demonstration buffer); without it the
+        update is TD3's own."""
+        return self.demo_buffer is not None
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         self.policy.set_training_mode(True)
@@ -241,15 +244,16 @@ class DemonstrationLearner:
             pi = self.actor(batch.observations)
             q = self.critic.q1_forward(batch.observations, pi)
             weight = self.cloning_weight()
-            if self.demo_buffer is None:
+            if not self.clones():
                 actor_loss = -q.mean()
             else:  # normalised Q term throughout, also once the cloning weight has decayed
                 actor_loss = -q.mean() / q.abs().mean().detach().clamp_min(1e-6)
                 if weight > 0:
-                    bc, fraction = self._cloning_loss(batch_size)
+                    bc, fraction = self._cloning_loss(batch, pi)
                     actor_loss = actor_loss + weight * bc
                     bc_losses.append(bc.item())
-                    kept.append(fraction)
+                    if fraction is not None:
+                        kept.append(fraction)
             actor_losses.append(actor_loss.item())
             self.actor.optimizer.zero_grad()
             actor_loss.backward()
@@ -262,10 +266,11 @@ class DemonstrationLearner:
         self.logger.record("train/critic_loss", float(np.mean(critic_losses)))
         if actor_losses:
             self.logger.record("train/actor_loss", float(np.mean(actor_losses)))
-        if self.demo_buffer is not None:
+        if self.clones():
             self.logger.record("train/bc_weight", self.cloning_weight())
         if bc_losses:
             self.logger.record("train/bc_loss", float(np.mean(bc_losses)))
+        if kept:
             self.logger.record("train/q_filter_kept", float(np.mean(kept)))
 
     def _critic_step(self, batch) -> float:
@@ -284,10 +289,11 @@ class DemonstrationLearner:
         self.critic.optimizer.step()
         return float(loss.item())
 
-    def _cloning_loss(self, batch_size: int) -> tuple[th.Tensor, float]:
-        """Squared action error on a demonstration batch (Q-filtered when `demo_q_filter`),
-        and the fraction of the batch kept."""
-        demo = self.demo_buffer.sample(batch_size)
+    def _cloning_loss(self, batch, pi: th.Tensor) -> tuple[th.Tensor, float | None]:
+        """Squared action error on a demonstration batch as large as the replay `batch`
+        (Q-filtered when `demo_q_filter`), and the fraction of it kept. The actor's actions
+        `pi` on the replay batch are not used: demonstrations have states of their own."""
+        demo = self.demo_buffer.sample(len(batch.actions))
         pi = self.actor(demo.observations)
         if self.demo_q_filter:
             with th.no_grad():
@@ -298,6 +304,13 @@ class DemonstrationLearner:
             keep = th.ones_like(pi[:, :1])
         error = ((pi - demo.actions) ** 2).sum(dim=1, keepdim=True)
         return (keep * error).mean(), float(keep.mean().item())
+
+
+def linear_decay(weight: float, steps: int, t: int) -> float:
+    """`weight` falling linearly to 0 over `steps` env steps; constant when `steps` is 0."""
+    if steps <= 0:
+        return weight
+    return weight * max(0.0, 1.0 - t / steps)
 
 
 _CLASSES: dict[type, type] = {}

@@ -20,10 +20,22 @@ Two things keep the learner from undoing the student before its critic knows any
   actions with its exploration noise, not uniform random ones, so the first replay data are
   the student's behaviour and its neighbourhood rather than the random flailing a critic
   trained from scratch would need.
+
+A warm-up alone was not enough (benchmarks/RESULTS.md, issue 29, session 28): a critic that
+has seen only the student's successes rates actions it never saw, and the actor's first
+updates followed it into the stacks. ``student_bc_weight`` keeps the actor near the student
+after the warm-up (`StudentAnchor`): its loss is TD3+BC's (Fujimoto & Gu 2021), with the
+frozen student's action on each replay state as the cloned action,
+
+    L_actor = -mean Q1(s, pi(s)) / mean|Q1(s, pi(s))| + w * mean ||pi(s) - student(s)||^2,
+
+so the Q term can move the policy only as far as it pays against the distance to the
+student; ``student_bc_decay_steps`` lets w fall to 0 once the critic has data of its own.
 """
 
 from __future__ import annotations
 
+import copy
 import functools
 from typing import Any
 
@@ -32,6 +44,7 @@ import torch as th
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from cfrs.agents.demonstrations import DemonstrationLearner, linear_decay
 from cfrs.agents.extractors import ROUTE_FEATURES, RGBDExtractor
 from cfrs.agents.student import PHASE_INPUTS, ROUTE_INPUTS, route_inputs
 
@@ -141,10 +154,48 @@ def _load(module: nn.Module, state: dict[str, th.Tensor], what: str) -> None:
     module.load_state_dict(state)
 
 
+class StudentAnchor(DemonstrationLearner):
+    """Mixin over SB3's TD3 / DDPG: the cloning term of `DemonstrationLearner`, cloning the
+    frozen student's actions on the replay batch's own states (module docstring).
+
+    Without a student (``student_actor is None``: a model built for evaluation) the update is
+    TD3's own."""
+
+    student_actor: nn.Module | None = None
+    student_bc_weight: float = 0.0
+    student_bc_decay_steps: int = 0
+
+    def clones(self) -> bool:
+        return self.student_actor is not None
+
+    def cloning_weight(self) -> float:
+        return linear_decay(self.student_bc_weight, self.student_bc_decay_steps, self.num_timesteps)
+
+    def _cloning_loss(self, batch, pi: th.Tensor) -> tuple[th.Tensor, None]:
+        with th.no_grad():
+            target = self.student_actor(batch.observations)
+        return ((pi - target) ** 2).sum(dim=1).mean(), None
+
+
+def anchor_to_student(model) -> None:
+    """Freeze a copy of `model`'s actor, just loaded with the student (`copy_student`), as
+    the actions its cloning term pulls towards."""
+    anchor = copy.deepcopy(model.actor)
+    anchor.optimizer = None
+    anchor.requires_grad_(False)
+    anchor.set_training_mode(False)
+    model.student_actor = anchor
+
+
 @functools.cache
-def fine_tune_class(base: type, critic_warmup_steps: int, policy_warmup: bool) -> type:
-    """`base` (SB3 TD3 or DDPG) with the critic warm-up and the policy's own warm-up actions
-    (module docstring); one class per setting."""
+def fine_tune_class(
+    base: type, critic_warmup_steps: int, policy_warmup: bool, anchored: bool = False
+) -> type:
+    """`base` (SB3 TD3 or DDPG) with the critic warm-up, the policy's own warm-up actions and,
+    when `anchored`, the cloning term towards the student (module docstring); one class per
+    setting."""
+    if anchored:
+        base = type(f"{base.__name__}Anchored", (StudentAnchor, base), {})
 
     class FineTune(base):
         def _update_learning_rate(self, optimizers) -> None:

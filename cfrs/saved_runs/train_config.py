@@ -224,6 +224,13 @@ class TrainConfig:
     warmup_actions: Literal["random", "policy"] = "random"
     """What acts in the first learning_starts steps (sb3 td3/ddpg): uniform random actions,
     or the policy with its exploration noise (a loaded student fills the buffer)."""
+    student_bc_weight: float = 0.0
+    """With init_student: weight of a cloning term towards the student's own actions on the
+    replay states, beside the normalised Q term (TD3+BC's actor loss;
+    `cfrs.agents.fine_tune.StudentAnchor`): the actor improves on the student only as far
+    as its critic says it pays. 0: off (the plain TD3 actor loss)."""
+    student_bc_decay_steps: int = 0
+    """Env steps over which student_bc_weight falls linearly to 0 (0: constant)."""
     train_freq: int = 1
     """Env steps (of every env) between two rounds of gradient steps; 1: after every step,
     as the paper's Algorithm 1."""
@@ -405,6 +412,10 @@ class TrainConfig:
         if self.algorithm == "crossq" and self.library != "sbx":
             raise ConfigError("algorithm: crossq is SBX's (library sbx); SB3 has none")
         need("critic_warmup_steps", self.critic_warmup_steps >= 0, ">= 0")
+        need("student_bc_weight", self.student_bc_weight >= 0, ">= 0")
+        need("student_bc_decay_steps", self.student_bc_decay_steps >= 0, ">= 0")
+        if self.student_bc_weight > 0 and self.init_student is None:
+            raise ConfigError("student_bc_weight: clones a student: set init_student")
         if self.route_features != "none" and (self.obs_mode != "rgbd" or self.library != "sb3"):
             raise ConfigError(
                 "route_features: reads the route beside the images: needs obs_mode 'rgbd' and "
@@ -541,6 +552,9 @@ def default_exp_name(config: TrainConfig) -> str:
         choices.append("leg" + "".join(config.leg_frame_stages))
     if config.stage_step_limits:
         choices.append("sl" + "-".join(map(str, config.stage_step_limits)))
+    if config.student_bc_weight > 0:
+        decay = f"d{config.student_bc_decay_steps}" if config.student_bc_decay_steps else ""
+        choices.append(f"sbc{config.student_bc_weight:g}{decay}")
     if (config.train_freq, config.gradient_steps) != (1, -1):
         updates = "" if config.gradient_steps == -1 else f"gs{config.gradient_steps}"
         choices.append(f"tf{config.train_freq}{updates}")

@@ -68,6 +68,8 @@ NEUTRAL_ADDITIONS: dict[str, Any] = {
     "reward_route": "straight",
     "route_features": "none",
     "set_encoder": "none",
+    "student_bc_decay_steps": 0,
+    "student_bc_weight": 0.0,
     "train_freq": 1,
     "warmup_actions": "random",
 }

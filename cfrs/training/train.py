@@ -115,8 +115,9 @@ def check_student(config: TrainConfig) -> None:
 
 def start_from_student(model, config: TrainConfig) -> None:
     """Put the distilled student `config.init_student` (checked by `check_student`) into a
-    fresh `model` (`cfrs.agents.fine_tune.copy_student`)."""
-    from cfrs.agents.fine_tune import copy_student
+    fresh `model` (`cfrs.agents.fine_tune.copy_student`), and with ``student_bc_weight``
+    freeze it as the actor's anchor (`anchor_to_student`)."""
+    from cfrs.agents.fine_tune import anchor_to_student, copy_student
     from cfrs.saved_runs.students import load_student
 
     student, _, _ = load_student(config.init_student, env=model.env)
@@ -124,6 +125,8 @@ def start_from_student(model, config: TrainConfig) -> None:
         copy_student(model, student)
     except ValueError as error:
         raise ConfigError(f"init_student: {config.init_student}: {error}") from None
+    if config.student_bc_weight > 0:
+        anchor_to_student(model)
 
 
 def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence[str] = ()) -> Path:
@@ -208,8 +211,9 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
                 config, seed=seed % EVAL_SEED_BASE, learning_starts=learning_starts
             )
             model = make_agent(agent, env, buffer_size=config.buffer_size)
-            if checkpoint is None and config.init_student is not None:
-                start_from_student(model, config)
+            anchored = config.student_bc_weight > 0
+            if config.init_student is not None and (checkpoint is None or anchored):
+                start_from_student(model, config)  # a resume restores its own weights below
             if checkpoint is not None:
                 restore_checkpoint(model, checkpoint)
                 if not resumed_without_replay:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -113,6 +115,12 @@ def _transitions(n: int, action: float, seed: int = 0) -> list[dict]:
     return out
 
 
+def _replay_batch(n: int):
+    """What `_cloning_loss` reads of a replay batch: its size (demonstrations bring their
+    own states)."""
+    return SimpleNamespace(actions=th.zeros(n, 6))
+
+
 def test_q_filter_clones_only_where_the_critic_prefers_the_demonstration():
     model = _model(demo_q_filter=True, demo_bc_weight=0.7)
     assert model.demo_q_filter and model.demo_bc_weight == 0.7  # from the AgentConfig
@@ -123,16 +131,16 @@ def test_q_filter_clones_only_where_the_critic_prefers_the_demonstration():
             p.zero_()  # pi(s) = tanh(0) = 0 for every state
 
     model.demo_buffer = D.demonstration_buffer(model, _transitions(64, action=0.5))
-    loss, kept = model._cloning_loss(32)
+    loss, kept = model._cloning_loss(_replay_batch(32), None)
     assert kept == 1.0  # Q(0.5) = 0 > Q(0) = -1.5
     assert loss.item() == pytest.approx(6 * 0.25)  # ||0 - 0.5||^2 summed over 6 joints
 
     model.demo_buffer = D.demonstration_buffer(model, _transitions(64, action=-0.9))
-    loss, kept = model._cloning_loss(32)
+    loss, kept = model._cloning_loss(_replay_batch(32), None)
     assert kept == 0.0 and loss.item() == 0.0  # Q(-0.9) = -11.76 < Q(0): not cloned
 
     model.demo_q_filter = False  # the default: every demonstration is cloned
-    loss, kept = model._cloning_loss(32)
+    loss, kept = model._cloning_loss(_replay_batch(32), None)
     assert kept == 1.0 and loss.item() == pytest.approx(6 * 0.81)
 
 

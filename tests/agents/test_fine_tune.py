@@ -9,10 +9,15 @@ import torch as th
 from gymnasium import spaces
 
 from cfrs.agents import AgentConfig, make_agent
-from cfrs.agents.fine_tune import RouteRGBDExtractor, copy_student, student_route_features
+from cfrs.agents.fine_tune import (
+    RouteRGBDExtractor,
+    anchor_to_student,
+    copy_student,
+    student_route_features,
+)
 from cfrs.agents.student import Student
 from cfrs.configuration import ConfigError
-from cfrs.saved_runs.train_config import TrainConfig, learning_aids
+from cfrs.saved_runs.train_config import TrainConfig, default_exp_name, learning_aids
 from tests.agents.fakes import FakeEnv, rgbd_space
 
 
@@ -129,6 +134,49 @@ def test_policy_warm_up_actions_are_the_students_not_uniform():
     assert np.abs(taken - student_actions(s, kept)).mean() > 0.2
 
 
+def test_the_cloning_term_is_the_distance_to_the_frozen_student_on_replay_states():
+    """Golden value: with the actor's output layer zeroed (pi = 0) the term is the mean
+    squared norm of the student's own actions on the batch's states, computed by the
+    Student module; training leaves the anchor untouched."""
+    s = student()
+    _, model = learner(student_bc_weight=1.0, learning_starts=100)
+    copy_student(model, s)
+    anchor_to_student(model)
+    model.learn(40)  # fills the buffer, no update yet
+    with th.no_grad():
+        model.actor.mu[-2].weight.zero_()  # the last Linear before the tanh
+        model.actor.mu[-2].bias.zero_()
+    batch = model.replay_buffer.sample(16)
+    pi = model.actor(batch.observations)
+    assert float(pi.detach().abs().max()) == 0.0
+    loss, kept = model._cloning_loss(batch, pi)
+    states = {k: v.numpy() for k, v in batch.observations.items()}
+    expected = (student_actions(s, states) ** 2).sum(axis=1).mean()
+    assert kept is None and loss.item() == pytest.approx(expected, rel=1e-5)
+    frozen = [p.detach().clone() for p in model.student_actor.parameters()]
+    model.learn(60, reset_num_timesteps=False)
+    assert all(
+        th.equal(a, b) for a, b in zip(frozen, model.student_actor.parameters(), strict=True)
+    )
+    assert not any(p.requires_grad for p in model.student_actor.parameters())
+
+
+def test_the_cloning_term_holds_the_actor_near_the_student():
+    """The same learner with and without the term, past a short warm-up: the cloned actor
+    stays several times nearer the student's actions."""
+    s = student()
+    obs = observations(20)
+    drift = {}
+    for weight in (0.0, 20.0):
+        _, model = learner(critic_warmup_steps=10, student_bc_weight=weight)
+        copy_student(model, s)
+        if weight > 0:
+            anchor_to_student(model)
+        model.learn(200)
+        drift[weight] = np.abs(actor_actions(model, obs) - student_actions(s, obs)).mean()
+    assert drift[20.0] < 0.3 * drift[0.0]
+
+
 def test_a_student_that_does_not_fit_is_named():
     _, model = learner()
     with pytest.raises(ValueError, match="net_arch: the student's head has layers"):
@@ -143,8 +191,14 @@ def test_a_student_that_does_not_fit_is_named():
 
 
 def test_config_checks_name_what_fine_tuning_needs(tmp_path):
-    with pytest.raises(ConfigError, match="critic_warmup_steps, warmup_actions: need library sb3"):
+    with pytest.raises(ConfigError, match="critic_warmup_steps, warmup_actions, student_bc_weight"):
         AgentConfig(algorithm="sac", critic_warmup_steps=10)
+    with pytest.raises(ConfigError, match="need library sb3 and algorithm td3 or ddpg"):
+        AgentConfig(algorithm="sac", student_bc_weight=1.0)
+    with pytest.raises(ConfigError, match="student_bc_weight: clones a student: set init_student"):
+        TrainConfig(obs_mode="rgbd", algorithm="td3", student_bc_weight=1.0)
+    with pytest.raises(ConfigError, match="student_bc_weight: must be >= 0"):
+        TrainConfig(obs_mode="rgbd", algorithm="td3", student_bc_weight=-1.0)
     with pytest.raises(ConfigError, match=r"init_student: .* no such file or folder"):
         TrainConfig(obs_mode="rgbd", algorithm="td3", init_student=str(tmp_path / "nope"))
     with pytest.raises(ConfigError, match="init_student: a student acts on images"):
@@ -155,6 +209,8 @@ def test_config_checks_name_what_fine_tuning_needs(tmp_path):
         TrainConfig(route_features="vector")
     tuned = TrainConfig(obs_mode="rgbd", algorithm="td3", init_student=str(tmp_path))
     assert learning_aids(tuned) == ["ftstudent"]
+    anchored = dataclasses.replace(tuned, student_bc_weight=2.5, student_bc_decay_steps=4000)
+    assert default_exp_name(anchored).endswith("_sbc2.5d4000_ftstudent")
 
 
 def test_train_names_the_settings_a_student_needs_before_making_a_run_folder(tmp_path):
@@ -191,3 +247,41 @@ def test_train_names_the_settings_a_student_needs_before_making_a_run_folder(tmp
     )
     check_student(fitting)  # fits: no error
     assert not (tmp_path / "runs").exists()
+
+
+def test_train_anchors_the_learner_to_the_student_file(tmp_path):
+    """`start_from_student` (what `cfrs train` runs on a fresh or, with the term, a resumed
+    run) loads the student's record and freezes it as the anchor: its actions are the
+    student's."""
+    from cfrs.saved_runs.distill_config import DistillConfig
+    from cfrs.saved_runs.students import make_student, save_student
+    from cfrs.saved_runs.train_config import config_dict
+    from cfrs.training.train import start_from_student
+
+    distilled = DistillConfig(image_size=16, features_dim=32, net_arch=(16, 16))
+    th.manual_seed(5)
+    s = make_student(RouteEnv().observation_space, distilled)
+    meta = {
+        "config": config_dict(distilled),
+        "env_id": "cfrs/ClutteredReach-v0",
+        "env_kwargs": {"phase_goals": True, "obs_mode": "rgbd"},
+        "learning_aids": ["distilled", "teacher_route"],
+    }
+    save_student(tmp_path / "student.npz", s, None, meta)
+    config = TrainConfig(
+        obs_mode="rgbd",
+        algorithm="td3",
+        init_student=str(tmp_path / "student.npz"),
+        image_size=16,
+        features_dim=32,
+        net_arch=(16, 16),
+        route_features="vector",
+        student_bc_weight=1.0,
+    )
+    _, model = learner(student_bc_weight=1.0)
+    assert model.student_actor is None
+    start_from_student(model, config)
+    obs = observations()
+    anchor = model.student_actor(model.policy.obs_to_tensor(obs)[0]).detach().numpy()
+    np.testing.assert_allclose(anchor, student_actions(s, obs), atol=1e-6)
+    np.testing.assert_allclose(actor_actions(model, obs), anchor, atol=1e-6)
