@@ -16,6 +16,7 @@ finishes or fails (the reason), and a total line with the sweep's ETA.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -90,7 +91,8 @@ class ReproduceConfig:
     clutter_{reach,transfer,return}.toml)."""
     labels: tuple[str, ...] = ()
     """Run only these labels (BS1-BS3, ETE0-ETE3; cluttered: CL1-CL3, CL0); empty: all. A
-    chain (CL0) brings the runs it chains."""
+    chain (CL0) brings the runs it chains. The report and plan.json still cover the whole
+    plan, with what is not done marked so."""
     arms: tuple[str, ...] = ()
     """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg; cluttered:
     urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, chain, route, ompl); empty: all."""
@@ -515,19 +517,24 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     if others:
         print(f"note     {len(others)} trial folders in {storage} are not in this plan "
               "(another scale, filter or config); left untouched")  # fmt: skip
+    # The folder's plan and report are the whole sweep's: a filter chooses what this
+    # invocation runs, not what the report of the folder covers (a filtered run once left a
+    # report of its two trials in place of the sweep's).
+    whole = selected_plan(dataclasses.replace(config, labels=(), arms=()))
     plan_record = [
-        {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in trials
+        {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in whole
     ]
     atomic_write_text(config.out / "plan.json", json.dumps(plan_record, indent=1) + "\n")
     if not config.report_only:
         sweep(config, trials, train_fn, eval_fn, backend)
-    results, failures = collect(trials, storage)
+    results, failures = collect(whole, storage)
     # A report regenerated from stored trials timed nothing; say nothing rather than "0 s".
     elapsed_s = None if config.report_only else time.monotonic() - started
-    partial = partial_steps(trials, storage)
-    path = write_report(config.out, trials, results, failures, elapsed_s, partial)
-    print(f"wrote {path} ({len(results)}/{len(trials)} trials done, {len(failures)} failed)")
-    return 1 if failures else 0
+    partial = partial_steps(whole, storage)
+    path = write_report(config.out, whole, results, failures, elapsed_s, partial)
+    print(f"wrote {path} ({len(results)}/{len(whole)} trials done, {len(failures)} failed)")
+    ran = {t.trial_id for t in trials}
+    return 1 if ran & failures.keys() else 0  # a failure of this invocation's trials
 
 
 def main(config: ReproduceConfig, train_fn) -> int:

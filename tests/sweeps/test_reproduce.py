@@ -42,7 +42,9 @@ def test_a_sweep_trains_each_trial_once_and_a_rerun_skips_them(tmp_path, capsys)
     report = (cfg.out / "report.md").read_text()
     for name in ("fig9.png", "table6.png", "fig10_convergence.png", "fig11_collisions.png"):
         assert (cfg.out / name).stat().st_size > 1000
-    assert "4 planned, 4 done, 0 failed" in report
+    # the folder's report is the whole plan's; the filter chose what ran
+    assert "42 planned, 4 done, 0 failed, 38 not run." in report
+    assert len(json.loads((cfg.out / "plan.json").read_text())) == 42
 
     assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
     assert "skipped  4 trials" in capsys.readouterr().out
@@ -57,12 +59,12 @@ def test_report_only_writes_an_interim_report_and_trains_nothing(tmp_path, capsy
     cfg = config(tmp_path, report_only=True)
     assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
     out = capsys.readouterr().out
-    assert "queued" not in out and "wrote" in out and "2/4 trials done" in out
+    assert "queued" not in out and "wrote" in out and "2/42 trials done" in out
     counts = {t.label: len(calls(runner.trial_folder(cfg.storage_path(), t)))
               for t in R.selected_plan(cfg)}  # fmt: skip
     assert counts == {"BS1": 1, "BS3": 0}
     interim = (cfg.out / "report.md").read_text()
-    assert "4 planned, 2 done, 0 failed" in interim
+    assert "42 planned, 2 done, 0 failed" in interim
     assert "Wall time" not in interim  # a report-only run timed no training
 
 
@@ -123,7 +125,7 @@ def test_an_interim_report_says_how_far_a_partial_trial_got(tmp_path):
     assert R.partial_steps([urs, cfrs], cfg.storage_path()) == {cfrs.trial_id: 15000}
     assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
     report = (cfg.out / "report.md").read_text()
-    assert "2 planned, 0 done, 0 failed, 2 not run (1 of them partial)." in report
+    assert "42 planned, 0 done, 0 failed, 42 not run (1 of them partial)." in report
     row = next(x for x in report.splitlines() if x.startswith(f"| `{cfrs.trial_id}`"))
     assert f"| partial (step 15000 of {cfrs.config.total_steps}) |" in row
     row = next(x for x in report.splitlines() if x.startswith(f"| `{urs.trial_id}`"))
