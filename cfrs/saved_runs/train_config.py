@@ -414,8 +414,6 @@ class TrainConfig:
         need("critic_warmup_steps", self.critic_warmup_steps >= 0, ">= 0")
         need("student_bc_weight", self.student_bc_weight >= 0, ">= 0")
         need("student_bc_decay_steps", self.student_bc_decay_steps >= 0, ">= 0")
-        if self.student_bc_weight > 0 and self.init_student is None:
-            raise ConfigError("student_bc_weight: clones a student: set init_student")
         if self.route_features != "none" and (self.obs_mode != "rgbd" or self.library != "sb3"):
             raise ConfigError(
                 "route_features: reads the route beside the images: needs obs_mode 'rgbd' and "

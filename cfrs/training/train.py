@@ -154,6 +154,10 @@ def train(config: TrainConfig, *, callbacks: Sequence[Any] = (), given: Sequence
         config = resume_config(run_dir, {k: getattr(config, k) for k in given})
     else:
         config = resolve(config)
+        if config.student_bc_weight > 0 and config.init_student is None:
+            # checked here, not in TrainConfig: a shipped fine-tuning config names the
+            # weight and leaves the student to the command line (--init-student)
+            raise ConfigError("student_bc_weight: clones a student: give --init-student")
         if config.init_student is not None:
             check_student(config)
         run_dir = new_run_dir(config)

@@ -195,8 +195,6 @@ def test_config_checks_name_what_fine_tuning_needs(tmp_path):
         AgentConfig(algorithm="sac", critic_warmup_steps=10)
     with pytest.raises(ConfigError, match="need library sb3 and algorithm td3 or ddpg"):
         AgentConfig(algorithm="sac", student_bc_weight=1.0)
-    with pytest.raises(ConfigError, match="student_bc_weight: clones a student: set init_student"):
-        TrainConfig(obs_mode="rgbd", algorithm="td3", student_bc_weight=1.0)
     with pytest.raises(ConfigError, match="student_bc_weight: must be >= 0"):
         TrainConfig(obs_mode="rgbd", algorithm="td3", student_bc_weight=-1.0)
     with pytest.raises(ConfigError, match=r"init_student: .* no such file or folder"):
@@ -246,6 +244,12 @@ def test_train_names_the_settings_a_student_needs_before_making_a_run_folder(tmp
         config, image_size=16, features_dim=32, net_arch=(16, 16), route_features="vector"
     )
     check_student(fitting)  # fits: no error
+    assert not (tmp_path / "runs").exists()
+    from cfrs.training.train import train
+
+    no_student = dataclasses.replace(fitting, init_student=None, student_bc_weight=1.0)
+    with pytest.raises(ConfigError, match="student_bc_weight: clones a student: give --init"):
+        train(no_student)
     assert not (tmp_path / "runs").exists()
 
 
