@@ -70,6 +70,24 @@ def student_actions(s: Student, obs) -> np.ndarray:
         return s(s.tensors(obs)).numpy()
 
 
+def saved_student(path) -> Student:
+    """A route-taught student of 16-pixel images written as `cfrs distill` writes one."""
+    from cfrs.saved_runs.distill_config import DistillConfig
+    from cfrs.saved_runs.students import make_student, save_student
+    from cfrs.saved_runs.train_config import config_dict
+
+    distilled = DistillConfig(image_size=16, features_dim=32, net_arch=(16, 16))
+    s = make_student(RouteEnv().observation_space, distilled)
+    meta = {
+        "config": config_dict(distilled),
+        "env_id": "cfrs/ClutteredReach-v0",
+        "env_kwargs": {"phase_goals": True, "obs_mode": "rgbd"},
+        "learning_aids": ["distilled", "teacher_route"],
+    }
+    save_student(path, s, None, meta)
+    return s
+
+
 def test_the_learner_acts_as_the_student_after_the_copy():
     """Golden property: the actor (and its target) is the student, layer for layer, and
     every critic's image encoder is the student's; the critics' Q heads stay fresh."""
@@ -215,20 +233,9 @@ def test_train_names_the_settings_a_student_needs_before_making_a_run_folder(tmp
     """`cfrs train --init-student` reads the student's record first: a learner whose
     networks would not fit gets one error listing every setting to change, and no run
     folder is made."""
-    from cfrs.saved_runs.distill_config import DistillConfig
-    from cfrs.saved_runs.students import make_student, save_student
-    from cfrs.saved_runs.train_config import config_dict
     from cfrs.training.train import check_student
 
-    distilled = DistillConfig(image_size=16, features_dim=32, net_arch=(16, 16))
-    s = make_student(RouteEnv().observation_space, distilled)
-    meta = {
-        "config": config_dict(distilled),
-        "env_id": "cfrs/ClutteredReach-v0",
-        "env_kwargs": {"phase_goals": True, "obs_mode": "rgbd"},
-        "learning_aids": ["distilled", "teacher_route"],
-    }
-    save_student(tmp_path / "student.npz", s, None, meta)
+    saved_student(tmp_path / "student.npz")
     config = TrainConfig(
         obs_mode="rgbd",
         algorithm="td3",
@@ -257,21 +264,10 @@ def test_train_anchors_the_learner_to_the_student_file(tmp_path):
     """`start_from_student` (what `cfrs train` runs on a fresh or, with the term, a resumed
     run) loads the student's record and freezes it as the anchor: its actions are the
     student's."""
-    from cfrs.saved_runs.distill_config import DistillConfig
-    from cfrs.saved_runs.students import make_student, save_student
-    from cfrs.saved_runs.train_config import config_dict
     from cfrs.training.train import start_from_student
 
-    distilled = DistillConfig(image_size=16, features_dim=32, net_arch=(16, 16))
     th.manual_seed(5)
-    s = make_student(RouteEnv().observation_space, distilled)
-    meta = {
-        "config": config_dict(distilled),
-        "env_id": "cfrs/ClutteredReach-v0",
-        "env_kwargs": {"phase_goals": True, "obs_mode": "rgbd"},
-        "learning_aids": ["distilled", "teacher_route"],
-    }
-    save_student(tmp_path / "student.npz", s, None, meta)
+    s = saved_student(tmp_path / "student.npz")
     config = TrainConfig(
         obs_mode="rgbd",
         algorithm="td3",
