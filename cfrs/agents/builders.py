@@ -254,8 +254,7 @@ class AgentConfig:
         if self.fine_tunes and (self.library != "sb3" or self.algorithm not in ("td3", "ddpg")):
             raise ConfigError(
                 "critic_warmup_steps, warmup_actions, student_bc_weight: need library sb3 and "
-                "algorithm td3 or "
-                f"ddpg, got {self.library} {self.algorithm}"
+                f"algorithm td3 or ddpg, got {self.library} {self.algorithm}"
             )
         if self.route_features != "none" and self.library != "sb3":
             raise ConfigError("route_features: the route-reading extractor is sb3's (torch)")

@@ -419,13 +419,17 @@ class TrainConfig:
                 "route_features: reads the route beside the images: needs obs_mode 'rgbd' and "
                 f"library 'sb3', got {self.obs_mode!r}, {self.library!r}"
             )
-        tuning = self.critic_warmup_steps > 0 or self.warmup_actions == "policy"
+        tuning = (  # AgentConfig.fine_tunes, checked before a run folder is made
+            self.critic_warmup_steps > 0
+            or self.warmup_actions == "policy"
+            or self.student_bc_weight > 0
+        )
         if (tuning or self.init_student is not None) and (
             self.library != "sb3" or self.algorithm not in ("td3", "ddpg")
         ):
             raise ConfigError(
-                "init_student, critic_warmup_steps, warmup_actions: need library sb3 and "
-                f"algorithm td3 or ddpg, got {self.library} {self.algorithm}"
+                "init_student, critic_warmup_steps, warmup_actions, student_bc_weight: need "
+                f"library sb3 and algorithm td3 or ddpg, got {self.library} {self.algorithm}"
             )
         if self.init_student is not None:
             if self.obs_mode != "rgbd":

@@ -221,6 +221,8 @@ def test_config_checks_name_what_fine_tuning_needs(tmp_path):
         TrainConfig(algorithm="td3", init_student=str(tmp_path))
     with pytest.raises(ConfigError, match="need library sb3 and algorithm td3 or ddpg"):
         TrainConfig(obs_mode="rgbd", algorithm="sac", init_student=str(tmp_path))
+    with pytest.raises(ConfigError, match="student_bc_weight: need library sb3"):
+        TrainConfig(obs_mode="rgbd", algorithm="sac", student_bc_weight=1.0)
     with pytest.raises(ConfigError, match="route_features: reads the route beside the images"):
         TrainConfig(route_features="vector")
     tuned = TrainConfig(obs_mode="rgbd", algorithm="td3", init_student=str(tmp_path))
