@@ -62,6 +62,7 @@ from cfrs.saved_runs.distill_config import (
     beta_at,
     layout_seed,
     learning_aids,
+    randomized_sensors,
     read_distill_config,
     resolve,
     resume_config,
@@ -356,7 +357,10 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
         config = resolve(config, teacher_config)
     kwargs = student_env_kwargs(config, teacher_config)
     env = make_env(config.env_id, kwargs)
+    episodes_env = env  # the DAgger episodes' env: the same, or with domain randomisation
     try:
+        if randomized := randomized_sensors(config):
+            episodes_env = make_env(config.env_id, {**kwargs, **randomized})
         space = env.observation_space
         if config.buffer_size is None:
             size = buffer_capacity(space, config.buffer_ram_fraction)
@@ -405,15 +409,16 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             from torch.utils.tensorboard import SummaryWriter
 
             writer = SummaryWriter(str(run_dir), purge_step=done + 1 if resumed else None)
-        teacher = make_teacher(config, env, device="cpu") if done < config.iterations else None
+        teacher = (
+            make_teacher(config, episodes_env, device="cpu") if done < config.iterations else None
+        )
         episodes = config.episodes_per_iteration
         for it in range(done, config.iterations):
             beta = beta_at(config, it)
             seeds = [layout_seed(config.seed, it * episodes + j) for j in range(episodes)]
             started = time.perf_counter()
-            rollouts = collect(
-                env, teacher, student, beta, seeds, np.random.default_rng([config.seed, it])
-            )
+            draws = np.random.default_rng([config.seed, it])
+            rollouts = collect(episodes_env, teacher, student, beta, seeds, draws)
             collect_s = time.perf_counter() - started
             n_new = len(rollouts.labels)
             save_record(
@@ -509,6 +514,8 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             atomic_write_text(run_dir / "eval.json", json.dumps(result, indent=1) + "\n")
     finally:
         env.close()
+        if episodes_env is not env:
+            episodes_env.close()
     return run_dir
 
 

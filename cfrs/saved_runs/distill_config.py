@@ -72,6 +72,19 @@ class DistillConfig:
     """Camera width = height of the student's three RGB-D cameras (pixels)."""
     renderer: Literal["egl", "raycast"] = "egl"
     """egl (RGB + depth, OpenGL) or raycast (depth only, no OpenGL)."""
+    depth_noise: bool = False
+    """Domain randomisation: Kinect-like depth noise and missing pixels
+    (`cfrs.envs.cameras.kinect_depth`) on the DAgger episodes' images. The evaluations (the
+    periodic ones and eval.json) see the nominal cameras, so they compare with a student
+    distilled without it; `cfrs eval --depth-noise` measures the robustness."""
+    camera_jitter: tuple[float, float] = (0.0, 0.0)
+    """Domain randomisation (m, deg): every DAgger episode moves each camera up to that far
+    along each world axis and turns it up to that much about its own axes (as `cfrs eval
+    --camera-jitter`); the evaluations see the nominal cameras."""
+    lighting: float = 0.0
+    """Domain randomisation: strength (0-0.9) of a lighting change drawn at every DAgger
+    episode (`cfrs.envs.lighting`, as `cfrs eval --lighting`); the evaluations see the
+    nominal lights."""
     iterations: int = 10
     """DAgger iterations: each collects episodes_per_iteration episodes, labels every state
     with the teacher's action, aggregates them and retrains the student on the whole buffer."""
@@ -132,6 +145,7 @@ class DistillConfig:
 
     def __post_init__(self) -> None:
         from cfrs.envs import ENV_IDS
+        from cfrs.envs.arguments import check_camera_jitter, check_lighting
 
         def need(name: str, ok: bool, expected: str) -> None:
             if not ok:
@@ -161,6 +175,11 @@ class DistillConfig:
             ">= 1 or unset",
         )
         need("image_size", 8 <= self.image_size <= 4096, "in 8..4096")
+        try:  # their messages name the field
+            check_camera_jitter(self.camera_jitter, "rgbd")
+            check_lighting(self.lighting, "rgbd", self.renderer)
+        except ValueError as err:
+            raise ConfigError(str(err)) from None
         need("iterations", self.iterations >= 1, ">= 1")
         need("episodes_per_iteration", self.episodes_per_iteration >= 1, ">= 1")
         need("beta", 0.0 <= self.beta <= 1.0, "in [0, 1]")
@@ -272,6 +291,19 @@ def student_env_kwargs(config: DistillConfig, teacher: TrainConfig) -> dict[str,
     }
 
 
+def randomized_sensors(config: DistillConfig) -> dict[str, Any]:
+    """The env keyword arguments of `config`'s domain randomisation (empty: none), added to
+    `student_env_kwargs` for the DAgger episodes only."""
+    sensors: dict[str, Any] = {}
+    if config.depth_noise:
+        sensors["depth_noise"] = True
+    if any(config.camera_jitter):
+        sensors["camera_jitter"] = tuple(config.camera_jitter)
+    if config.lighting:
+        sensors["lighting"] = float(config.lighting)
+    return sensors
+
+
 def teacher_name(config: DistillConfig) -> str:
     """route, or the teacher run's experiment name (its folder's second part)."""
     if config.teacher == ROUTE_TEACHER:
@@ -305,7 +337,8 @@ def resolve(config: DistillConfig, teacher: TrainConfig) -> DistillConfig:
         n_obstacles=teacher.n_obstacles,
         max_episode_steps=steps,
         exp_name=config.exp_name
-        or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}",
+        or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}"
+        f"{'_dr' if randomized_sensors(config) else ''}",
     )
 
 

@@ -323,6 +323,51 @@ def test_cfrs_eval_perturbs_the_students_cameras_when_asked(tiny_run):
     assert result["config"]["depth_noise"] is True and result["records"][0]["steps"] == 3
 
 
+def _first_chunk(run: Path):
+    from cfrs.agents.checkpoints import read_record
+
+    return read_record(D._chunk_path(run, 0), D.DATASET_FORMAT)[0]
+
+
+def test_domain_randomisation_changes_the_dagger_images_only(tiny_run, tmp_path):
+    """With depth noise and jitter the first iteration (beta 1: the route teacher drives)
+    visits the same states with the same labels as the nominal run of the same seed, and
+    only the depth images differ; the student is evaluated, and later loaded by cfrs eval,
+    on the nominal cameras."""
+    from cfrs.evaluation import evaluate
+
+    out = tmp_path / "dr"
+    assert cli.main(["distill", *TINY, "--depth-noise", "--camera-jitter", "0.02,2",
+                     "--out", str(out)]) == 0  # fmt: skip
+    (run,) = out.iterdir()
+    assert run.name.startswith("TextileReach-v0__distill_route_dr__3__")
+    nominal, shaken = _first_chunk(tiny_run), _first_chunk(run)
+    np.testing.assert_array_equal(nominal["labels"], shaken["labels"])
+    for key in ("joints", "stage", "route"):
+        np.testing.assert_array_equal(nominal["obs"][key], shaken["obs"][key], err_msg=key)
+    changed = np.mean(nominal["obs"]["depth"] != shaken["obs"]["depth"])
+    assert changed > 0.5, changed  # every pixel moves with its camera, or is noise
+    _, meta = _weights(run)
+    assert "depth_noise" not in meta["env_kwargs"] and "camera_jitter" not in meta["env_kwargs"]
+    assert meta["config"]["camera_jitter"] == [0.02, 2.0] and meta["config"]["depth_noise"]
+    plain = evaluate.factories(evaluate.EvalConfig(policy=str(run)))[0](3).unwrapped
+    assert plain.camera_jitter == (0.0, 0.0) and not plain.depth_noise
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"camera_jitter": (0.02,)}, "camera_jitter"),
+        ({"camera_jitter": (0.02, 90.0)}, "camera_jitter"),
+        ({"lighting": 0.5, "renderer": "raycast"}, "lighting.*raycast"),
+        ({"lighting": 2.0}, "lighting"),
+    ],
+)
+def test_bad_domain_randomisation_is_refused_by_name(change, match):
+    with pytest.raises(ConfigError, match=match):
+        DistillConfig(**change)
+
+
 # ---- a trained teacher ---------------------------------------------------------------------------
 
 
