@@ -44,6 +44,23 @@ def wilson_interval(k: int, n: int, z: float = Z_95) -> tuple[float, float]:
     return lo, hi
 
 
+def difference_interval(
+    k1: int, n1: int, k2: int, n2: int, z: float = Z_95
+) -> tuple[float, float, float]:
+    """``(d, lo, hi)``: the difference d = k1/n1 - k2/n2 of two independent proportions and
+    Newcombe's hybrid score interval for it (1998, method 10), built from the two Wilson
+    intervals: ``d - sqrt((p1 - l1)^2 + (u2 - p2)^2)`` to ``d + sqrt((u1 - p1)^2 +
+    (p2 - l2)^2)``. It keeps the Wilson interval's good coverage near 0 and 1, where the
+    normal approximation of a difference fails."""
+    l1, u1 = wilson_interval(k1, n1, z)
+    l2, u2 = wilson_interval(k2, n2, z)
+    p1, p2 = k1 / n1, k2 / n2
+    d = p1 - p2
+    lo = d - math.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2)
+    hi = d + math.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+    return d, lo, hi
+
+
 def outcome_rates(episodes: Any) -> dict[str, Any]:
     """Success and collision counts, rates and 95 % Wilson intervals of episode records (any
     mappings with boolean ``success`` and ``collision``); rates are NaN for no episodes."""

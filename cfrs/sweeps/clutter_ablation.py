@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from cfrs.evaluation.stats import outcome_rates, wilson_interval
-from cfrs.sweeps.clutter_trials import ABLATION_ARMS, ALL_OBSTACLES_ARM, CHAIN_ARM
-from cfrs.sweeps.trials import EvalTrial, Trial
+from cfrs.sweeps.clutter_trials import ABLATION_ARMS, ALL_OBSTACLES_ARM, CHAIN_ARM, STUDENT_ARM
+from cfrs.sweeps.trials import Planned
 
 THRESHOLDS = (0.8, 0.95)
 """Validation success rates whose first crossing measures convergence."""
@@ -31,6 +31,7 @@ ARM_NAMES = {
     "ufrs_pg": "UFRS",
     "cfrs_pg": "CFRS",
     ALL_OBSTACLES_ARM: "CFRS, obstacles all",
+    STUDENT_ARM: "RGB-D student (distilled)",
     CHAIN_ARM: "chain of the CFRS runs",
     "route": "blind route follower",
     "ompl": "OMPL RRT-Connect",
@@ -39,7 +40,7 @@ ORDER = ("cfrs_pg", "ufrs_pg", "urs_pg")
 """The paper's ranking, best first: CFRS > UFRS > URS."""
 PAIRS = (("cfrs_pg", "ufrs_pg"), ("ufrs_pg", "urs_pg"), ("cfrs_pg", "urs_pg"))
 
-Plan = list[Trial | EvalTrial]
+Plan = list[Planned]
 Results = dict[str, dict[str, Any]]
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from cfrs.atomic import atomic_savefig
 from cfrs.evaluation.protocol import PAPER_TABLE6
-from cfrs.evaluation.stats import outcome_rates
+from cfrs.evaluation.stats import difference_interval, outcome_rates
 from cfrs.sweeps.clutter_ablation import (
     ARM_NAMES,
     SEGMENT_LABELS,
@@ -52,6 +52,7 @@ from cfrs.sweeps.clutter_trials import (
     CHAIN_ARM,
     CLUTTER_SCALES,
     LOCALIZED_ARM,
+    STUDENT_ARM,
 )
 from cfrs.sweeps.reproduce_report import plot_curves, pyplot, trial_numbers, write_results
 from cfrs.sweeps.trials import CLUTTER_LABELS, EVAL_OBSTACLES, Trial
@@ -60,12 +61,13 @@ FIGURES = ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.
 TABLE6_ROWS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("CFRS, obstacles all", ALL_OBSTACLES_ARM, ("CL1", "CL2", "CL3")),
     ("CFRS, localized (the paper's BS row)", LOCALIZED_ARM, ("CL1", "CL2", "CL3")),
+    ("end to end: RGB-D student of the obstacle-set reach", STUDENT_ARM, ("CE1",)),
     ("full task: chain of the CFRS runs", CHAIN_ARM, ("CL0",)),
     ("blind route follower (floor)", "route", ("CL1", "CL2", "CL3")),
     ("OMPL RRT-Connect (ceiling)", "ompl", ("CL1", "CL2", "CL3")),
 )
 """Table 6's rows: name, arm, the labels whose episodes it pools."""
-PAPER_ROWS = {LOCALIZED_ARM: "baseline", CHAIN_ARM: "end-to-end"}
+PAPER_ROWS = {LOCALIZED_ARM: "baseline", STUDENT_ARM: "end-to-end"}
 """The paper cell's Table 6 row printed beneath a row of ours, for reference."""
 COLUMNS = tuple(str(n) for n in EVAL_OBSTACLES)
 
@@ -140,6 +142,51 @@ def _count(c: dict[str, Any] | None, key: str = "collisions") -> str:
     return f"{pct(c[key] / c['episodes'])} ({c[key]}/{c['episodes']})"
 
 
+def degradation(row: dict[str, Any], fewest: str = COLUMNS[0], most: str = COLUMNS[-1]):
+    """A Table 6 row's drop in pooled success from `fewest` to `most` obstacles: ``(drop,
+    lo, hi)`` with Newcombe's 95 % interval (`stats.difference_interval`); None without
+    episodes at both counts."""
+    a, b = row["pooled"].get(fewest), row["pooled"].get(most)
+    if a is None or b is None:
+        return None
+    return difference_interval(a["successes"], a["episodes"], b["successes"], b["episodes"])
+
+
+def degradation_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The paper's claim that end to end degrades less with the obstacle count than the
+    localized baseline (Table 6: 94.0 to 87.6 % against 89.2 to 51.3 %), tested on the
+    pooled drops from 3 to 7 obstacles: it holds where the student's interval lies wholly
+    below the baseline's, fails where wholly above, and is undecided where they overlap."""
+    drops = {row["arm"]: (row["name"], degradation(row)) for row in rows}
+    lines = [
+        "### Does end to end degrade less with the obstacle count?",
+        "",
+        "Drop in pooled success from 3 to 7 obstacles, in points, with Newcombe's 95 % "
+        "interval for a difference of two proportions. The paper (its own cell): end to end "
+        "6.4 points (94.0 to 87.6 %), the localized baseline 37.9 (89.2 to 51.3 %).",
+        "",
+    ]
+    for arm in (STUDENT_ARM, LOCALIZED_ARM, ALL_OBSTACLES_ARM):
+        name, drop = drops[arm]
+        text = "not measured" if drop is None else _points(drop)
+        lines.append(f"- {name}: {text}")
+    student, base = drops[STUDENT_ARM][1], drops[LOCALIZED_ARM][1]
+    if student is None or base is None:
+        verdict = "Verdict: not yet measured (both rows need episodes at 3 and at 7)."
+    elif student[2] < base[1]:
+        verdict = "Verdict: **holds**: the student's drop lies wholly below the baseline's."
+    elif student[1] > base[2]:
+        verdict = "Verdict: **does not hold**: the student's drop lies wholly above the baseline's."
+    else:
+        verdict = "Verdict: **undecided**: the two intervals overlap at these sample sizes."
+    return [*lines, "", verdict, ""]
+
+
+def _points(drop: tuple[float, float, float]) -> str:
+    d, lo, hi = (100 * x for x in drop)
+    return f"{d:.1f} points [{lo:.1f}, {hi:.1f}]"
+
+
 def _table6_lines(plan: Plan, results: Results) -> list[str]:
     lines = [
         "## Table 6 in the cluttered cell",
@@ -166,7 +213,13 @@ def _table6_lines(plan: Plan, results: Results) -> list[str]:
             kind = PAPER_ROWS[row["arm"]]
             ref = " | ".join(pct(PAPER_TABLE6[kind][int(n)]) for n in COLUMNS)
             lines.append(f"| the paper's {kind} row (paper cell) | – | none | {ref} | – |")
-    return [*lines, "", "![Table 6 in the cluttered cell](clutter_table6.png)", ""]
+    return [
+        *lines,
+        "",
+        "![Table 6 in the cluttered cell](clutter_table6.png)",
+        "",
+        *degradation_lines(table6_rows(plan, results)),
+    ]
 
 
 def _ablation_lines(numbers: dict[str, dict[str, Any]], plan: Plan) -> list[str]:

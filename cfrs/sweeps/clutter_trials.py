@@ -14,6 +14,11 @@ return). Per segment (CL1 reach, CL2 transfer, CL3 return) and seed of the scale
   the recipe's (`ALL_OBSTACLES_STEPS`: the reach, 90 % first at 95k against 15-25k), the cpu
   and paper scales train it that long; elsewhere the recipe's budget.
 
+Then, distilled (`trials.DistillTrial`, CE1): per seed an RGB-D student of the reach
+(``configs/distill_clutter_reach.toml``), taught by that seed's ``cfrs_pg_all`` reach, which
+reads the whole obstacle set (privileged) while the student sees the stacks only in its
+three cameras: Table 6's end-to-end row. Learning aids: distilled, and its teacher.
+
 Then, evaluated only (`trials.EvalTrial`, nothing trained): per seed the full task (CL0) as
 the chain of that seed's three ``cfrs_pg`` runs (``cfrs eval --policy chain:REACH,TRANSFER,
 RETURN``), and per segment Table 6's floor and ceiling, the blind route follower (``route``)
@@ -34,8 +39,18 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from cfrs.configuration import ConfigError
-from cfrs.sweeps.trials import CLUTTER_LABELS, SCALES, EvalTrial, Trial, arm_config, load_recipe
+from cfrs.configuration import ConfigError, from_dict, load_toml
+from cfrs.saved_runs.distill_config import DistillConfig
+from cfrs.sweeps.trials import (
+    CLUTTER_LABELS,
+    SCALES,
+    DistillTrial,
+    EvalTrial,
+    Planned,
+    Trial,
+    arm_config,
+    load_recipe,
+)
 
 ABLATION_ARMS: tuple[str, ...] = ("urs_pg", "ufrs_pg", "cfrs_pg")
 """The reward ablation's arms, in the order of the paper's ranking's reverse (URS < UFRS <
@@ -48,9 +63,31 @@ ALL_OBSTACLES_STEPS: dict[str, int] = {"reach": 100_000}
 """The obstacle-set arm's budget where validation chose one apart from the recipe's
 (benchmarks/RESULTS.md, issue 28, session 24)."""
 CHAIN_ARM = "chain"
+STUDENT_ARM = "student"
+"""The RGB-D student distilled from the obstacle-set reach (label CE1)."""
+STUDENT_RECIPE = "distill_clutter_reach.toml"
+STUDENT_SMOKE: dict[str, object] = {
+    "image_size": 16,
+    "renderer": "raycast",
+    "iterations": 1,
+    "episodes_per_iteration": 1,
+    "epochs": 1,
+    "batch_size": 16,
+    "net_arch": (16,),
+    "features_dim": 16,
+    "buffer_size": 500,
+    "eval_every": 0,
+}
+"""The smoke scale's student: one DAgger episode through tiny depth-only cameras."""
 BUILTIN_ARMS: tuple[str, ...] = ("route", "ompl")
 """Table 6's floor (the blind route follower) and ceiling (OMPL, which sees the obstacles)."""
-CLUTTER_ARMS: tuple[str, ...] = (*ABLATION_ARMS, ALL_OBSTACLES_ARM, CHAIN_ARM, *BUILTIN_ARMS)
+CLUTTER_ARMS: tuple[str, ...] = (
+    *ABLATION_ARMS,
+    ALL_OBSTACLES_ARM,
+    STUDENT_ARM,
+    CHAIN_ARM,
+    *BUILTIN_ARMS,
+)
 """Every arm of the cluttered plan (what `--arms` may name with `--cell cluttered`)."""
 FULL_ENV = "cfrs/ClutteredFull-v0"
 """Where a chain runs (it builds the full task in its runs' cell)."""
@@ -98,18 +135,38 @@ CLUTTER_SCALES: dict[str, ClutterScale] = {
 }
 
 
-def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Trial | EvalTrial]:
+def student_recipe(configs: Path, teacher: Trial, scale: str) -> DistillConfig:
+    """The student of `teacher` at `scale`: the shipped distill recipe with the teacher's
+    seed and the teacher trial named (the run folder is filled in when it runs)."""
+    path = Path(configs) / STUDENT_RECIPE
+    if not path.is_file():
+        raise ConfigError(f"configs: {path} not found (run from the repository root or set it)")
+    recipe = from_dict(DistillConfig, load_toml(DistillConfig, path), source=str(path))
+    changes = STUDENT_SMOKE if scale == "smoke" else {}
+    return dataclasses.replace(
+        recipe,
+        **changes,
+        teacher=teacher.folder_name,
+        seed=teacher.seed,
+        final_eval_episodes=0,  # the trial's own evaluation covers 3-7 obstacles
+        exp_name=STUDENT_ARM,
+    )
+
+
+def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Planned]:
     """Every trial of the cluttered cell at `scale`, in a fixed order: the training trials
-    (segment, then seed, then arm), the built-in policies per segment, the chains per seed."""
+    (segment, then seed, then arm), the built-in policies per segment, the students per
+    seed, the chains per seed."""
     if scale not in CLUTTER_SCALES:
         raise ConfigError(f"scale: {scale!r} is not one of {', '.join(CLUTTER_SCALES)}")
     s = CLUTTER_SCALES[scale]
     changes = {k: v for k, v in SCALES[scale].changes.items() if k != "image_size"}
-    training: list[Trial | EvalTrial] = []
-    builtins: list[Trial | EvalTrial] = []
+    training: list[Planned] = []
+    builtins: list[Planned] = []
+    students: list[Planned] = []
     localized: dict[tuple[str, int], Trial] = {}
-    for label, (segment, _) in CLUTTER_LABELS.items():
-        if segment == "full":
+    for label, (segment, obs_mode) in CLUTTER_LABELS.items():
+        if segment == "full" or obs_mode != "state":  # chained and distilled below
             continue
         recipe = load_recipe(configs, f"clutter_{segment}.toml")
         common = {
@@ -136,13 +193,18 @@ def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Trial | Ev
                 exp_name=ALL_OBSTACLES_ARM,
             )
             training.append(Trial(label, ALL_OBSTACLES_ARM, scale, config, s.eval_episodes))
+            if segment == "reach":
+                teacher = training[-1]
+                student = student_recipe(configs, teacher, scale)
+                students.append(DistillTrial("CE1", STUDENT_ARM, scale, student,
+                                             s.eval_episodes, teacher))  # fmt: skip
         limit = localized[(segment, s.seeds[0])].eval_max_steps
         for policy in BUILTIN_ARMS:
             builtins.append(EvalTrial(label, policy, scale, recipe.env_id, s.eval_episodes, limit))
-    chains: list[Trial | EvalTrial] = []
+    chains: list[Planned] = []
     for seed in s.seeds:
         runs = tuple(localized[(segment, seed)] for segment in ("reach", "transfer", "return"))
         limit = sum(t.eval_max_steps or 0 for t in runs)
         chain = EvalTrial("CL0", CHAIN_ARM, scale, FULL_ENV, s.eval_episodes, limit, seed, runs)
         chains.append(chain)
-    return training + builtins + chains
+    return training + builtins + students + chains

@@ -35,7 +35,8 @@ from cfrs.sweeps.trials import (
     ARMS,
     CLUTTER_LABELS,
     LABELS,
-    EvalTrial,
+    DistillTrial,
+    Planned,
     Trial,
     estimate_seconds,
     makespan,
@@ -64,13 +65,15 @@ class ReproduceConfig:
 
     scale: Literal["smoke", "cpu", "paper"] = "smoke"
     """smoke: the whole pipeline in minutes, numbers meaningless; cpu: a working day on 2
-    cores (the cluttered cell: about 34 h); paper: Table 5's budgets (400 k steps, 5 seeds,
+    cores (the cluttered cell: about 37 h); paper: Table 5's budgets (400 k steps, 5 seeds,
     2000 evaluation episodes; the cluttered cell: the recipes' own, 5 seeds, 2000 episodes)."""
     cell: Literal["paper", "cluttered"] = "paper"
     """paper: the paper's experiments in its cell (BS1-BS3, ETE0-ETE3); cluttered: issue
     28's in the cluttered cell (configs/clutter_*.toml): the reward ablation URS, UFRS, CFRS
     with phase goals per segment (CL1-CL3), CFRS with all obstacles in the state, the full
-    task as a chain of each seed's CFRS runs (CL0), the blind route follower and OMPL."""
+    task as a chain of each seed's CFRS runs (CL0), an RGB-D student distilled from each
+    seed's obstacle-set reach (CE1, Table 6's end-to-end row), the blind route follower and
+    OMPL."""
     out: Path | None = None
     """Folder of report.md, results.json, plan.json and the figures; unset: runs/reproduce
     (paper cell) or runs/reproduce_clutter (cluttered cell)."""
@@ -90,12 +93,12 @@ class ReproduceConfig:
     """Folder of the shipped recipes (cfrs_{reach,transfer,return}.toml, ete_reach*.toml;
     clutter_{reach,transfer,return}.toml)."""
     labels: tuple[str, ...] = ()
-    """Run only these labels (BS1-BS3, ETE0-ETE3; cluttered: CL1-CL3, CL0); empty: all. A
-    chain (CL0) brings the runs it chains. The report and plan.json still cover the whole
+    """Run only these labels (BS1-BS3, ETE0-ETE3; cluttered: CL1-CL3, CL0, CE1); empty: all.
+    A chain (CL0) brings the runs it chains, a student (CE1) its teacher. The report and plan.json still cover the whole
     plan, with what is not done marked so."""
     arms: tuple[str, ...] = ()
     """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg; cluttered:
-    urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, chain, route, ompl); empty: all."""
+    urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, student, chain, route, ompl); empty: all."""
     adopt: tuple[str, ...] = ()
     """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
     each run is copied into the trial whose learning config it matches field for field
@@ -135,7 +138,7 @@ class ReproduceConfig:
         return self.workers or os.cpu_count() or 1
 
 
-def selected_plan(config: ReproduceConfig) -> list[Trial | EvalTrial]:
+def selected_plan(config: ReproduceConfig) -> list[Planned]:
     """The cell's plan at the scale, filtered by ``labels`` and ``arms``, with the trials that
     a chosen one depends on (a chain's runs), in plan order."""
     if config.cell == "cluttered":
@@ -152,7 +155,7 @@ def selected_plan(config: ReproduceConfig) -> list[Trial | EvalTrial]:
     return [t for t in trials if t.trial_id in needed]
 
 
-def _name(t: Trial | EvalTrial) -> str:
+def _name(t: Planned) -> str:
     seed = "-" if t.seed is None else t.seed
     return f"{t.label:<4} {t.arm:<7} seed {seed} [{t.trial_id}]"
 
@@ -166,7 +169,7 @@ def _duration(seconds: float) -> str:
 
 
 def dry_run_lines(
-    trials: list[Trial | EvalTrial],
+    trials: list[Planned],
     storage: Path,
     workers: int,
     adoptable: frozenset[str] = frozenset(),
@@ -295,9 +298,7 @@ class RayBackend:
 class Progress:
     """The progress lines: per trial on each change, the running ones every few seconds."""
 
-    def __init__(
-        self, trials: list[Trial | EvalTrial], storage: Path, workers: int, stream=None
-    ) -> None:
+    def __init__(self, trials: list[Planned], storage: Path, workers: int, stream=None) -> None:
         self.trials = {t.trial_id: t for t in trials}
         self.storage, self.workers = storage, workers
         self.stream = stream or sys.stdout
@@ -361,8 +362,11 @@ class Progress:
                 evaluation = estimate_seconds(t, t.total_steps) * k
                 eta = (t.total_steps - step) / rate + evaluation
             left.append(eta)
-            if not t.total_steps:  # an evaluation alone: no training steps to count
-                self.say(f"running  {_name(t)}  evaluating  ETA {_duration(eta)}")
+            if not t.total_steps:  # no RL steps to count: an evaluation, or DAgger first
+                what = (
+                    "distilling, then evaluating" if isinstance(t, DistillTrial) else "evaluating"
+                )
+                self.say(f"running  {_name(t)}  {what}  ETA {_duration(eta)}")
                 continue
             speed = "starting" if rate is None else f"{rate:.1f} steps/s"
             self.say(
@@ -377,9 +381,7 @@ class Progress:
         )
 
 
-def dependencies(
-    t: Trial | EvalTrial, finished: dict[str, str], planned: set[str], storage: Path
-) -> str:
+def dependencies(t: Planned, finished: dict[str, str], planned: set[str], storage: Path) -> str:
     """Whether `t` may start: ready (every trial it depends on is done), waiting (one is
     still to finish in this sweep), or why it never will (one failed, or is neither done
     nor among this sweep's `planned` ids)."""
@@ -399,7 +401,12 @@ def dependencies(
 
 
 def sweep(
-    config: ReproduceConfig, trials: list[Trial | EvalTrial], train_fn, eval_fn=None, backend=None
+    config: ReproduceConfig,
+    trials: list[Planned],
+    train_fn,
+    eval_fn=None,
+    backend=None,
+    distill_fn=None,
 ) -> dict[str, str]:
     """Run every trial not done yet (on `backend`; default: Ray with ``ray``, else the
     process pool), each trial that depends on others once they are done; returns trial id
@@ -422,7 +429,9 @@ def sweep(
     if backend is None:
         slots = min(workers, len(pending) + len(held))
         backend = RayBackend(config.ray) if config.ray else PoolBackend(slots)
-    handles = {backend.submit(t, storage, train_fn, eval_fn): t.trial_id for t in pending}
+    handles = {
+        backend.submit(t, storage, train_fn, eval_fn, distill_fn): t.trial_id for t in pending
+    }
     planned = set(progress.trials)
     last = 0.0
     try:
@@ -433,7 +442,7 @@ def sweep(
                     continue
                 held.remove(t)
                 if state == "ready":
-                    handles[backend.submit(t, storage, train_fn, eval_fn)] = t.trial_id
+                    handles[backend.submit(t, storage, train_fn, eval_fn, distill_fn)] = t.trial_id
                 else:
                     progress.finish(t.trial_id, runner.block_trial(t, storage, state))
             if not handles:
@@ -446,7 +455,9 @@ def sweep(
                 if outcome["status"] == "busy":  # another sweep (or an orphan) has it: later
                     progress.say(f"busy     {_name(progress.trials[trial_id])}: retrying")
                     time.sleep(1.0)
-                    again = backend.submit(progress.trials[trial_id], storage, train_fn, eval_fn)
+                    again = backend.submit(
+                        progress.trials[trial_id], storage, train_fn, eval_fn, distill_fn
+                    )
                     handles[again] = trial_id
                     continue
                 progress.finish(trial_id, outcome)
@@ -460,9 +471,7 @@ def sweep(
     return progress.finished
 
 
-def collect(
-    trials: list[Trial | EvalTrial], storage: Path
-) -> tuple[dict[str, Any], dict[str, str]]:
+def collect(trials: list[Planned], storage: Path) -> tuple[dict[str, Any], dict[str, str]]:
     """(results, failure reasons) by trial id, read from the trial folders."""
     results, failures = {}, {}
     for t in trials:
@@ -477,7 +486,7 @@ def collect(
     return results, failures
 
 
-def partial_steps(trials: list[Trial | EvalTrial], storage: Path) -> dict[str, int]:
+def partial_steps(trials: list[Planned], storage: Path) -> dict[str, int]:
     """Env steps trained so far (the step a restart resumes from) of each unfinished trial
     with a checkpoint: an interim report says how far a trial got, not just "not run"."""
     steps = {}
@@ -491,8 +500,9 @@ def partial_steps(trials: list[Trial | EvalTrial], storage: Path) -> dict[str, i
     return steps
 
 
-def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
-    """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed."""
+def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None, distill_fn=None) -> int:
+    """The command: plan, (dry run or) sweep, report. Exit status 1 when a trial failed.
+    `eval_fn` and `distill_fn` replace the held-out evaluation and `cfrs distill` (tests)."""
     if config.cell == "cluttered":
         from cfrs.sweeps.clutter_report import write_report
     else:
@@ -526,7 +536,7 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None) -> int:
     ]
     atomic_write_text(config.out / "plan.json", json.dumps(plan_record, indent=1) + "\n")
     if not config.report_only:
-        sweep(config, trials, train_fn, eval_fn, backend)
+        sweep(config, trials, train_fn, eval_fn, backend, distill_fn)
     results, failures = collect(whole, storage)
     # A report regenerated from stored trials timed nothing; say nothing rather than "0 s".
     elapsed_s = None if config.report_only else time.monotonic() - started

@@ -2,7 +2,9 @@
 
 A trial folder ``{storage}/{label}__{arm}__{seed}__{id}/`` holds (an evaluation trial,
 `trials.EvalTrial`, has no run folder or progress: it evaluates a built-in policy, or the
-chain of the run folders of the trials it depends on, once they are done)
+chain of the run folders of the trials it depends on, once they are done; a distill trial,
+`trials.DistillTrial`, holds a `cfrs distill` run of its teacher trial's run instead of a
+`cfrs train` run)
 
 =================  ===========================================================================
 trial.json         the trial's spec (what its id hashes) and labels, written first
@@ -39,13 +41,17 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.saved_runs.folder import list_checkpoints, read_jsonl
-from cfrs.sweeps.trials import EVAL_OBSTACLES, EvalTrial, Trial
+from cfrs.sweeps.trials import EVAL_OBSTACLES, DistillTrial, EvalTrial, Planned, Trial
 
 TrainFn = Callable[..., Path]
 """``train_fn(config, callbacks=[...]) -> run folder``: `cfrs.training.train.train`."""
-EvalFn = Callable[[Trial | EvalTrial, Path | str], dict[str, Any]]
-"""``eval_fn(trial, policy) -> cfrs eval result``, the policy being a training trial's run
-folder or an evaluation trial's `eval_policy`: `held_out_eval` unless a test fakes it."""
+DistillFn = Callable[..., Path]
+"""``distill_fn(config) -> run folder``: `cfrs.distillation.distill.distill` unless a test
+fakes it."""
+EvalFn = Callable[[Planned, Path | str], dict[str, Any]]
+"""``eval_fn(trial, policy) -> cfrs eval result``, the policy being a training or distill
+trial's run folder or an evaluation trial's `eval_policy`: `held_out_eval` unless a test
+fakes it."""
 
 RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
     "result.json",
@@ -63,7 +69,7 @@ CURVE_BINS = 20
 """Points of a trial's training curve (Figs. 10-11)."""
 
 
-def trial_folder(storage: Path, trial: Trial | EvalTrial) -> Path:
+def trial_folder(storage: Path, trial: Planned) -> Path:
     return Path(storage) / trial.folder_name
 
 
@@ -146,7 +152,7 @@ def _progress_callback(path: Path, total: int):
     return ProgressFile()
 
 
-def held_out_eval(trial: Trial | EvalTrial, policy: Path | str) -> dict[str, Any]:
+def held_out_eval(trial: Planned, policy: Path | str) -> dict[str, Any]:
     """`cfrs eval` of the run (or of an evaluation trial's policy): deterministic on
     held-out layouts (seeds 10 000 000 + k) with 3 + (k mod 5) obstacles, a run in the env
     it was trained in, a built-in policy in the trial's env."""
@@ -182,6 +188,62 @@ def eval_policy(trial: EvalTrial, storage: Path) -> str:
             raise RuntimeError(f"a chained run's folder must not hold a comma: {run_dir}")
         runs.append(str(run_dir))
     return "chain:" + ",".join(runs)
+
+
+def teacher_run(trial: DistillTrial, storage: Path) -> Path:
+    """The run folder of a distill trial's teacher trial (which must be done)."""
+    folder = trial_folder(storage, trial.teacher)
+    run_dir = find_run(folder)
+    if trial_state(folder) != "done" or run_dir is None:
+        raise RuntimeError(f"its teacher {trial.teacher.folder_name} is not done")
+    return run_dir
+
+
+def _distill(
+    trial: DistillTrial, folder: Path, storage: Path, distill_fn: DistillFn | None
+) -> Path:
+    """The trial's `cfrs distill` run folder, distilled to its iterations (started,
+    resumed from its last checkpoint, or kept when complete)."""
+    from cfrs.saved_runs.distill_config import DistillConfig
+
+    if distill_fn is None:
+        from cfrs.distillation.distill import distill as distill_fn
+
+    for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
+        if stale.is_dir() and not (stale / "config.toml").exists():
+            shutil.rmtree(stale)
+    run_dir = find_run(folder)
+    done = len(read_jsonl(run_dir / "metrics.jsonl")) if run_dir is not None else 0
+    _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
+    if run_dir is not None:
+        return Path(distill_fn(DistillConfig(resume=run_dir)))
+    config = dataclasses.replace(trial.config, teacher=str(teacher_run(trial, storage)), out=folder)
+    return Path(distill_fn(config))
+
+
+def _distill_result(trial: DistillTrial, run_dir: Path, evaluation: dict[str, Any]):
+    """result.json of a distill trial: as a training trial's, its training the DAgger
+    iterations (wall time, labelled states) and its validations the periodic ones."""
+    metrics = read_jsonl(run_dir / "metrics.jsonl")
+    seconds = sum(float(m["collect_s"]) + float(m["fit_s"]) for m in metrics)
+    keep = ("iteration", "episodes", "successes", "success_rate", "collisions", "collision_rate")
+    validations = [{k: r.get(k) for k in keep} for r in read_jsonl(run_dir / "eval_history.jsonl")]
+    return {
+        **trial.describe(),
+        "run": run_dir.name,
+        "evaluation": {k: evaluation.get(k) for k in EVALUATION_KEYS},
+        "episodes": [{k: r.get(k) for k in EPISODE_KEYS} for r in evaluation["records"]],
+        "training": {
+            "seconds": seconds,
+            "env_steps": int(metrics[-1]["env_steps"]) if metrics else 0,
+            "note": f"DAgger: {len(metrics)} iterations (collection and fit; validations apart)",
+        },
+        "curve": [],
+        "validation": [],
+        "dagger_validation": validations,
+        "attempts": len(read_jsonl(run_dir.parent / ATTEMPTS)),
+        "adopted_from": None,
+    }
 
 
 def validation_history(run_dir: Path) -> list[dict[str, Any]]:
@@ -302,7 +364,11 @@ def _write_failure(folder: Path, reason: str, trace: str = "") -> None:
 
 
 def run_trial(
-    trial: Trial | EvalTrial, storage: Path, train_fn: TrainFn, eval_fn: EvalFn | None = None
+    trial: Planned,
+    storage: Path,
+    train_fn: TrainFn,
+    eval_fn: EvalFn | None = None,
+    distill_fn: DistillFn | None = None,
 ) -> dict[str, Any]:
     """Bring one trial to done: skip it if done, resume or start its run (an evaluation
     trial: build its policy), evaluate it, write result.json. Returns ``{"trial_id",
@@ -323,12 +389,16 @@ def run_trial(
             if isinstance(trial, EvalTrial):
                 policy = eval_policy(trial, storage)
                 _attempt(folder, 0)
+            elif isinstance(trial, DistillTrial):
+                policy = _distill(trial, folder, storage, distill_fn)
             else:
                 policy = _train(trial, folder, train_fn)
             evaluation = (eval_fn or held_out_eval)(trial, policy)
             atomic_write_text(folder / EVAL, json.dumps(evaluation, indent=1) + "\n")
             if isinstance(trial, EvalTrial):
                 result = _eval_result(trial, folder, str(policy), evaluation)
+            elif isinstance(trial, DistillTrial):
+                result = _distill_result(trial, policy, evaluation)
             else:
                 result = _result(trial, policy, evaluation)
             atomic_write_text(folder / RESULT, json.dumps(result, indent=1) + "\n")
@@ -339,7 +409,7 @@ def run_trial(
     return {**out, "status": "done"}
 
 
-def block_trial(trial: Trial | EvalTrial, storage: Path, reason: str) -> dict[str, Any]:
+def block_trial(trial: Planned, storage: Path, reason: str) -> dict[str, Any]:
     """Mark a trial that cannot start failed (`reason`: which trial it depends on failed),
     as `run_trial` returns it; its failure.json says why, unless another process holds it."""
     folder = trial_folder(storage, trial)

@@ -29,6 +29,7 @@ from typing import Any
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
 from cfrs.evaluation.protocol import LABELS, PAPER_TABLE5  # LABELS: label -> (segment, obs)
+from cfrs.saved_runs.distill_config import DistillConfig
 from cfrs.saved_runs.train_config import TrainConfig, config_dict, learning_aids
 
 ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
@@ -44,10 +45,12 @@ CLUTTER_LABELS: dict[str, tuple[str, str]] = {
     "CL2": ("transfer", "state"),
     "CL3": ("return", "state"),
     "CL0": ("full", "state"),
+    "CE1": ("reach", "rgbd"),
 }
 """Labels of the cluttered cell's trials (`cfrs.sweeps.clutter_trials`), label -> (segment,
 observation mode): CL1-CL3 train on a segment as BS1-BS3 do; CL0, the full task, chains the
-runs of CL1-CL3 and is evaluated only."""
+runs of CL1-CL3 and is evaluated only; CE1, end to end on the reach, distils a CL1 run into
+an RGB-D student (`DistillTrial`)."""
 SEGMENTS_OF: dict[str, tuple[str, str]] = {**LABELS, **CLUTTER_LABELS}
 """Every label of either cell -> (segment, observation mode)."""
 EVAL_OBSTACLES: tuple[int, ...] = (3, 4, 5, 6, 7)
@@ -349,6 +352,81 @@ class EvalTrial(_Labelled):
         }
 
 
+DISTILL_IGNORED_FIELDS = ("teacher", "out", "resume", "exp_name", "device", "tensorboard")
+"""DistillConfig fields left out of a distill trial's id: where it is written, how it talks,
+and the teacher's run folder (the id hashes the teacher trial's id instead)."""
+
+
+@dataclass(frozen=True)
+class DistillTrial(_Labelled):
+    """A `cfrs distill` run of a state training trial (`teacher`, which must be done first)
+    into an RGB-D student, and the student's held-out evaluation: Table 6's end-to-end row.
+    The config's teacher is filled in with the teacher trial's run folder when it runs."""
+
+    label: str
+    arm: str
+    scale: str
+    config: DistillConfig
+    eval_episodes: int
+    teacher: Trial
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+    @property
+    def eval_max_steps(self) -> int | None:
+        """Step limit of an evaluation episode: the teacher's training episodes' limit."""
+        return self.teacher.eval_max_steps
+
+    @property
+    def total_steps(self) -> int:
+        """Env steps the trial trains by RL: none (DAgger's episodes are counted apart)."""
+        return 0
+
+    @property
+    def depends(self) -> tuple[Trial, ...]:
+        return (self.teacher,)
+
+    def spec(self) -> dict[str, Any]:
+        """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
+        fields = config_dict(self.config)
+        distill = {k: v for k, v in fields.items() if k not in DISTILL_IGNORED_FIELDS}
+        return {"distill": distill, "teacher": self.teacher.trial_id, "eval": self._held_out()}
+
+    @property
+    def folder_name(self) -> str:
+        return f"{self.label}__{self.arm}__{self.seed}__{self.trial_id}"
+
+    def describe(self) -> dict[str, Any]:
+        """What the report says about the trial; learning_aids: distilled, the teacher, and
+        the teacher's own (a student is never pure RL)."""
+        return {
+            "trial_id": self.trial_id,
+            "label": self.label,
+            "arm": self.arm,
+            "seed": self.seed,
+            "scale": self.scale,
+            "segment": self.segment,
+            "obs_mode": self.obs_mode,
+            "algorithm": "dagger",
+            "library": None,
+            "total_steps": 0,
+            "learning_aids": [
+                "distilled",
+                f"teacher_{self.teacher.arm}",
+                *learning_aids(self.teacher.config),
+            ],
+            "teacher": self.teacher.folder_name,
+            "iterations": self.config.iterations,
+            "image_size": self.config.image_size,
+        }
+
+
+Planned = Trial | EvalTrial | DistillTrial
+"""Any trial of a plan."""
+
+
 def trial_id(spec: dict[str, Any]) -> str:
     """12 hex digits of the SHA-256 of `spec` as canonical JSON (sorted keys, no spaces)."""
     text = json.dumps(spec, sort_keys=True, separators=(",", ":"), allow_nan=False)
@@ -447,9 +525,36 @@ def _rate_key(trial: Trial) -> str:
     return "rgbd16" if trial.config.image_size <= 32 else "rgbd"
 
 
-def estimate_seconds(trial: Trial | EvalTrial, steps_done: int = 0) -> float:
+DAGGER_EPISODE_S = 2.3
+"""Wall time (s) of one DAgger episode of the cluttered reach at 64 x 64 px, teacher and
+student acting (46 s per 20 episodes beside two other processes, benchmarks/RESULTS.md)."""
+DAGGER_SAMPLES_PER_EPISODE = 40
+"""Labelled states per DAgger episode of the cluttered reach (16 175 in 400 episodes)."""
+STUDENT_FIT_RATE = 330.0
+"""Samples/s of the student's regression at 64 x 64 px on one thread."""
+STUDENT_EPISODE_S = 3.5
+"""Wall time (s) of one held-out episode of an RGB-D student at 64 x 64 px in the cluttered
+cell (100 episodes at 7 obstacles in 5-7 minutes)."""
+
+
+def _distill_seconds(trial: DistillTrial) -> float:
+    """A distill trial's DAgger iterations (each collects its episodes, then fits the
+    whole buffer `epochs` times), its periodic validations and its held-out evaluation."""
+    c = trial.config
+    scale = (c.image_size / 64) ** 2
+    collect = c.iterations * c.episodes_per_iteration * DAGGER_EPISODE_S * max(scale, 0.1)
+    samples = c.episodes_per_iteration * DAGGER_SAMPLES_PER_EPISODE
+    fitted = c.epochs * samples * c.iterations * (c.iterations + 1) / 2
+    validations = (c.iterations // c.eval_every if c.eval_every else 0) * c.eval_episodes
+    evaluate = (validations + trial.eval_episodes) * STUDENT_EPISODE_S * max(scale, 0.1)
+    return STARTUP_S["rgbd"] + collect + fitted * max(scale, 0.1) / STUDENT_FIT_RATE + evaluate
+
+
+def estimate_seconds(trial: Planned, steps_done: int = 0) -> float:
     """Wall time left to the trial on one core of a shared 2-core CPU (constants above) once
     `steps_done` env steps are trained (0: the whole trial)."""
+    if isinstance(trial, DistillTrial):
+        return _distill_seconds(trial)
     if isinstance(trial, EvalTrial):
         episode_s = CLUTTER_EPISODE_S["full" if trial.depends else trial.arm]
         return STARTUP_S["clutter"] + trial.eval_episodes * episode_s

@@ -3,7 +3,7 @@
 import pytest
 from scipy.stats import binomtest
 
-from cfrs.evaluation.stats import summarise, wilson_interval
+from cfrs.evaluation.stats import difference_interval, summarise, wilson_interval
 
 
 @pytest.mark.parametrize(
@@ -80,3 +80,17 @@ def test_bootstrap_interval_is_reproducible_and_agrees_with_scipy():
     assert bootstrap_interval([0.4]) == (0.4, 0.4)  # one seed: no spread to show
     with pytest.raises(ValueError):
         bootstrap_interval([])
+
+
+@pytest.mark.parametrize(
+    ("k1", "n1", "k2", "n2", "expected"),
+    [  # worked examples of Newcombe (1998), method 10 (hybrid score)
+        (56, 70, 48, 80, (0.2, 0.0524, 0.3339)),
+        (9, 10, 3, 10, (0.6, 0.1705, 0.8090)),
+        (10, 10, 0, 10, (1.0, 0.6075, 1.0)),
+    ],
+)
+def test_newcombe_difference_interval_golden_values(k1, n1, k2, n2, expected):
+    assert difference_interval(k1, n1, k2, n2) == pytest.approx(expected, abs=5e-5)
+    d, lo, hi = difference_interval(k2, n2, k1, n1)  # swapping the two mirrors the interval
+    assert (d, lo, hi) == pytest.approx((-expected[0], -expected[2], -expected[1]), abs=5e-5)

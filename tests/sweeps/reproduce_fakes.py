@@ -1,6 +1,6 @@
-"""Stand-ins for the training loop and the evaluation of `cfrs reproduce`, importable by the
-pool's spawned workers: they write what the real ones write that the sweep reads (a run
-folder with config.toml; an evaluation's records), in milliseconds."""
+"""Stand-ins for the training loop, the distillation and the evaluation of `cfrs reproduce`,
+importable by the pool's spawned workers: they write what the real ones write that the
+sweep reads (a run folder with config.toml; an evaluation's records), in milliseconds."""
 
 import json
 import os
@@ -41,6 +41,25 @@ def train(config, callbacks=()):
             for s in (100, 200)
         ),
     )
+    return run
+
+
+def distill(config, given=()):
+    """`cfrs distill` in miniature: a run folder with config.toml, one DAgger iteration's
+    metrics and a validation; a resume reuses it. Logs the call (and the teacher given)."""
+    run = Path(config.resume) if config.resume else None
+    folder = run.parent if run else Path(config.out)
+    with (folder / "calls.jsonl").open("a") as fh:
+        record = {"resume": str(config.resume or ""), "teacher": config.teacher, "pid": os.getpid()}
+        fh.write(json.dumps(record) + "\n")
+    if run is None:
+        run = folder / f"Fake__{config.exp_name}__{config.seed}__now"
+        run.mkdir(parents=True)
+        atomic_write_text(run / "config.toml", to_toml(config))
+    metrics = {"iteration": 1, "env_steps": 40, "collect_s": 1.5, "fit_s": 2.5}
+    atomic_write_text(run / "metrics.jsonl", json.dumps(metrics) + "\n")
+    validation = {"iteration": 1, "episodes": 10, "successes": 9, "success_rate": 0.9}
+    atomic_write_text(run / "eval_history.jsonl", json.dumps(validation) + "\n")
     return run
 
 

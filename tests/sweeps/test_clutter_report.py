@@ -28,6 +28,7 @@ def synthetic():
         ("CL1", "cfrs_pg", 1): "----------",
         ("CL1", "route", None): "s-s-s-s-s-",
         ("CL0", "chain", 0): "sssss-----",
+        ("CE1", "student", 0): "sssssssss-",  # 2/2 at 3 obstacles, 1/2 at 7
     }
     results = {}
     for key, o in outcomes.items():
@@ -65,6 +66,45 @@ def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
     assert "| **blind route follower (floor)** (CL1) | – | n/a (not learned) | 50.0 % (1/2)" in md
     assert "| **CFRS, obstacles all** (not run) | – | none | – | – |" in md
     assert "| **full task: chain of the CFRS runs** (CL0) | pooled | none |" in md
+    student = "| **end to end: RGB-D student of the obstacle-set reach** (CE1) | pooled "
+    assert student + "| distilled teacher_cfrs_pg_all | 100.0 % (2/2)" in md
+    # the paper's end-to-end row sits beneath the student's, its baseline row beneath ours
+    lines = md.splitlines()
+    at = next(i for i, x in enumerate(lines) if x.startswith(student))
+    assert lines[at + 1].startswith("| the paper's end-to-end row (paper cell) |")
+    # drops 3 -> 7: the student 2/2 - 1/2, the localized row 3/6 - 3/6 (Newcombe intervals)
+    assert "- end to end: RGB-D student of the obstacle-set reach: 50.0 points [-27.3, 90.5]" in md
+    assert "- CFRS, localized (the paper's BS row): 0.0 points [-44.2, 44.2]" in md
+    assert "- CFRS, obstacles all: not measured" in md
+    assert "Verdict: **undecided**: the two intervals overlap" in md
+
+
+def _row(arm, three, seven):
+    return {"arm": arm, "name": arm, "pooled": {"3": three, "7": seven}}
+
+
+def _rates(k, n):
+    return {"successes": k, "episodes": n}
+
+
+@pytest.mark.parametrize(
+    ("student", "baseline", "verdict"),
+    [
+        ((95, 90), (90, 50), "**holds**"),  # the paper's claim: 5 points against 40
+        ((90, 50), (95, 90), "**does not hold**"),
+        ((95, 85), (95, 80), "**undecided**"),
+    ],
+)
+def test_the_degradation_verdict_compares_the_drops_intervals(student, baseline, verdict):
+    rows = [
+        _row(C.STUDENT_ARM, _rates(student[0], 100), _rates(student[1], 100)),
+        _row(C.LOCALIZED_ARM, _rates(baseline[0], 100), _rates(baseline[1], 100)),
+        {"arm": C.ALL_OBSTACLES_ARM, "name": "all", "pooled": {}},
+    ]
+    text = "\n".join(CR.degradation_lines(rows))
+    assert f"Verdict: {verdict}" in text and "- all: not measured" in text
+    d, lo, hi = CR.degradation(rows[0])
+    assert d == pytest.approx((student[0] - student[1]) / 100) and lo < d < hi
 
 
 def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
@@ -74,7 +114,7 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
         plan, results, failures, partial={pick(plan, "CL2", "urs_pg").trial_id: 30_000}
     )
     assert "Scale **cpu**. CPU SCALE: the shipped cluttered recipes" in md
-    assert "45 planned, 5 done, 1 failed, 39 not run (1 of them partial)." in md
+    assert "48 planned, 6 done, 1 failed, 41 not run (1 of them partial)." in md
     headings = ("## The recipes", "## Table 6 in the cluttered cell", "## The reward ablation",
                 "### Verdict", "## Trials", "## Failed trials")  # fmt: skip
     assert all(heading in md for heading in headings)
@@ -87,8 +127,10 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
         in md
     )
     trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
-    assert len(trial_rows) == 45
-    assert all("| none |" in x or "| n/a (not learned) |" in x for x in trial_rows)
+    assert len(trial_rows) == 48
+    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all |")
+    assert all(any(a in x for a in aids) for x in trial_rows)
+    assert sum("| distilled teacher_cfrs_pg_all |" in x for x in trial_rows) == 3
     assert "| partial (step 30000 of 250000) |" in md
     assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md
     assert "- **reach**: not judged (an arm has no finished trial yet)." in md

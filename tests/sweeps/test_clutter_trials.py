@@ -49,19 +49,43 @@ def test_the_paper_cells_plan_and_ids_are_unchanged():
 
 
 def test_the_cpu_plan_has_exactly_the_issues_trials(cpu_plan):
-    kinds = Counter(
-        ("eval" if isinstance(t, T.EvalTrial) else "train", t.segment, t.arm, t.seed)
-        for t in cpu_plan
-    )
+    kind = {T.EvalTrial: "eval", T.DistillTrial: "distill", T.Trial: "train"}
+    kinds = Counter((kind[type(t)], t.segment, t.arm, t.seed) for t in cpu_plan)
     train = {("train", s, a, seed): 1 for s in SEGMENTS for a in (*C.ABLATION_ARMS, "cfrs_pg_all")
              for seed in (0, 1, 2)}  # fmt: skip
     chains = {("eval", "full", "chain", seed): 1 for seed in (0, 1, 2)}
     builtins = {("eval", s, p, None): 1 for s in SEGMENTS for p in ("route", "ompl")}
-    assert kinds == Counter({**train, **chains, **builtins})
-    assert len(cpu_plan) == 36 + 3 + 6 == len({t.trial_id for t in cpu_plan})
+    students = {("distill", "reach", "student", seed): 1 for seed in (0, 1, 2)}
+    assert kinds == Counter({**train, **chains, **builtins, **students})
+    assert len(cpu_plan) == 36 + 3 + 6 + 3 == len({t.trial_id for t in cpu_plan})
     assert {t.eval_episodes for t in cpu_plan} == {1000}  # 200 per obstacle count
-    labels = {t.segment: t.label for t in cpu_plan}
-    assert labels == {"reach": "CL1", "transfer": "CL2", "return": "CL3", "full": "CL0"}
+    labels = {(t.segment, t.obs_mode): t.label for t in cpu_plan}
+    assert labels == {("reach", "state"): "CL1", ("transfer", "state"): "CL2",
+                      ("return", "state"): "CL3", ("full", "state"): "CL0",
+                      ("reach", "rgbd"): "CE1"}  # fmt: skip
+
+
+def test_a_student_distils_its_seeds_obstacle_set_reach(cpu_plan):
+    training = {t.trial_id: t for t in cpu_plan if isinstance(t, T.Trial)}
+    students = [t for t in cpu_plan if isinstance(t, T.DistillTrial)]
+    recipe = C.student_recipe(CONFIGS, students[0].teacher, "cpu")
+    for student in students:
+        (teacher,) = student.depends
+        assert training[teacher.trial_id] is teacher  # trained once, in the plan
+        assert (teacher.label, teacher.arm, teacher.seed) == ("CL1", "cfrs_pg_all", student.seed)
+        assert student.config == dataclasses.replace(
+            recipe, seed=student.seed, teacher=teacher.folder_name
+        )
+        assert student.config.env_id == teacher.config.env_id == "cfrs/ClutteredReach-v0"
+        assert student.eval_max_steps == teacher.config.max_episode_steps == 200
+        assert student.total_steps == 0 and student.config.final_eval_episodes == 0
+        spec = student.spec()
+        assert spec["teacher"] == teacher.trial_id and "teacher" not in spec["distill"]
+        assert spec["eval"]["episodes"] == 1000
+        aids = student.describe()["learning_aids"]
+        assert aids == ["distilled", "teacher_cfrs_pg_all"]  # its teacher is pure RL
+        assert student.folder_name == f"CE1__student__{student.seed}__{student.trial_id}"
+    assert len({s.trial_id for s in students}) == 3
 
 
 def test_a_training_trial_is_its_recipe_with_only_reward_or_obstacles_changed(cpu_plan):
@@ -127,15 +151,27 @@ def test_a_changed_recipe_renews_its_trials_and_the_chains_that_use_them(tmp_pat
     changed = {k for k in after if after[k] != before[k]}
     arms = (*C.ABLATION_ARMS, "cfrs_pg_all")
     assert changed == {f"CL2__{arm}__0" for arm in arms} | {"CL0__chain__0"}
+    path = configs / "clutter_reach.toml"  # the students' teacher is a reach run
+    path.write_text(path.read_text().replace("gaussian_sigma = 0.1", "gaussian_sigma = 0.15"))
+    again = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
+    changed = {k for k in again if again[k] != after[k]}
+    assert changed == {f"CL1__{arm}__0" for arm in arms} | {"CL0__chain__0", "CE1__student__0"}
+    path = configs / "distill_clutter_reach.toml"  # the student's own recipe: the student alone
+    path.write_text(path.read_text().replace("beta_decay = 0.5", "beta_decay = 0.6"))
+    last = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
+    assert {k for k in last if last[k] != again[k]} == {"CE1__student__0"}
 
 
 def test_the_scales_of_the_cluttered_cell():
     smoke = C.clutter_plan("smoke", CONFIGS)
-    assert len(smoke) == 12 + 1 + 6
+    assert len(smoke) == 12 + 1 + 6 + 1
     assert {t.total_steps for t in smoke if isinstance(t, T.Trial)} == {200}
     assert {t.eval_max_steps for t in smoke} == {40, 120}  # the smoke scale's episodes
+    (student,) = (t for t in smoke if isinstance(t, T.DistillTrial))
+    assert (student.config.iterations, student.config.image_size) == (1, 16)
+    assert student.config.renderer == "raycast"
     paper = C.clutter_plan("paper", CONFIGS)  # the cpu plan with 5 seeds and 2000 episodes
-    assert len(paper) == 3 * 4 * 5 + 5 + 6 and {t.eval_episodes for t in paper} == {2000}
+    assert len(paper) == 3 * 4 * 5 + 5 + 6 + 5 and {t.eval_episodes for t in paper} == {2000}
     transfer = {t.total_steps for t in paper if t.segment == "transfer" and isinstance(t, T.Trial)}
     assert transfer == {250_000}  # the recipe's budget, not Table 5's 400 k
     with pytest.raises(ConfigError, match="'huge' is not one of smoke, cpu, paper"):
@@ -148,6 +184,12 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     assert T.estimate_seconds(reach) == pytest.approx(18 + 2000 / 400 + 38_000 / 30 + 2000)
     chain = next(t for t in cpu_plan if t.arm == "chain")
     assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
+    student = next(t for t in cpu_plan if t.arm == "student")
+    c = student.config  # 64 x 64 px: 20 x 20 episodes of 2.3 s; 5 fits of 800 i samples
+    assert (c.iterations, c.episodes_per_iteration, c.epochs, c.image_size) == (20, 20, 5, 64)
+    fitted = 5 * 800 * sum(range(1, 21)) / 330
+    evaluations = (10 * c.eval_episodes + 1000) * 3.5
+    assert T.estimate_seconds(student) == pytest.approx(8 + 400 * 2.3 + fitted + evaluations)
     total = [T.estimate_seconds(t) for t in cpu_plan]
     assert 30 * 3600 <= T.makespan(total, 2) <= 40 * 3600  # a day and a half on 2 cores
 

@@ -21,6 +21,9 @@ def config(tmp_path, **kw):
     return R.ReproduceConfig(out=tmp_path / "out", configs=CONFIGS, workers=2, **kw)
 
 
+FAKES = (fakes.train, fakes.evaluate)
+
+
 def calls(folder: Path) -> list[dict]:
     path = folder / "calls.jsonl"
     return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
@@ -199,10 +202,10 @@ def test_bool_flags_alone_mean_true_and_bad_values_are_refused(capsys):
 
 def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
     cfg = R.ReproduceConfig(cell="cluttered", out=tmp_path / "out", configs=CONFIGS, workers=2)
-    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
+    assert R.run(cfg, *FAKES, R.InProcessBackend(2), fakes.distill) == 0
     trials = R.selected_plan(cfg)
     storage = cfg.storage_path()
-    assert len(trials) == 19
+    assert len(trials) == 20
     for t in trials:
         folder = runner.trial_folder(storage, t)
         assert runner.trial_state(folder) == "done"
@@ -221,9 +224,21 @@ def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
     assert json.loads((runner.trial_folder(storage, route) / runner.EVAL).read_text())[
         "policy"
     ] == "route"  # fmt: skip
+    # the student, once its teacher was done, distilled that run and was evaluated
+    student = next(t for t in trials if t.arm == "student")
+    folder = runner.trial_folder(storage, student)
+    teacher = runner.find_run(runner.trial_folder(storage, student.teacher))
+    assert [c["teacher"] for c in calls(folder)] == [str(teacher)]
+    assert teacher.name.split("__")[1] == "cfrs_pg_all"
+    result = json.loads((folder / runner.RESULT).read_text())
+    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all"]
+    assert result["training"]["seconds"] == 4.0 and result["training"]["env_steps"] == 40
+    assert result["dagger_validation"][0]["success_rate"] == 0.9
+    assert json.loads((folder / runner.EVAL).read_text())["policy"] == str(runner.find_run(folder))
     report = (cfg.out / "report.md").read_text()
-    assert "19 planned, 19 done, 0 failed" in report and "the numbers mean nothing" in report
+    assert "20 planned, 20 done, 0 failed" in report and "the numbers mean nothing" in report
     for row in ("CFRS, obstacles all", "CFRS, localized (the paper's BS row)",
+                "end to end: RGB-D student of the obstacle-set reach",
                 "full task: chain of the CFRS runs", "blind route follower (floor)",
                 "OMPL RRT-Connect (ceiling)"):  # fmt: skip
         assert f"| **{row}** (" in report
@@ -240,7 +255,7 @@ def test_a_chain_whose_run_failed_fails_with_the_reason_then_runs_once_mended(
 ):
     monkeypatch.setenv(fakes.FAIL_LABEL_ENV, "CL2")  # every transfer run diverges
     cfg = R.ReproduceConfig(cell="cluttered", out=tmp_path / "out", configs=CONFIGS, workers=2)
-    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 1
+    assert R.run(cfg, *FAKES, R.InProcessBackend(2), fakes.distill) == 1
     out = capsys.readouterr().out
     trials = R.selected_plan(cfg)
     chain = next(t for t in trials if t.arm == "chain")
@@ -252,11 +267,11 @@ def test_a_chain_whose_run_failed_fails_with_the_reason_then_runs_once_mended(
         ("CL2", arm) for arm in ("urs_pg", "ufrs_pg", "cfrs_pg", "cfrs_pg_all")
     } | {("CL0", "chain")}  # the transfer's route follower and OMPL train nothing: done
     report = (cfg.out / "report.md").read_text()
-    assert "14 done, 5 failed" in report and f"- `{chain.folder_name}`: {reason}" in report
+    assert "15 done, 5 failed" in report and f"- `{chain.folder_name}`: {reason}" in report
 
     monkeypatch.delenv(fakes.FAIL_LABEL_ENV)
-    assert R.run(cfg, fakes.train, fakes.evaluate, R.InProcessBackend(2)) == 0
-    assert "19 planned, 19 done, 0 failed" in (cfg.out / "report.md").read_text()
+    assert R.run(cfg, *FAKES, R.InProcessBackend(2), fakes.distill) == 0
+    assert "20 planned, 20 done, 0 failed" in (cfg.out / "report.md").read_text()
     reach = chain.depends[0]
     assert len(calls(runner.trial_folder(cfg.storage_path(), reach))) == 1  # not trained again
 
@@ -265,9 +280,9 @@ def test_the_cluttered_dry_run_and_a_bad_cell(tmp_path, capsys):
     args = ["--cell", "cluttered", "--scale", "cpu", "--dry-run", "--workers", "2"]
     rc = cli_main(["reproduce", *args, "--configs", str(CONFIGS), "--out", str(tmp_path)])
     lines = capsys.readouterr().out.splitlines()
-    assert rc == 0 and len(lines) == 45 + 1
+    assert rc == 0 and len(lines) == 48 + 1
     assert "CL0  chain   seed 2 [" in lines[-2] and " 1000 eval episodes  new " in lines[-2]
-    assert lines[-1].startswith("45 trials, 45 to run:") and "on 2 workers" in lines[-1]
+    assert lines[-1].startswith("48 trials, 48 to run:") and "on 2 workers" in lines[-1]
     assert not (tmp_path / "trials").exists()
     assert cli_main(["reproduce", "--cell", "garden", "--dry-run"]) == 2
     assert "--cell: 'garden' is not one of paper, cluttered" in capsys.readouterr().err

@@ -117,8 +117,9 @@ def test_the_cluttered_cell_at_smoke_scale(tmp_path):
     )
     assert R.run(cfg, train_fn()) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "19 planned, 19 done, 0 failed" in report and "the numbers mean nothing" in report
-    for row in ("CFRS, obstacles all", "full task: chain of the CFRS runs", "OMPL RRT-Connect"):
+    assert "20 planned, 20 done, 0 failed" in report and "the numbers mean nothing" in report
+    for row in ("CFRS, obstacles all", "full task: chain of the CFRS runs", "OMPL RRT-Connect",
+                "end to end: RGB-D student of the obstacle-set reach"):  # fmt: skip
         assert f"| **{row}" in report
     assert (
         "### Verdict" in report

@@ -1,0 +1,59 @@
+"""A distill trial of `cfrs reproduce --cell cluttered` for real: the real `cfrs distill` of
+a tiny obstacle-set teacher run into a tiny RGB-D student, its held-out evaluation, and a
+rerun after a kill that keeps the student instead of distilling it again."""
+
+import json
+
+import pytest
+
+from cfrs.saved_runs.distill_config import read_distill_config
+from cfrs.saved_runs.folder import read_jsonl
+from cfrs.sweeps import clutter_trials as C
+from cfrs.sweeps import trial_runner as runner
+from cfrs.sweeps.trials import DistillTrial
+from tests.sweeps.test_clutter_trials import CONFIGS
+from tests.tiny_runs import tiny_trained_run
+
+
+@pytest.fixture(scope="module")
+def student_and_storage(tmp_path_factory):
+    storage = tmp_path_factory.mktemp("trials")
+    (student,) = (t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, DistillTrial))
+    teacher = runner.trial_folder(storage, student.teacher)
+    teacher.mkdir(parents=True)
+    tiny_trained_run(teacher, env_id="cfrs/ClutteredReach-v0", obstacles="all")
+    return student, storage
+
+
+def test_a_student_waits_for_its_teacher_then_distils_its_run(student_and_storage):
+    student, storage = student_and_storage
+    outcome = runner.run_trial(student, storage, train_fn=None)
+    assert outcome["status"] == "failed"  # the teacher trial is not done yet
+    reason = f"RuntimeError: its teacher {student.teacher.folder_name} is not done"
+    assert outcome["reason"] == reason
+    teacher_folder = runner.trial_folder(storage, student.teacher)
+    (teacher_folder / runner.RESULT).write_text("{}")  # done
+
+    assert runner.run_trial(student, storage, train_fn=None)["status"] == "done"
+    folder = runner.trial_folder(storage, student)
+    run = runner.find_run(folder)
+    assert run.name.startswith("ClutteredReach-v0__student__0__")
+    config = read_distill_config(run)
+    assert config.teacher == str(runner.find_run(teacher_folder)) and config.iterations == 1
+    assert (run / "student.npz").is_file() and len(read_jsonl(run / "metrics.jsonl")) == 1
+    evaluation = json.loads((folder / runner.EVAL).read_text())
+    assert evaluation["episodes"] == 5 and evaluation["trained"][0]["algorithm"] == "dagger"
+    assert [r["seed"] for r in evaluation["records"]] == [10_000_000 + k for k in range(5)]
+    assert [r["n_obstacles"] for r in evaluation["records"]] == [3, 4, 5, 6, 7]
+    result = json.loads((folder / runner.RESULT).read_text())
+    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all"]
+    assert result["training"]["env_steps"] == read_jsonl(run / "metrics.jsonl")[0]["env_steps"]
+    assert result["evaluation"]["episodes"] == 5 and result["teacher"] == teacher_folder.name
+
+    # killed after the student was written, before result.json: the rerun keeps the student
+    weights = (run / "student.npz").read_bytes()
+    (folder / runner.RESULT).unlink()
+    assert runner.run_trial(student, storage, train_fn=None)["status"] == "done"
+    assert runner.find_run(folder) == run and (run / "student.npz").read_bytes() == weights
+    assert len(read_jsonl(run / "metrics.jsonl")) == 1
+    assert [a["start_step"] for a in read_jsonl(folder / runner.ATTEMPTS)] == [0, 0, 1]
