@@ -152,18 +152,42 @@ def degradation(row: dict[str, Any], fewest: str = COLUMNS[0], most: str = COLUM
     return difference_interval(a["successes"], a["episodes"], b["successes"], b["episodes"])
 
 
+DEGRADATION_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("end to end: the RGB-D student (CE1)", STUDENT_ARM, "CE1"),
+    ("CFRS, localized, on the reach (CL1)", LOCALIZED_ARM, "CL1"),
+    ("CFRS, obstacles all, on the reach (CL1)", ALL_OBSTACLES_ARM, "CL1"),
+)
+"""The rows the end-to-end claim is judged on: all on the reach, the student's segment."""
+
+
+def reach_rows(plan: Plan, results: Results) -> list[dict[str, Any]]:
+    """`DEGRADATION_ROWS` as Table 6 rows (name, arm, pooled cells), seeds pooled."""
+    rows = []
+    for name, arm, label in DEGRADATION_ROWS:
+        episodes = [
+            e
+            for t in plan
+            if (t.arm, t.label) == (arm, label) and t.trial_id in results
+            for e in results[t.trial_id]["episodes"]
+        ]
+        rows.append({"name": name, "arm": arm, "pooled": by_count(episodes)})
+    return rows
+
+
 def degradation_lines(rows: list[dict[str, Any]]) -> list[str]:
     """The paper's claim that end to end degrades less with the obstacle count than the
     localized baseline (Table 6: 94.0 to 87.6 % against 89.2 to 51.3 %), tested on the
-    pooled drops from 3 to 7 obstacles: it holds where the student's interval lies wholly
-    below the baseline's, fails where wholly above, and is undecided where they overlap."""
+    pooled drops from 3 to 7 obstacles of `reach_rows`: it holds where the student's
+    interval lies wholly below the baseline's, fails where wholly above, and is undecided
+    where they overlap."""
     drops = {row["arm"]: (row["name"], degradation(row)) for row in rows}
     lines = [
         "### Does end to end degrade less with the obstacle count?",
         "",
-        "Drop in pooled success from 3 to 7 obstacles, in points, with Newcombe's 95 % "
-        "interval for a difference of two proportions. The paper (its own cell): end to end "
-        "6.4 points (94.0 to 87.6 %), the localized baseline 37.9 (89.2 to 51.3 %).",
+        "Drop in pooled success from 3 to 7 obstacles on the reach (the student's segment), "
+        "in points, with Newcombe's 95 % interval for a difference of two proportions. The "
+        "paper (its own cell): end to end 6.4 points (94.0 to 87.6 %), the localized baseline "
+        "37.9 (89.2 to 51.3 %).",
         "",
     ]
     for arm in (STUDENT_ARM, LOCALIZED_ARM, ALL_OBSTACLES_ARM):
@@ -218,7 +242,7 @@ def _table6_lines(plan: Plan, results: Results) -> list[str]:
         "",
         "![Table 6 in the cluttered cell](clutter_table6.png)",
         "",
-        *degradation_lines(table6_rows(plan, results)),
+        *degradation_lines(reach_rows(plan, results)),
     ]
 
 

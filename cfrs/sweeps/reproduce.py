@@ -94,8 +94,8 @@ class ReproduceConfig:
     clutter_{reach,transfer,return}.toml)."""
     labels: tuple[str, ...] = ()
     """Run only these labels (BS1-BS3, ETE0-ETE3; cluttered: CL1-CL3, CL0, CE1); empty: all.
-    A chain (CL0) brings the runs it chains, a student (CE1) its teacher. The report and plan.json still cover the whole
-    plan, with what is not done marked so."""
+    A chain (CL0) brings the runs it chains, a student (CE1) its teacher. The report and
+    plan.json still cover the whole plan, with what is not done marked so."""
     arms: tuple[str, ...] = ()
     """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg; cluttered:
     urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, student, chain, route, ompl); empty: all."""

@@ -72,10 +72,11 @@ def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
     lines = md.splitlines()
     at = next(i for i, x in enumerate(lines) if x.startswith(student))
     assert lines[at + 1].startswith("| the paper's end-to-end row (paper cell) |")
-    # drops 3 -> 7: the student 2/2 - 1/2, the localized row 3/6 - 3/6 (Newcombe intervals)
-    assert "- end to end: RGB-D student of the obstacle-set reach: 50.0 points [-27.3, 90.5]" in md
-    assert "- CFRS, localized (the paper's BS row): 0.0 points [-44.2, 44.2]" in md
-    assert "- CFRS, obstacles all: not measured" in md
+    # drops 3 -> 7 on the reach: the student 2/2 - 1/2, the localized CL1 runs 1/4 - 1/4
+    # (seed 0's 1/2 and seed 1's 0/2 each; the transfer's episodes left out), Newcombe
+    assert "- end to end: the RGB-D student (CE1): 50.0 points [-27.3, 90.5]" in md
+    assert "- CFRS, localized, on the reach (CL1): 0.0 points [-49.4, 49.4]" in md
+    assert "- CFRS, obstacles all, on the reach (CL1): not measured" in md
     assert "Verdict: **undecided**: the two intervals overlap" in md
 
 
