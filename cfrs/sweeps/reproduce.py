@@ -65,7 +65,7 @@ class ReproduceConfig:
 
     scale: Literal["smoke", "cpu", "paper"] = "smoke"
     """smoke: the whole pipeline in minutes, numbers meaningless; cpu: a working day on 2
-    cores (the cluttered cell: about 37 h); paper: Table 5's budgets (400 k steps, 5 seeds,
+    cores (the cluttered cell: about 36 h); paper: Table 5's budgets (400 k steps, 5 seeds,
     2000 evaluation episodes; the cluttered cell: the recipes' own, 5 seeds, 2000 episodes)."""
     cell: Literal["paper", "cluttered"] = "paper"
     """paper: the paper's experiments in its cell (BS1-BS3, ETE0-ETE3); cluttered: issue

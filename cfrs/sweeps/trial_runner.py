@@ -217,7 +217,10 @@ def _distill(
     _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
     if run_dir is not None:
         return Path(distill_fn(DistillConfig(resume=run_dir)))
-    config = dataclasses.replace(trial.config, teacher=str(teacher_run(trial, storage)), out=folder)
+    teacher = teacher_run(trial, storage)
+    with contextlib.suppress(ValueError):  # a local sweep: the student's records name no
+        teacher = teacher.relative_to(Path.cwd())  # machine path (a Ray worker's cwd differs)
+    config = dataclasses.replace(trial.config, teacher=str(teacher), out=folder)
     return Path(distill_fn(config))
 
 

@@ -525,16 +525,18 @@ def _rate_key(trial: Trial) -> str:
     return "rgbd16" if trial.config.image_size <= 32 else "rgbd"
 
 
-DAGGER_EPISODE_S = 2.3
+DAGGER_EPISODE_S = 1.0
 """Wall time (s) of one DAgger episode of the cluttered reach at 64 x 64 px, teacher and
-student acting (46 s per 20 episodes beside two other processes, benchmarks/RESULTS.md)."""
-DAGGER_SAMPLES_PER_EPISODE = 40
-"""Labelled states per DAgger episode of the cluttered reach (16 175 in 400 episodes)."""
-STUDENT_FIT_RATE = 330.0
-"""Samples/s of the student's regression at 64 x 64 px on one thread."""
-STUDENT_EPISODE_S = 3.5
+student acting (the sweep's first student, CE1 seed 0: 400 episodes in 6.7 minutes beside
+two other processes, benchmarks/RESULTS.md)."""
+DAGGER_SAMPLES_PER_EPISODE = 44
+"""Labelled states per DAgger episode of the cluttered reach (17 684 in 400 episodes)."""
+STUDENT_FIT_RATE = 650.0
+"""Samples/s of the student's regression at 64 x 64 px on one thread (the same run: 25
+minutes for its 20 iterations of 5 epochs over the growing buffer)."""
+STUDENT_EPISODE_S = 0.7
 """Wall time (s) of one held-out episode of an RGB-D student at 64 x 64 px in the cluttered
-cell (100 episodes at 7 obstacles in 5-7 minutes)."""
+cell (the same trial: 1000 episodes and its validations in about 11 minutes)."""
 
 
 def _distill_seconds(trial: DistillTrial) -> float:

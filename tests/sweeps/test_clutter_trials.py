@@ -185,11 +185,11 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     chain = next(t for t in cpu_plan if t.arm == "chain")
     assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
     student = next(t for t in cpu_plan if t.arm == "student")
-    c = student.config  # 64 x 64 px: 20 x 20 episodes of 2.3 s; 5 fits of 800 i samples
+    c = student.config  # 64 x 64 px: 20 x 20 episodes of 1 s; 5 fits of 880 i samples
     assert (c.iterations, c.episodes_per_iteration, c.epochs, c.image_size) == (20, 20, 5, 64)
-    fitted = 5 * 800 * sum(range(1, 21)) / 330
-    evaluations = (10 * c.eval_episodes + 1000) * 3.5
-    assert T.estimate_seconds(student) == pytest.approx(8 + 400 * 2.3 + fitted + evaluations)
+    fitted = 5 * 880 * sum(range(1, 21)) / 650
+    evaluations = (10 * c.eval_episodes + 1000) * 0.7
+    assert T.estimate_seconds(student) == pytest.approx(8 + 400 * 1.0 + fitted + evaluations)
     total = [T.estimate_seconds(t) for t in cpu_plan]
     assert 30 * 3600 <= T.makespan(total, 2) <= 40 * 3600  # a day and a half on 2 cores
 

@@ -57,3 +57,24 @@ def test_a_student_waits_for_its_teacher_then_distils_its_run(student_and_storag
     assert runner.find_run(folder) == run and (run / "student.npz").read_bytes() == weights
     assert len(read_jsonl(run / "metrics.jsonl")) == 1
     assert [a["start_step"] for a in read_jsonl(folder / runner.ATTEMPTS)] == [0, 0, 1]
+
+
+def test_a_local_sweep_names_the_teacher_relative_to_its_folder(tmp_path, monkeypatch):
+    """Run from the repository root (as the developers' sweep is), the student's config and
+    every record made from it name the teacher by a relative path, no machine path."""
+    from tests.sweeps import reproduce_fakes as fakes
+
+    (student,) = (t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, DistillTrial))
+    monkeypatch.chdir(tmp_path)
+    storage = (tmp_path / "sweep" / "trials").absolute()  # as ReproduceConfig.storage_path
+    teacher = runner.trial_folder(storage, student.teacher) / "Reach__cfrs_pg_all__0__now"
+    teacher.mkdir(parents=True)
+    (teacher / "config.toml").write_text("")
+    (teacher.parent / runner.RESULT).write_text("{}")
+    outcome = runner.run_trial(student, storage, None, fakes.evaluate, fakes.distill)
+    assert outcome["status"] == "done"
+    (call,) = [json.loads(x) for x in (runner.trial_folder(storage, student) / "calls.jsonl")
+               .read_text().splitlines()]  # fmt: skip
+    assert call["teacher"] == str(teacher.relative_to(tmp_path)) and not call["teacher"].startswith(
+        "/"
+    )
