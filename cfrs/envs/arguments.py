@@ -23,6 +23,7 @@ __all__ = [
     "check_arguments",
     "check_camera_jitter",
     "check_lighting",
+    "sensor_kwargs",
 ]
 
 REWARD_ROUTES: tuple[str, ...] = ("straight", "geodesic", "arm_geodesic")
@@ -291,3 +292,23 @@ def _stage_reward_routes(
                 + (f" for stage {stage!r}" if isinstance(reward_route, Mapping) else "")
             )
     return routes
+
+
+def sensor_kwargs(
+    depth_noise: bool = False,
+    camera_jitter: Any = (0.0, 0.0),
+    lighting: float = 0.0,
+    blank_cameras: bool = False,
+) -> dict[str, Any]:
+    """The env keyword arguments of these camera perturbations, only those that are on (an
+    empty dict: the nominal cameras); what `cfrs eval` and `cfrs distill` pass to the env."""
+    sensors: dict[str, Any] = {}
+    if depth_noise:
+        sensors["depth_noise"] = True
+    if any(camera_jitter):
+        sensors["camera_jitter"] = tuple(camera_jitter)
+    if blank_cameras:
+        sensors["blank_cameras"] = True
+    if lighting:
+        sensors["lighting"] = float(lighting)
+    return sensors

@@ -197,15 +197,11 @@ def with_sensor_changes(kwargs: dict[str, Any], config: EvalConfig) -> dict[str,
             raise ConfigError(
                 f"scene {config.scene} is a {scene.spec.name} scene, --cell {config.cell}"
             )
-    sensors: dict[str, Any] = {}
-    if config.depth_noise:
-        sensors["depth_noise"] = True
-    if any(config.camera_jitter):
-        sensors["camera_jitter"] = tuple(config.camera_jitter)
-    if config.blank_cameras:
-        sensors["blank_cameras"] = True
-    if config.lighting:
-        sensors["lighting"] = float(config.lighting)
+    from cfrs.envs.arguments import sensor_kwargs
+
+    sensors = sensor_kwargs(
+        config.depth_noise, config.camera_jitter, config.lighting, config.blank_cameras
+    )
     obs_mode = kwargs.get("obs_mode", "state")
     if sensors and obs_mode != "rgbd":
         raise ConfigError(

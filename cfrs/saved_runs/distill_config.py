@@ -294,14 +294,9 @@ def student_env_kwargs(config: DistillConfig, teacher: TrainConfig) -> dict[str,
 def randomized_sensors(config: DistillConfig) -> dict[str, Any]:
     """The env keyword arguments of `config`'s domain randomisation (empty: none), added to
     `student_env_kwargs` for the DAgger episodes only."""
-    sensors: dict[str, Any] = {}
-    if config.depth_noise:
-        sensors["depth_noise"] = True
-    if any(config.camera_jitter):
-        sensors["camera_jitter"] = tuple(config.camera_jitter)
-    if config.lighting:
-        sensors["lighting"] = float(config.lighting)
-    return sensors
+    from cfrs.envs.arguments import sensor_kwargs
+
+    return sensor_kwargs(config.depth_noise, config.camera_jitter, config.lighting)
 
 
 def teacher_name(config: DistillConfig) -> str:

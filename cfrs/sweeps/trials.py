@@ -184,6 +184,8 @@ class _Labelled:
     observation, cell, held-out evaluation and id."""
 
     label: str
+    arm: str
+    seed: int | None
     eval_episodes: int
 
     @property
@@ -210,6 +212,13 @@ class _Labelled:
     @property
     def trial_id(self) -> str:
         return trial_id(self.spec())
+
+    @property
+    def folder_name(self) -> str:
+        """``{label}__{arm}__{seed}__{id}``: readable, and unique by the id (seed ``-`` for
+        a built-in policy, which has none)."""
+        seed = "-" if self.seed is None else self.seed
+        return f"{self.label}__{self.arm}__{seed}__{self.trial_id}"
 
 
 @dataclass(frozen=True)
@@ -250,11 +259,6 @@ class Trial(_Labelled):
             and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
         }
         return {"train": train, "eval": self._held_out()}
-
-    @property
-    def folder_name(self) -> str:
-        """``{label}__{arm}__{seed}__{id}``: readable, and unique by the id."""
-        return f"{self.label}__{self.arm}__{self.seed}__{self.trial_id}"
 
     def describe(self) -> dict[str, Any]:
         """What the report says about the trial beside its numbers."""
@@ -319,12 +323,6 @@ class EvalTrial(_Labelled):
                 **self._held_out(),
             },
         }
-
-    @property
-    def folder_name(self) -> str:
-        """``{label}__{policy}__{seed}__{id}`` (seed ``-`` for a built-in policy)."""
-        seed = "-" if self.seed is None else self.seed
-        return f"{self.label}__{self.arm}__{seed}__{self.trial_id}"
 
     def describe(self) -> dict[str, Any]:
         """What the report says about the trial beside its numbers; learning_aids: those of
@@ -393,10 +391,6 @@ class DistillTrial(_Labelled):
         fields = config_dict(self.config)
         distill = {k: v for k, v in fields.items() if k not in DISTILL_IGNORED_FIELDS}
         return {"distill": distill, "teacher": self.teacher.trial_id, "eval": self._held_out()}
-
-    @property
-    def folder_name(self) -> str:
-        return f"{self.label}__{self.arm}__{self.seed}__{self.trial_id}"
 
     def describe(self) -> dict[str, Any]:
         """What the report says about the trial; learning_aids: distilled, the teacher, and
