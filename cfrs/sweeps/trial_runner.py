@@ -209,9 +209,7 @@ def _distill(
     if distill_fn is None:
         from cfrs.distillation.distill import distill as distill_fn
 
-    for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
-        if stale.is_dir() and not (stale / "config.toml").exists():
-            shutil.rmtree(stale)
+    _drop_unstarted_runs(folder)
     run_dir = find_run(folder)
     done = len(read_jsonl(run_dir / "metrics.jsonl")) if run_dir is not None else 0
     _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
@@ -334,6 +332,13 @@ def _eval_result(trial: EvalTrial, folder: Path, policy: str, evaluation: dict[s
     }
 
 
+def _drop_unstarted_runs(folder: Path) -> None:
+    """Remove run folders killed before their config.toml (a train or distill run's)."""
+    for stale in folder.glob("*__*__*__*"):
+        if stale.is_dir() and not (stale / "config.toml").exists():
+            shutil.rmtree(stale)
+
+
 def _attempt(folder: Path, start: int) -> None:
     with (folder / ATTEMPTS).open("a", encoding="utf-8") as fh:
         fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
@@ -341,9 +346,7 @@ def _attempt(folder: Path, start: int) -> None:
 
 def _train(trial: Trial, folder: Path, train_fn: TrainFn) -> Path:
     """The trial's run folder, trained to its total_steps (started, resumed or kept)."""
-    for stale in folder.glob("*__*__*__*"):  # killed before its config.toml
-        if stale.is_dir() and not (stale / "config.toml").exists():
-            shutil.rmtree(stale)
+    _drop_unstarted_runs(folder)
     run_dir = find_run(folder)
     start = trained_steps(run_dir)
     _attempt(folder, start)

@@ -186,6 +186,7 @@ class _Labelled:
     label: str
     arm: str
     seed: int | None
+    scale: str
     eval_episodes: int
 
     @property
@@ -212,6 +213,18 @@ class _Labelled:
     @property
     def trial_id(self) -> str:
         return trial_id(self.spec())
+
+    def _identity(self) -> dict[str, Any]:
+        """The keys every kind of trial's `describe` opens with."""
+        return {
+            "trial_id": self.trial_id,
+            "label": self.label,
+            "arm": self.arm,
+            "seed": self.seed,
+            "scale": self.scale,
+            "segment": self.segment,
+            "obs_mode": self.obs_mode,
+        }
 
     @property
     def folder_name(self) -> str:
@@ -263,13 +276,7 @@ class Trial(_Labelled):
     def describe(self) -> dict[str, Any]:
         """What the report says about the trial beside its numbers."""
         return {
-            "trial_id": self.trial_id,
-            "label": self.label,
-            "arm": self.arm,
-            "seed": self.seed,
-            "scale": self.scale,
-            "segment": self.segment,
-            "obs_mode": self.obs_mode,
+            **self._identity(),
             "algorithm": self.config.algorithm,
             "library": self.config.library,
             "total_steps": self.config.total_steps,
@@ -333,13 +340,7 @@ class EvalTrial(_Labelled):
             else None
         )
         return {
-            "trial_id": self.trial_id,
-            "label": self.label,
-            "arm": self.arm,
-            "seed": self.seed,
-            "scale": self.scale,
-            "segment": self.segment,
-            "obs_mode": self.obs_mode,
+            **self._identity(),
             "algorithm": None,
             "library": None,
             "total_steps": 0,
@@ -396,13 +397,7 @@ class DistillTrial(_Labelled):
         """What the report says about the trial; learning_aids: distilled, the teacher, and
         the teacher's own (a student is never pure RL)."""
         return {
-            "trial_id": self.trial_id,
-            "label": self.label,
-            "arm": self.arm,
-            "seed": self.seed,
-            "scale": self.scale,
-            "segment": self.segment,
-            "obs_mode": self.obs_mode,
+            **self._identity(),
             "algorithm": "dagger",
             "library": None,
             "total_steps": 0,
