@@ -155,6 +155,22 @@ def selected_plan(config: ReproduceConfig) -> list[Planned]:
     return [t for t in trials if t.trial_id in needed]
 
 
+def runs_to_restore(trials: list[Planned], storage: Path) -> dict[str, list[str]]:
+    """Done training trials whose run folder this machine lacks while a trial still to run
+    needs their model (a chain its runs, a student its teacher): trial id -> the folder names
+    of the trials that need it. A sweep spread over machines keeps only the numbers of a
+    trial trained elsewhere, so its run is trained again here before its dependents."""
+    needed: dict[str, list[str]] = {}
+    for t in trials:
+        if runner.trial_state(runner.trial_folder(storage, t)) == "done":
+            continue
+        for d in t.depends:
+            folder = runner.trial_folder(storage, d)
+            if isinstance(d, Trial) and runner.run_missing(folder):
+                needed.setdefault(d.trial_id, []).append(t.folder_name)
+    return needed
+
+
 def _name(t: Planned) -> str:
     seed = "-" if t.seed is None else t.seed
     return f"{t.label:<4} {t.arm:<7} seed {seed} [{t.trial_id}]"
@@ -178,9 +194,11 @@ def dry_run_lines(
     evaluation alone), then the totals."""
     lines = []
     left = []
+    restore = runs_to_restore(trials, storage)
     for t in trials:
         folder = runner.trial_folder(storage, t)
         state = "adoptable" if t.trial_id in adoptable else runner.trial_state(folder)
+        state = "done, run to restore" if t.trial_id in restore else state
         done = runner.trained_steps(runner.find_run(folder)) if state == "partial" else 0
         done = t.total_steps if state == "adoptable" else done
         estimate = 0.0 if state == "done" else estimate_seconds(t, done)
@@ -415,8 +433,17 @@ def sweep(
     workers = config.worker_count()
     progress = Progress(trials, storage, workers)
     pending, held = [], []  # held: until the trials it depends on are done
+    restore = runs_to_restore(trials, storage)
     for t in trials:
-        if runner.trial_state(runner.trial_folder(storage, t)) == "done":
+        folder = runner.trial_folder(storage, t)
+        if t.trial_id in restore:
+            runner.mark_restore(folder, restore[t.trial_id])
+            pending.append(t)
+            progress.say(
+                f"restore  {_name(t)}: done elsewhere, its run is needed by "
+                f"{', '.join(restore[t.trial_id])}  est. {_duration(estimate_seconds(t))}"
+            )
+        elif runner.trial_state(folder) == "done":
             progress.finished[t.trial_id] = "skipped"
         else:
             (held if t.depends else pending).append(t)

@@ -15,6 +15,9 @@ progress.json      the running attempt's env steps and steps/s, rewritten every 
 <run folder>/      the `cfrs train` run (config.toml, checkpoints/, metrics.jsonl, model.zip)
 eval.json          `cfrs eval` of the run on held-out layouts at 3-7 obstacles
 adopted.json       only for a run trained elsewhere and adopted (`cfrs.sweeps.adopt`)
+restore.json       a done training trial whose run folder this machine lacks, while a trial
+                   that needs its model (a chain, a student) is still to run: the sweep marks
+                   it so, and the next attempt trains the run again and re-evaluates it
 result.json        the trial's numbers for the report; its presence marks the trial done
 failure.json       why the last attempt failed (removed when the next attempt starts)
 =================  ===========================================================================
@@ -53,7 +56,7 @@ EvalFn = Callable[[Planned, Path | str], dict[str, Any]]
 trial's run folder or an evaluation trial's `eval_policy`: `held_out_eval` unless a test
 fakes it."""
 
-RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
+RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED, RESTORE = (
     "result.json",
     "failure.json",
     "progress.json",
@@ -62,6 +65,7 @@ RESULT, FAILURE, PROGRESS, ATTEMPTS, SPEC, LOCK, EVAL, ADOPTED = (
     ".lock",
     "eval.json",
     "adopted.json",
+    "restore.json",
 )
 PROGRESS_EVERY_S = 2.0
 """Least wall time between two writes of progress.json."""
@@ -94,6 +98,20 @@ def find_run(folder: Path) -> Path | None:
     """The trial's `cfrs train` run folder (the one with a config.toml), or None."""
     runs = sorted(p.parent for p in folder.glob("*/config.toml"))
     return runs[0] if runs else None
+
+
+def run_missing(folder: Path) -> bool:
+    """A done trial whose run folder is not on this machine (its numbers came from another:
+    git keeps a trial's numbers; a run folder only where it was trained, or since session 31
+    its config and model)."""
+    return (folder / RESULT).is_file() and find_run(folder) is None
+
+
+def mark_restore(folder: Path, needed_by: list[str]) -> None:
+    """Ask the next attempt at this done trial to train its run again (`needed_by`: the
+    trials that need its model), as `run_trial` does on seeing the mark."""
+    record = {"reason": "run folder missing on this machine", "needed_by": needed_by}
+    atomic_write_text(folder / RESTORE, json.dumps(record, indent=1) + "\n")
 
 
 def trained_steps(run_dir: Path | None) -> int:
@@ -199,6 +217,15 @@ def teacher_run(trial: DistillTrial, storage: Path) -> Path:
     return run_dir
 
 
+def _as_local(path: Path) -> Path:
+    """`path` relative to the working folder where it lies under it: a local sweep's run
+    configs and models (which git keeps) name no machine path; a Ray worker, whose working
+    folder is not the sweep's, keeps the absolute one."""
+    with contextlib.suppress(ValueError):
+        return path.relative_to(Path.cwd())
+    return path
+
+
 def _distill(
     trial: DistillTrial, folder: Path, storage: Path, distill_fn: DistillFn | None
 ) -> Path:
@@ -215,10 +242,8 @@ def _distill(
     _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
     if run_dir is not None:
         return Path(distill_fn(DistillConfig(resume=run_dir)))
-    teacher = teacher_run(trial, storage)
-    with contextlib.suppress(ValueError):  # a local sweep: the student's records name no
-        teacher = teacher.relative_to(Path.cwd())  # machine path (a Ray worker's cwd differs)
-    config = dataclasses.replace(trial.config, teacher=str(teacher), out=folder)
+    teacher = _as_local(teacher_run(trial, storage))
+    config = dataclasses.replace(trial.config, teacher=str(teacher), out=_as_local(folder))
     return Path(distill_fn(config))
 
 
@@ -357,7 +382,7 @@ def _train(trial: Trial, folder: Path, train_fn: TrainFn) -> Path:
     )
     if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
         callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
-        config = dataclasses.replace(trial.config, out=folder)
+        config = dataclasses.replace(trial.config, out=_as_local(folder))
         if run_dir is not None:
             config = dataclasses.replace(config, resume=run_dir)
         run_dir = Path(train_fn(config, callbacks=callbacks))
@@ -386,7 +411,9 @@ def run_trial(
     with trial_lock(folder) as held:
         if not held:
             return {**out, "status": "busy", "reason": "another process holds its lock"}
-        if (folder / RESULT).is_file():
+        restore = read_json(folder / RESTORE) if isinstance(trial, Trial) else None
+        earlier = read_json(folder / RESULT)
+        if earlier is not None and restore is None:
             return {**out, "status": "skipped"}
         (folder / FAILURE).unlink(missing_ok=True)
         spec = {**trial.describe(), "spec": trial.spec()}
@@ -407,12 +434,23 @@ def run_trial(
                 result = _distill_result(trial, policy, evaluation)
             else:
                 result = _result(trial, policy, evaluation)
+            if restore is not None:
+                result["restored"] = {**restore, "earlier": _summary(earlier)}
             atomic_write_text(folder / RESULT, json.dumps(result, indent=1) + "\n")
+            (folder / RESTORE).unlink(missing_ok=True)
         except Exception as exc:
             reason = f"{type(exc).__name__}: {exc}".splitlines()[0][:300]
             _write_failure(folder, reason, traceback.format_exc()[-4000:])
             return {**out, "reason": reason}
     return {**out, "status": "done"}
+
+
+def _summary(result: dict[str, Any] | None) -> dict[str, Any]:
+    """What a restored trial's result keeps of the result it replaces: the held-out numbers
+    of the run trained before (a retrained run is another draw on another machine)."""
+    evaluation = (result or {}).get("evaluation", {})
+    keep = ("episodes", "successes", "collisions", "success_rate", "collision_rate")
+    return {k: evaluation[k] for k in keep if k in evaluation}
 
 
 def block_trial(trial: Planned, storage: Path, reason: str) -> dict[str, Any]:

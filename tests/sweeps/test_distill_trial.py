@@ -3,11 +3,13 @@ a tiny obstacle-set teacher run into a tiny RGB-D student, its held-out evaluati
 rerun after a kill that keeps the student instead of distilling it again."""
 
 import json
+import shutil
 
 import pytest
 
 from cfrs.saved_runs.distill_config import read_distill_config
 from cfrs.saved_runs.folder import read_jsonl
+from cfrs.saved_runs.train_config import read_run_config
 from cfrs.sweeps import clutter_trials as C
 from cfrs.sweeps import trial_runner as runner
 from cfrs.sweeps.trials import DistillTrial
@@ -78,3 +80,14 @@ def test_a_local_sweep_names_the_teacher_relative_to_its_folder(tmp_path, monkey
     assert call["teacher"] == str(teacher.relative_to(tmp_path)) and not call["teacher"].startswith(
         "/"
     )
+    (run,) = runner.trial_folder(storage, student).glob("Fake__*")
+    assert read_distill_config(run).out == (runner.trial_folder(storage, student).relative_to(
+        tmp_path))  # fmt: skip
+
+    # the teacher's own run, trained by the sweep, names no machine path either
+    reach = student.teacher
+    (runner.trial_folder(storage, reach) / runner.RESULT).unlink()
+    shutil.rmtree(teacher)
+    assert runner.run_trial(reach, storage, fakes.train, fakes.evaluate)["status"] == "done"
+    trained = runner.find_run(runner.trial_folder(storage, reach))
+    assert read_run_config(trained).out == trained.parent.relative_to(tmp_path)

@@ -2,6 +2,7 @@
 resuming, failures, locks, the dry run and the CLI. The real-training sweeps are slow tests
 (test_reproduce_slow.py)."""
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -306,3 +307,44 @@ def test_a_trial_waits_for_those_it_depends_on(tmp_path):
         folder.mkdir(parents=True)
         (folder / runner.RESULT).write_text("{}")
     assert R.dependencies(chain, {}, set(), storage) == "ready"
+
+
+def test_a_done_run_that_this_machine_lacks_is_trained_again_for_those_that_need_it(
+    tmp_path, capsys
+):
+    """A sweep spread over machines: the reach's numbers came from another (its result.json,
+    no run folder here). The student that needs its model makes the sweep train it again and
+    re-evaluate it, the earlier numbers kept beside the new; a reach nothing needs stays."""
+    cfg = R.ReproduceConfig(
+        cell="cluttered", out=tmp_path / "out", configs=CONFIGS, workers=1, labels=("CE1",)
+    )
+    storage = cfg.storage_path()
+    student = next(t for t in R.selected_plan(cfg) if t.label == "CE1")
+    teacher = runner.trial_folder(storage, student.teacher)
+    earlier = {"evaluation": {"episodes": 5, "successes": 4, "collisions": 1}, "run": "gone"}
+    teacher.mkdir(parents=True)
+    (teacher / runner.RESULT).write_text(json.dumps(earlier))
+    assert runner.run_missing(teacher)
+    assert R.runs_to_restore(R.selected_plan(cfg), storage) == {
+        student.teacher.trial_id: [student.folder_name]
+    }
+    R.run(dataclasses.replace(cfg, dry_run=True), *FAKES)
+    (line,) = [x for x in capsys.readouterr().out.splitlines() if student.teacher.trial_id in x]
+    assert "done, run to restore" in line and "est. 0 s" not in line
+
+    assert R.run(cfg, *FAKES, R.InProcessBackend(1), fakes.distill) == 0
+    out = capsys.readouterr().out
+    assert f"restore  CL1  cfrs_pg_all seed 0 [{student.teacher.trial_id}]" in out
+    assert len(calls(teacher)) == 1 and not (teacher / runner.RESTORE).exists()
+    result = json.loads((teacher / runner.RESULT).read_text())
+    assert result["run"] == runner.find_run(teacher).name != "gone"
+    assert result["restored"]["earlier"] == {"episodes": 5, "successes": 4, "collisions": 1}
+    assert result["restored"]["needed_by"] == [student.folder_name]
+    student_folder = runner.trial_folder(storage, student)
+    assert runner.trial_state(student_folder) == "done"
+    assert [c["teacher"] for c in calls(student_folder)] == [str(runner.find_run(teacher))]
+
+    # nothing left to run needs it: a later sweep restores nothing, trains nothing
+    assert R.runs_to_restore(R.selected_plan(cfg), storage) == {}
+    assert R.run(cfg, *FAKES, R.InProcessBackend(1), fakes.distill) == 0
+    assert len(calls(teacher)) == 1 and "restore  " not in capsys.readouterr().out
