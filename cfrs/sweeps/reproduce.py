@@ -99,6 +99,9 @@ class ReproduceConfig:
     arms: tuple[str, ...] = ()
     """Run only these reward arms (urs, ufrs, cfrs, urs_pg, ufrs_pg, cfrs_pg; cluttered:
     urs_pg, ufrs_pg, cfrs_pg, cfrs_pg_all, student, chain, route, ompl); empty: all."""
+    seeds: tuple[int, ...] = ()
+    """Run only the trials of these seeds (0-4; the route follower and OMPL, which have no
+    seed, are kept); empty: all. With --labels CE1 --seeds 1: one student and its teacher."""
     adopt: tuple[str, ...] = ()
     """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
     each run is copied into the trial whose learning config it matches field for field
@@ -121,6 +124,8 @@ class ReproduceConfig:
                 f"storage: {self.storage!r} is a URI; give a path on a file system every "
                 "node mounts (NFS, a cluster file system); object stores are not supported"
             )
+        if any(s < 0 for s in self.seeds):
+            raise ConfigError(f"seeds: must be >= 0, got {list(self.seeds)}")
         labels, arms = (LABELS, ARMS) if self.cell == "paper" else (CLUTTER_LABELS, CLUTTER_ARMS)
         for name, values, known in (("labels", self.labels, labels), ("arms", self.arms, arms)):
             unknown = [v for v in values if v not in known]
@@ -139,8 +144,8 @@ class ReproduceConfig:
 
 
 def selected_plan(config: ReproduceConfig) -> list[Planned]:
-    """The cell's plan at the scale, filtered by ``labels`` and ``arms``, with the trials that
-    a chosen one depends on (a chain's runs), in plan order."""
+    """The cell's plan at the scale, filtered by ``labels``, ``arms`` and ``seeds``, with the
+    trials that a chosen one depends on (a chain's runs, a student's teacher), in plan order."""
     if config.cell == "cluttered":
         trials = clutter_plan(config.scale, config.configs)
     else:
@@ -150,6 +155,7 @@ def selected_plan(config: ReproduceConfig) -> list[Planned]:
         for t in trials
         if (not config.labels or t.label in config.labels)
         and (not config.arms or t.arm in config.arms)
+        and (not config.seeds or t.seed is None or t.seed in config.seeds)
     }
     needed = chosen | {d.trial_id for t in trials if t.trial_id in chosen for d in t.depends}
     return [t for t in trials if t.trial_id in needed]
@@ -557,7 +563,7 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None, distill_f
     # The folder's plan and report are the whole sweep's: a filter chooses what this
     # invocation runs, not what the report of the folder covers (a filtered run once left a
     # report of its two trials in place of the sweep's).
-    whole = selected_plan(dataclasses.replace(config, labels=(), arms=()))
+    whole = selected_plan(dataclasses.replace(config, labels=(), arms=(), seeds=()))
     plan_record = [
         {**t.describe(), "folder": t.folder_name, "estimate_s": estimate_seconds(t)} for t in whole
     ]

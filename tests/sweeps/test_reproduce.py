@@ -348,3 +348,18 @@ def test_a_done_run_that_this_machine_lacks_is_trained_again_for_those_that_need
     assert R.runs_to_restore(R.selected_plan(cfg), storage) == {}
     assert R.run(cfg, *FAKES, R.InProcessBackend(1), fakes.distill) == 0
     assert len(calls(teacher)) == 1 and "restore  " not in capsys.readouterr().out
+
+
+def test_a_seed_filter_picks_a_student_and_its_teacher_and_keeps_the_seedless_trials(tmp_path):
+    cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", out=tmp_path, configs=CONFIGS)
+    picked = R.selected_plan(dataclasses.replace(cfg, labels=("CE1",), seeds=(1,)))
+    assert [(t.label, t.arm, t.seed) for t in picked] == [
+        ("CL1", "cfrs_pg_all", 1), ("CE1", "student", 1)]  # fmt: skip
+    reach = R.selected_plan(dataclasses.replace(cfg, labels=("CL1",), seeds=(0, 2)))
+    assert {t.seed for t in reach} == {0, 2, None} and len(reach) == 2 * 4 + 2
+    try:
+        R.ReproduceConfig(cell="cluttered", seeds=(-1,))
+    except R.ConfigError as exc:
+        assert str(exc) == "seeds: must be >= 0, got [-1]"
+    else:
+        raise AssertionError("a negative seed was accepted")
