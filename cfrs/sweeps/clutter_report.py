@@ -54,7 +54,13 @@ from cfrs.sweeps.clutter_trials import (
     LOCALIZED_ARM,
     STUDENT_ARM,
 )
-from cfrs.sweeps.reproduce_report import plot_curves, pyplot, trial_numbers, write_results
+from cfrs.sweeps.reproduce_report import (
+    plot_curves,
+    pyplot,
+    trial_numbers,
+    trial_status,
+    write_results,
+)
 from cfrs.sweeps.trials import CLUTTER_LABELS, EVAL_OBSTACLES, Trial
 
 FIGURES = ("clutter_table6.png", "clutter_convergence.png", "clutter_collisions.png")
@@ -366,7 +372,7 @@ def _trial_lines(plan: Plan, results: Results, failures: dict[str, str], partial
         steps = [
             steps_text(steps_to(validation, x) if validation else "unknown") for x in THRESHOLDS
         ]
-        status = "done (adopted)" if r.get("adopted_from") else "done"
+        status = trial_status(r)
         env_steps = r["training"]["env_steps"]
         lines.append(
             f"{head} | {status} | {'–' if env_steps is None else env_steps} "

@@ -353,7 +353,7 @@ def to_markdown(
         aids = _aids(t.describe()["learning_aids"])
         if r is not None:
             e = r["evaluation"]
-            status = "done (adopted)" if r.get("adopted_from") else "done"  # cfrs.sweeps.adopt
+            status = trial_status(r)
             lines.append(
                 f"| `{t.trial_id}` | {t.label} | {arm_name(t.arm)} | {t.seed} | {t.scale} "
                 f"| {aids} | {status} | {r['training']['env_steps']} "
@@ -500,6 +500,18 @@ def plot_curves(
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=100)
     plt.close(fig)
+
+
+def trial_status(result: dict[str, Any]) -> str:
+    """A done trial's status in the report's trial table: adopted (a run trained elsewhere,
+    `cfrs.sweeps.adopt`) or restored (trained again here for a trial that needed its run;
+    the numbers of the earlier draw beside it)."""
+    restored = result.get("restored")
+    if restored:
+        earlier = restored.get("earlier", {})
+        was = f"{earlier.get('successes', '?')}/{earlier.get('episodes', '?')}"
+        return f"done (trained again here; the earlier run held {was})"
+    return "done (adopted)" if result.get("adopted_from") else "done"
 
 
 def trial_numbers(plan: list[Trial], results: dict[str, dict[str, Any]]) -> dict[str, Any]:

@@ -343,6 +343,9 @@ def test_a_done_run_that_this_machine_lacks_is_trained_again_for_those_that_need
     student_folder = runner.trial_folder(storage, student)
     assert runner.trial_state(student_folder) == "done"
     assert [c["teacher"] for c in calls(student_folder)] == [str(runner.find_run(teacher))]
+    report = (cfg.out / "report.md").read_text()
+    (row,) = [x for x in report.splitlines() if x.startswith(f"| `{student.teacher.trial_id}`")]
+    assert "| done (trained again here; the earlier run held 4/5) |" in row
 
     # nothing left to run needs it: a later sweep restores nothing, trains nothing
     assert R.runs_to_restore(R.selected_plan(cfg), storage) == {}
