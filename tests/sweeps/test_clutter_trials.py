@@ -14,7 +14,8 @@ from cfrs.sweeps import clutter_trials as C
 from cfrs.sweeps import reproduce as R
 from cfrs.sweeps import trials as T
 
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
 SEGMENTS = ("reach", "transfer", "return")
 ROUTES = {"reach": "geodesic", "transfer": "arm_geodesic", "return": "arm_geodesic"}
 
@@ -205,3 +206,35 @@ def test_the_cell_option_is_checked_and_picks_its_own_folder():
     cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", configs=CONFIGS, labels=("CL0",))
     chosen = R.selected_plan(cfg)  # the chains bring the runs they chain
     assert Counter(t.arm for t in chosen) == {"chain": 3, "cfrs_pg": 9}
+
+
+@pytest.mark.skipif(
+    shutil.which("git") is None or not (ROOT / ".git").exists(), reason="not a git checkout"
+)
+def test_git_keeps_the_models_that_dependents_need_and_no_replay_buffer(cpu_plan):
+    """benchmarks/reproduce_clutter_cpu/trials/.gitignore: of every chained run (CL0) and
+    teacher (CE1) git keeps config.toml and model.zip, of a student its weights; checkpoints,
+    logs and the ablation's URS and UFRS models stay on the machine."""
+    import subprocess
+
+    trials = ROOT / "benchmarks" / "reproduce_clutter_cpu" / "trials"
+    needed = {d.folder_name for t in cpu_plan for d in t.depends}
+    assert needed and all("__cfrs_pg" in name for name in needed)
+
+    def ignored(path: str) -> bool:
+        rel = (trials / path).relative_to(ROOT)
+        run = subprocess.run(["git", "check-ignore", "-q", str(rel)], cwd=ROOT, check=False)
+        return run.returncode == 0
+
+    for name in needed:
+        assert not ignored(f"{name}/Run__x/model.zip") and not ignored(f"{name}/Run__x/config.toml")
+        assert ignored(f"{name}/Run__x/checkpoints/step_10000.zip")
+        assert ignored(f"{name}/Run__x/metrics.jsonl") and ignored(f"{name}/.lock")
+    students = [t.folder_name for t in cpu_plan if t.arm == "student"]
+    ablation = [t.folder_name for t in cpu_plan if t.arm in ("urs_pg", "ufrs_pg")]
+    assert len(students) == 3 and len(ablation) == 18
+    for name in students:
+        assert not ignored(f"{name}/Run__x/student.npz")
+    for name in ablation:
+        assert ignored(f"{name}/Run__x/model.zip") and ignored(f"{name}/Run__x/config.toml")
+        assert not ignored(f"{name}/result.json") and not ignored(f"{name}/trial.json")
