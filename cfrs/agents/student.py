@@ -69,6 +69,10 @@ class Student(nn.Module):
             is done, and must find where the goal is in its images: the route's goals come
             from the cell's true geometry, and with their vector a student can follow the
             route without looking (benchmarks/student_input_probe.py).
+        obstacle_dim: width of a second head on the extractor's features alone that predicts
+            the obstacles near the TCP (`cfrs.distillation.distill.obstacle_targets`) in
+            training; 0: none. It never drives the action: it makes the image encoder find
+            the stacks, which the action loss alone may leave to the route and joints.
     """
 
     def __init__(
@@ -78,6 +82,7 @@ class Student(nn.Module):
         features_dim: int = 256,
         net_arch: Sequence[int] = (256, 256),
         route_vector: bool = True,
+        obstacle_dim: int = 0,
     ):
         super().__init__()
         if (
@@ -101,18 +106,29 @@ class Student(nn.Module):
             width = size
         layers += [nn.Linear(width, action_dim), nn.Tanh()]
         self.head = nn.Sequential(*layers)
+        self.obstacle_dim = int(obstacle_dim)
+        self.obstacle_head = (
+            nn.Sequential(nn.Linear(features_dim, 128), nn.ReLU(), nn.Linear(128, obstacle_dim))
+            if obstacle_dim > 0
+            else None
+        )
 
     @property
     def device(self) -> th.device:
         return next(self.parameters()).device
 
     def forward(self, obs: Mapping[str, th.Tensor]) -> th.Tensor:
+        return self.act_and_predict(obs)[0]
+
+    def act_and_predict(self, obs: Mapping[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor | None]:
+        """(actions, predicted obstacles or None without the obstacle head), one encoder pass."""
         features = self.extractor({k: obs[k] for k in self.keys if k != "route"})
+        predicted = self.obstacle_head(features) if self.obstacle_head is not None else None
         if self.uses_route:
             route = obs["route"].float()
             inputs = route_inputs(route) if self.route_vector else route[:, :PHASE_INPUTS]
             features = th.cat([features, inputs], dim=1)
-        return self.head(features)
+        return self.head(features), predicted
 
     def tensors(self, obs: Mapping[str, np.ndarray], batched: bool = True) -> dict[str, th.Tensor]:
         """The arrays of the student's keys as tensors on its device (depth as float32:

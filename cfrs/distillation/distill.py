@@ -81,6 +81,7 @@ from cfrs.saved_runs.folder import (
 from cfrs.saved_runs.students import (
     ACTION_DIM,
     CHECKPOINT_PREFIX,
+    OBSTACLE_TARGETS,
     make_student,
     read_student,
     save_student,
@@ -96,6 +97,24 @@ MAX_BUFFER_SIZE = 1_000_000
 Teacher = Callable[[Any], np.ndarray]
 """``teacher(cell) -> action``: the teacher's action in the current state of the unwrapped
 `TextileCellEnv` `cell` (it may read everything the env knows)."""
+TARGET_OBSTACLES = 3
+"""Obstacles (nearest first) in the obstacle head's target (`obstacle_targets`)."""
+
+
+def obstacle_targets(cell: Any) -> np.ndarray:
+    """What the student's obstacle head learns to predict from its images in the current
+    state (`DistillConfig.obstacle_aux_weight`), from the privileged state the simulator
+    knows: d_min, nearest_dir and the three nearest obstacles' nine numbers of the
+    obstacle set (mask, centre - TCP, half extents, cos 2 yaw, sin 2 yaw; zero rows where
+    there are fewer), in the frame of the env's action."""
+    from cfrs.envs.observations import OBSTACLE_FEATURES, state_layout
+
+    state = cell.state_observation(obstacles="all")
+    layout = state_layout("all")
+    nearest = state[layout["obstacle_set"]][: TARGET_OBSTACLES * OBSTACLE_FEATURES]
+    out = np.concatenate([state[layout["d_min"]], state[layout["nearest_dir"]], nearest])
+    assert out.shape == (OBSTACLE_TARGETS,)
+    return out.astype(np.float32)
 
 
 # ---- teachers -------------------------------------------------------------------------------
@@ -164,7 +183,7 @@ class Buffer:
     labels, a ring of `capacity` samples (the oldest are overwritten when full). NumPy
     allocates the arrays lazily, so pages are touched only as it fills."""
 
-    def __init__(self, space: gym.spaces.Dict, capacity: int) -> None:
+    def __init__(self, space: gym.spaces.Dict, capacity: int, obstacle_dim: int = 0) -> None:
         from cfrs.agents.student import STUDENT_KEYS
 
         self.capacity = int(capacity)
@@ -174,15 +193,24 @@ class Buffer:
             if k in STUDENT_KEYS
         }
         self.labels = np.zeros((self.capacity, ACTION_DIM), np.float32)
+        self.obstacles = np.zeros((self.capacity, obstacle_dim), np.float32)
+        """The obstacle head's targets (`obstacle_targets`); no columns without the head."""
         self.pos = 0
         self.size = 0
 
     def __len__(self) -> int:
         return self.size
 
-    def extend(self, obs: dict[str, np.ndarray], labels: np.ndarray) -> None:
-        """Append samples (arrays with a leading sample axis) in order."""
+    def extend(
+        self, obs: dict[str, np.ndarray], labels: np.ndarray, obstacles: np.ndarray | None = None
+    ) -> None:
+        """Append samples (arrays with a leading sample axis) in order; `obstacles`: their
+        obstacle targets, which a buffer with an obstacle width needs."""
         n = len(labels)
+        width = self.obstacles.shape[1]
+        if width and (obstacles is None or obstacles.shape != (n, width)):
+            got = None if obstacles is None else obstacles.shape
+            raise ValueError(f"obstacles: {n} rows of {width} targets needed, got {got}")
         if n == 0:
             return
         skip = max(0, n - self.capacity)  # more than fits: only the newest stay
@@ -190,6 +218,8 @@ class Buffer:
         for k, array in self.obs.items():
             array[idx] = obs[k][skip:]
         self.labels[idx] = labels[skip:]
+        if width:
+            self.obstacles[idx] = obstacles[skip:]
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.capacity, self.size + n)
 
@@ -212,6 +242,8 @@ class Rollouts(NamedTuple):
     """Per episode: its seed and `EpisodeStats` record (the mixture policy's outcome)."""
     student_steps: int
     """Steps that executed the student's action."""
+    obstacles: np.ndarray | None = None
+    """The obstacle targets of every visited state (`obstacle_targets`), or None."""
 
 
 def collect(
@@ -221,15 +253,19 @@ def collect(
     beta: float,
     seeds: Sequence[int],
     rng: np.random.Generator,
+    obstacle_fn: Callable[[Any], np.ndarray] | None = None,
 ) -> Rollouts:
     """Episodes on `seeds` (an `EpisodeStats`-wrapped rgbd env) in which each step executes
     the teacher's action with probability `beta` (one `rng` draw per step, whatever beta is)
     and the student's otherwise; every visited state is labelled with the teacher's action.
-    The student is called only on the observation (`Student.predict`), never on the env."""
+    The student is called only on the observation (`Student.predict`), never on the env.
+    `obstacle_fn(cell)` (`obstacle_targets`), where given, records each state's obstacle
+    targets beside its label."""
     cell = env.unwrapped
     keys = student.keys
     obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     labels: list[np.ndarray] = []
+    targets: list[np.ndarray] = []
     episodes: list[dict[str, Any]] = []
     by_student = 0
     for seed in seeds:
@@ -239,6 +275,8 @@ def collect(
             for k in keys:
                 obs_parts[k].append(obs[k])
             labels.append(label)
+            if obstacle_fn is not None:
+                targets.append(obstacle_fn(cell))
             if rng.random() < beta:
                 action = label
             else:
@@ -249,30 +287,58 @@ def collect(
                 break
         episodes.append({"seed": int(seed), **info["episode_stats"]})
     stacked = {k: np.stack(v) for k, v in obs_parts.items()}
-    return Rollouts(stacked, np.stack(labels).astype(np.float32), episodes, by_student)
+    obstacles = np.stack(targets).astype(np.float32) if obstacle_fn is not None else None
+    return Rollouts(stacked, np.stack(labels).astype(np.float32), episodes, by_student, obstacles)
 
 
-def fit(student, optimizer, buffer: Buffer, epochs: int, batch_size: int, generator) -> float:
+class FitLoss(NamedTuple):
+    """Mean losses of the last pass of `fit`."""
+
+    action: float
+    """MSE of the student's actions against the teacher's labels."""
+    obstacles: float | None
+    """MSE of the obstacle head against the obstacle targets (None without the head)."""
+
+
+def fit(
+    student,
+    optimizer,
+    buffer: Buffer,
+    epochs: int,
+    batch_size: int,
+    generator,
+    obstacle_weight: float = 0.0,
+) -> FitLoss:
     """`epochs` passes of mini-batch MSE regression of the student on the buffer's labels
-    (order drawn from the torch `generator`); returns the mean loss of the last pass."""
+    (order drawn from the torch `generator`), plus `obstacle_weight` times the obstacle
+    head's MSE on the buffer's obstacle targets where the student has the head; returns
+    the mean losses of the last pass."""
     import torch as th
 
+    mse = th.nn.functional.mse_loss
+    with_obstacles = obstacle_weight > 0 and student.obstacle_head is not None
     student.train()
     n = len(buffer)
-    last = 0.0
+    last = FitLoss(0.0, None)
     for _ in range(epochs):
         order = th.randperm(n, generator=generator).numpy()
-        total = 0.0
+        totals = np.zeros(2)
         for start in range(0, n, batch_size):
             idx = np.sort(order[start : start + batch_size])  # sorted: memory order
             obs, labels = buffer.batch(idx)
             target = th.as_tensor(labels, device=student.device)
-            loss = th.nn.functional.mse_loss(student(student.tensors(obs)), target)
+            actions, predicted = student.act_and_predict(student.tensors(obs))
+            loss = mse(actions, target)
+            totals[0] += float(loss.detach()) * len(idx)
+            if with_obstacles:
+                wanted = th.as_tensor(buffer.obstacles[idx], device=student.device)
+                obstacle_loss = mse(predicted, wanted)
+                totals[1] += float(obstacle_loss.detach()) * len(idx)
+                loss = loss + obstacle_weight * obstacle_loss
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            total += float(loss.detach()) * len(idx)
-        last = total / n
+        last = FitLoss(totals[0] / n, totals[1] / n if with_obstacles else None)
     student.eval()
     return last
 
@@ -327,7 +393,12 @@ def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
             path.unlink()
             continue
         tree, _ = read_record(path, DATASET_FORMAT)
-        buffer.extend(tree["obs"], tree["labels"])
+        if buffer.obstacles.shape[1] and "obstacles" not in tree:
+            raise ConfigError(
+                f"obstacle_aux_weight: {path} holds no obstacle targets (distilled without "
+                "the obstacle head); resume it with obstacle_aux_weight = 0"
+            )
+        buffer.extend(tree["obs"], tree["labels"], tree.get("obstacles"))
 
 
 def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
@@ -399,7 +470,8 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
         if tree is not None:
             student.load_state_dict(tree["student"])
             optimizer.load_state_dict(tree["optimizer"])
-        buffer = Buffer(space, config.buffer_size)
+        obstacle_dim = OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0
+        buffer = Buffer(space, config.buffer_size, obstacle_dim)
         _refill(run_dir, buffer, done)
         history = read_jsonl(run_dir / "metrics.jsonl")
         env_steps = int(history[-1]["env_steps"]) if history else 0
@@ -418,16 +490,28 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             seeds = [layout_seed(config.seed, it * episodes + j) for j in range(episodes)]
             started = time.perf_counter()
             draws = np.random.default_rng([config.seed, it])
-            rollouts = collect(episodes_env, teacher, student, beta, seeds, draws)
+            rollouts = collect(
+                episodes_env,
+                teacher,
+                student,
+                beta,
+                seeds,
+                draws,
+                obstacle_targets if obstacle_dim else None,
+            )
             collect_s = time.perf_counter() - started
             n_new = len(rollouts.labels)
             save_record(
                 _chunk_path(run_dir, it),
                 DATASET_FORMAT,
-                {"obs": rollouts.obs, "labels": rollouts.labels},
+                {
+                    "obs": rollouts.obs,
+                    "labels": rollouts.labels,
+                    **({"obstacles": rollouts.obstacles} if obstacle_dim else {}),
+                },
                 {"iteration": it, "samples": n_new},
             )
-            buffer.extend(rollouts.obs, rollouts.labels)
+            buffer.extend(rollouts.obs, rollouts.labels, rollouts.obstacles)
             started = time.perf_counter()
             loss = fit(
                 student,
@@ -436,6 +520,7 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 config.epochs,
                 config.batch_size,
                 _generator(config.seed, it),
+                config.obstacle_aux_weight,
             )
             fit_s = time.perf_counter() - started
             env_steps += n_new
@@ -448,7 +533,8 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 "new_samples": n_new,
                 "buffer_size": len(buffer),
                 "student_step_fraction": rollouts.student_steps / max(n_new, 1),
-                "loss": loss,
+                "loss": loss.action,
+                **({"obstacle_loss": loss.obstacles} if obstacle_dim else {}),
                 "rollout_success_rate": outcome["success_rate"],
                 "rollout_collision_rate": outcome["collision_rate"],
                 "rollout_mean_length": outcome["mean_length"],
@@ -522,6 +608,7 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
 def _write_scalars(writer, record: dict[str, Any], step: int) -> None:
     names = {
         "loss": "losses/mse",
+        "obstacle_loss": "losses/obstacle_mse",
         "beta": "charts/beta",
         "buffer_size": "charts/buffer_size",
         "env_steps": "charts/env_steps",
@@ -542,7 +629,9 @@ def _write_scalars(writer, record: dict[str, Any], step: int) -> None:
 def _print_progress(record: dict[str, Any], iterations: int) -> None:
     print(
         f"iteration {record['iteration']}/{iterations}: beta {record['beta']:.3f}, "
-        f"{record['buffer_size']} samples, loss {record['loss']:.5f}, rollouts success "
+        f"{record['buffer_size']} samples, loss {record['loss']:.5f}"
+        + (f" (obstacles {record['obstacle_loss']:.5f})" if "obstacle_loss" in record else "")
+        + ", rollouts success "
         f"{record['rollout_success_rate']:.2f} collision {record['rollout_collision_rate']:.2f}, "
         f"{record['env_steps_per_s']:.1f} env steps/s, "
         f"{record['train_samples_per_s']:.0f} samples/s",

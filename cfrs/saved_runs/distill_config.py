@@ -112,6 +112,13 @@ class DistillConfig:
     goals are planned from the cell's true geometry, so with the vector a student can follow
     its route without using its cameras; false: it reads only its phase and the fraction of
     its route done, and must find the goal in its images (run name: _novec)."""
+    obstacle_aux_weight: float = 0.0
+    """Weight of an auxiliary loss in the regression: a second head on the student's image
+    features predicts the obstacles near the TCP, as the simulator knows them (d_min,
+    nearest_dir and the three nearest obstacles' centre - TCP, half extents and yaw; the
+    state's fields), so the encoder must find the stacks in the images. The head never drives
+    the action and the student never reads the obstacles; a privileged training signal like
+    the teacher's labels (learning aid obstacle_aux, run name _oaux). 0: none."""
     buffer_size: int | None = None
     """Capacity of the aggregated buffer (samples; the oldest are dropped when full); unset:
     what buffer_ram_fraction of the available RAM holds, at most 1 000 000."""
@@ -189,6 +196,7 @@ class DistillConfig:
         need("learning_rate", self.learning_rate > 0, "> 0")
         need("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes")
         need("features_dim", self.features_dim >= 1, ">= 1")
+        need("obstacle_aux_weight", self.obstacle_aux_weight >= 0, ">= 0")
         need("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or unset")
         need("buffer_ram_fraction", 0 < self.buffer_ram_fraction <= 1, "in (0, 1]")
         need("eval_every", self.eval_every >= 0, ">= 0")
@@ -311,6 +319,8 @@ def learning_aids(config: DistillConfig, teacher: TrainConfig) -> list[str]:
     """The run's learning aids: "distilled", the teacher, and the teacher run's own aids,
     so that a student is never reported as pure RL."""
     aids = ["distilled", f"teacher_{teacher_name(config)}"]
+    if config.obstacle_aux_weight > 0:
+        aids.append("obstacle_aux")
     if config.teacher != ROUTE_TEACHER:
         aids += train_learning_aids(teacher)
     return aids
@@ -333,7 +343,8 @@ def resolve(config: DistillConfig, teacher: TrainConfig) -> DistillConfig:
         max_episode_steps=steps,
         exp_name=config.exp_name
         or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}"
-        f"{'_dr' if randomized_sensors(config) else ''}",
+        f"{'_dr' if randomized_sensors(config) else ''}"
+        f"{'_oaux' if config.obstacle_aux_weight > 0 else ''}",
     )
 
 

@@ -22,6 +22,9 @@ STUDENT_FORMAT = "cfrs-student-v1"
 """Format tag of student.npz and the checkpoints: weights, Adam state, meta."""
 ACTION_DIM = 6
 """The student's actions: one per joint (or TCP twist component)."""
+OBSTACLE_TARGETS = 31
+"""Width of the obstacle head's target (`cfrs.distillation.distill.obstacle_targets`): d_min,
+nearest_dir and the three nearest obstacles' nine numbers each."""
 CHECKPOINT_PREFIX = "iter"
 """A distill run's checkpoints are ``checkpoints/iter_<iterations done>.npz``."""
 
@@ -34,7 +37,12 @@ def make_student(space: gym.spaces.Dict, config: DistillConfig, device: str = "c
 
     th.manual_seed(config.seed)
     student = Student(
-        space, ACTION_DIM, config.features_dim, config.net_arch, route_vector=config.route_vector
+        space,
+        ACTION_DIM,
+        config.features_dim,
+        config.net_arch,
+        route_vector=config.route_vector,
+        obstacle_dim=OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0,
     )
     return student.to(device).eval()
 

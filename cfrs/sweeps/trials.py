@@ -354,6 +354,9 @@ class EvalTrial(_Labelled):
 DISTILL_IGNORED_FIELDS = ("teacher", "out", "resume", "exp_name", "device", "tensorboard")
 """DistillConfig fields left out of a distill trial's id: where it is written, how it talks,
 and the teacher's run folder (the id hashes the teacher trial's id instead)."""
+DISTILL_NEUTRAL_ADDITIONS: dict[str, Any] = {"obstacle_aux_weight": 0.0}
+"""DistillConfig fields added after distill trials ran, with the value that distils as before
+they existed: left out of the id at that value (as `NEUTRAL_ADDITIONS` for training)."""
 
 
 @dataclass(frozen=True)
@@ -390,7 +393,12 @@ class DistillTrial(_Labelled):
     def spec(self) -> dict[str, Any]:
         """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
         fields = config_dict(self.config)
-        distill = {k: v for k, v in fields.items() if k not in DISTILL_IGNORED_FIELDS}
+        distill = {
+            k: v
+            for k, v in fields.items()
+            if k not in DISTILL_IGNORED_FIELDS
+            and not (k in DISTILL_NEUTRAL_ADDITIONS and v == DISTILL_NEUTRAL_ADDITIONS[k])
+        }
         return {"distill": distill, "teacher": self.teacher.trial_id, "eval": self._held_out()}
 
     def describe(self) -> dict[str, Any]:

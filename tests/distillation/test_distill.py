@@ -11,7 +11,7 @@ import torch as th
 
 import cfrs.envs  # noqa: F401  (registers the ids)
 from cfrs import cli
-from cfrs.agents.checkpoints import CheckpointError
+from cfrs.agents.checkpoints import CheckpointError, read_record
 from cfrs.agents.student import STUDENT_KEYS
 from cfrs.configuration import ConfigError
 from cfrs.distillation import distill as D
@@ -177,7 +177,7 @@ def test_regression_fits_the_labels():
     buffer = _filled(space)
     first = D.fit(student, optimizer, buffer, 1, 8, th.Generator().manual_seed(0))
     later = D.fit(student, optimizer, buffer, 40, 8, th.Generator().manual_seed(0))
-    assert later < 0.1 * first
+    assert later.action < 0.1 * first.action and later.obstacles is None
 
 
 def test_student_file_round_trip(tmp_path):
@@ -399,3 +399,87 @@ def test_a_trained_state_teacher_labels_the_state_of_the_image_env(tmp_path):
         np.testing.assert_allclose(label, model.predict(obs, deterministic=True)[0], atol=1e-6)
         obs, *_ = state_env.step(label)
     assert len(rollouts.labels) == 10
+
+
+# ---- the obstacle head (obstacle_aux_weight) -------------------------------------------------
+
+
+def test_the_obstacle_targets_are_the_privileged_states_nearest_obstacles():
+    """d_min and nearest_dir as the state has them, then the three nearest boxes: each row's
+    centre is a box of the layout (centre - TCP + TCP), nearest first, its half extents
+    that box's; with three boxes on the table no row is padding."""
+    from cfrs.envs.observations import obstacle_boxes, state_layout
+
+    env = make_env("cfrs/ClutteredReach-v0", {"obs_mode": "rgbd", "renderer": "raycast",
+                                              "camera_width": 8, "camera_height": 8,
+                                              "n_obstacles": 3})  # fmt: skip
+    env.reset(seed=5)
+    cell = env.unwrapped
+    target = D.obstacle_targets(cell)
+    state = cell.state_observation(obstacles="all")
+    layout = state_layout("all")
+    assert target.shape == (31,) and target.dtype == np.float32
+    assert target[0] == state[layout["d_min"]][0]
+    np.testing.assert_array_equal(target[1:4], state[layout["nearest_dir"]])
+    tcp = state[layout["tcp_pos"]]
+    rows = target[4:].reshape(3, 9)
+    assert rows[:, 0].tolist() == [1.0, 1.0, 1.0]
+    centres, halves, _ = obstacle_boxes(cell.layout)
+    found = []
+    for centre, half in zip(rows[:, 1:4] + tcp, rows[:, 4:7], strict=True):
+        (k,) = np.flatnonzero(np.all(np.isclose(centres, centre, atol=1e-5), axis=1))
+        assert np.allclose(halves[k], half, atol=1e-6)
+        found.append(k)
+    assert sorted(found) == [0, 1, 2]  # each box once
+    env.close()
+
+
+def test_the_obstacle_head_learns_its_targets_and_its_weight_zero_leaves_it():
+    space = _space()
+    config = DistillConfig(features_dim=16, net_arch=(16,), obstacle_aux_weight=1.0)
+    student = D.make_student(space, config)
+    assert student.obstacle_head is not None
+    buffer = D.Buffer(space, 100, obstacle_dim=31)
+    filled = _filled(space)
+    obs = {k: v[:24] for k, v in filled.obs.items()}
+    targets = np.tile(np.linspace(-0.5, 0.5, 31, dtype=np.float32), (24, 1))
+    with pytest.raises(ValueError, match="obstacles: 24 rows of 31 targets needed, got None"):
+        buffer.extend(obs, filled.labels[:24])
+    buffer.extend(obs, filled.labels[:24], targets)
+    np.testing.assert_array_equal(buffer.obstacles[:24], targets)
+    head = [p.detach().clone() for p in student.obstacle_head.parameters()]
+    optimizer = th.optim.Adam(student.parameters(), lr=3e-3)
+    untouched = D.fit(student, optimizer, buffer, 2, 8, th.Generator().manual_seed(0), 0.0)
+    assert untouched.obstacles is None
+    for before, after in zip(head, student.obstacle_head.parameters(), strict=True):
+        assert th.equal(before, after)  # no gradient reaches it at weight 0
+    first = D.fit(student, optimizer, buffer, 1, 8, th.Generator().manual_seed(0), 1.0)
+    later = D.fit(student, optimizer, buffer, 40, 8, th.Generator().manual_seed(0), 1.0)
+    assert later.obstacles < 0.1 * first.obstacles and later.action < first.action
+
+
+def test_a_run_with_the_obstacle_head_logs_it_keeps_it_and_resumes(tmp_path):
+    out = tmp_path / "aux"
+    args = [*TINY, "--obstacle-aux-weight", "0.5", "--out", str(out)]
+    assert cli.main(["distill", *args]) == 0
+    (run,) = out.iterdir()
+    assert run.name.startswith("TextileReach-v0__distill_route_oaux__3__")
+    metrics = read_jsonl(run / "metrics.jsonl")
+    assert all(m["obstacle_loss"] > 0 for m in metrics)
+    result = json.loads((run / "eval.json").read_text())
+    assert result["learning_aids"] == ["distilled", "teacher_route", "obstacle_aux"]
+    student, config, _ = load_student(run)
+    assert config.obstacle_aux_weight == 0.5 and student.obstacle_head is not None
+    tree, _ = read_record(run / "dataset" / "iter_000001.npz", D.DATASET_FORMAT)
+    assert tree["obstacles"].shape == (len(tree["labels"]), 31)
+    # killed before its last checkpoint: the resume refills the targets and redoes the same
+    weights, _ = _weights(run)
+    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
+        (run / name).unlink()
+    D.distill(DistillConfig(resume=run))
+    again, _ = _weights(run)
+    for key, value in weights.items():
+        assert th.equal(value, again[key]), key
+    assert read_jsonl(run / "metrics.jsonl")[1]["obstacle_loss"] == metrics[1]["obstacle_loss"]
+    with pytest.raises(ConfigError, match="obstacle_aux_weight: must be >= 0"):
+        DistillConfig(obstacle_aux_weight=-1.0)
