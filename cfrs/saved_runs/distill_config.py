@@ -315,12 +315,16 @@ def teacher_name(config: DistillConfig) -> str:
     return parts[1] if len(parts) >= 2 else parts[0]
 
 
+def training_signal_aids(config: DistillConfig) -> list[str]:
+    """The aids of the distillation itself beyond its teacher: obstacle_aux where the
+    student's obstacle head learns from the privileged state."""
+    return ["obstacle_aux"] if config.obstacle_aux_weight > 0 else []
+
+
 def learning_aids(config: DistillConfig, teacher: TrainConfig) -> list[str]:
     """The run's learning aids: "distilled", the teacher, and the teacher run's own aids,
     so that a student is never reported as pure RL."""
-    aids = ["distilled", f"teacher_{teacher_name(config)}"]
-    if config.obstacle_aux_weight > 0:
-        aids.append("obstacle_aux")
+    aids = ["distilled", f"teacher_{teacher_name(config)}", *training_signal_aids(config)]
     if config.teacher != ROUTE_TEACHER:
         aids += train_learning_aids(teacher)
     return aids

@@ -29,7 +29,7 @@ from typing import Any
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
 from cfrs.evaluation.protocol import LABELS, PAPER_TABLE5  # LABELS: label -> (segment, obs)
-from cfrs.saved_runs.distill_config import DistillConfig
+from cfrs.saved_runs.distill_config import DistillConfig, training_signal_aids
 from cfrs.saved_runs.train_config import TrainConfig, config_dict, learning_aids
 
 ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
@@ -412,6 +412,7 @@ class DistillTrial(_Labelled):
             "learning_aids": [
                 "distilled",
                 f"teacher_{self.teacher.arm}",
+                *training_signal_aids(self.config),
                 *learning_aids(self.teacher.config),
             ],
             "teacher": self.teacher.folder_name,

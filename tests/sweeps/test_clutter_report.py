@@ -67,7 +67,7 @@ def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
     assert "| **CFRS, obstacles all** (not run) | – | none | – | – |" in md
     assert "| **full task: chain of the CFRS runs** (CL0) | pooled | none |" in md
     student = "| **end to end: RGB-D student of the obstacle-set reach** (CE1) | pooled "
-    assert student + "| distilled teacher_cfrs_pg_all | 100.0 % (2/2)" in md
+    assert student + "| distilled obstacle_aux teacher_cfrs_pg_all | 100.0 % (2/2)" in md
     # the paper's end-to-end row sits beneath the student's, its baseline row beneath ours
     lines = md.splitlines()
     at = next(i for i, x in enumerate(lines) if x.startswith(student))
@@ -129,9 +129,9 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
     )
     trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
     assert len(trial_rows) == 48
-    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all |")
+    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all obstacle_aux |")
     assert all(any(a in x for a in aids) for x in trial_rows)
-    assert sum("| distilled teacher_cfrs_pg_all |" in x for x in trial_rows) == 3
+    assert sum("| distilled teacher_cfrs_pg_all obstacle_aux |" in x for x in trial_rows) == 3
     assert "| partial (step 30000 of 250000) |" in md
     assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md
     assert "- **reach**: not judged (an arm has no finished trial yet)." in md

@@ -84,7 +84,7 @@ def test_a_student_distils_its_seeds_obstacle_set_reach(cpu_plan):
         assert spec["teacher"] == teacher.trial_id and "teacher" not in spec["distill"]
         assert spec["eval"]["episodes"] == 1000
         aids = student.describe()["learning_aids"]
-        assert aids == ["distilled", "teacher_cfrs_pg_all"]  # its teacher is pure RL
+        assert aids == ["distilled", "teacher_cfrs_pg_all", "obstacle_aux"]  # its teacher: pure RL
         assert student.folder_name == f"CE1__student__{student.seed}__{student.trial_id}"
     assert len({s.trial_id for s in students}) == 3
 

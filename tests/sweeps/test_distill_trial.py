@@ -48,7 +48,7 @@ def test_a_student_waits_for_its_teacher_then_distils_its_run(student_and_storag
     assert [r["seed"] for r in evaluation["records"]] == [10_000_000 + k for k in range(5)]
     assert [r["n_obstacles"] for r in evaluation["records"]] == [3, 4, 5, 6, 7]
     result = json.loads((folder / runner.RESULT).read_text())
-    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all"]
+    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all", "obstacle_aux"]
     assert result["training"]["env_steps"] == read_jsonl(run / "metrics.jsonl")[0]["env_steps"]
     assert result["evaluation"]["episodes"] == 5 and result["teacher"] == teacher_folder.name
 
