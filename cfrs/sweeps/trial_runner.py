@@ -268,7 +268,7 @@ def _distill_result(trial: DistillTrial, run_dir: Path, evaluation: dict[str, An
         "validation": [],
         "dagger_validation": validations,
         "attempts": len(read_jsonl(run_dir.parent / ATTEMPTS)),
-        "adopted_from": None,
+        "adopted_from": (read_json(run_dir.parent / ADOPTED) or {}).get("source"),
     }
 
 

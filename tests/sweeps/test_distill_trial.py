@@ -91,3 +91,24 @@ def test_a_local_sweep_names_the_teacher_relative_to_its_folder(tmp_path, monkey
     assert runner.run_trial(reach, storage, fakes.train, fakes.evaluate)["status"] == "done"
     trained = runner.find_run(runner.trial_folder(storage, reach))
     assert read_run_config(trained).out == trained.parent.relative_to(tmp_path)
+
+
+def test_a_student_distilled_by_hand_is_adopted_and_evaluated_not_distilled_again(tmp_path):
+    """A `cfrs distill` run of the trial's own config, copied into its folder with an
+    adopted.json (as `cfrs.sweeps.adopt` leaves a training run): the sweep resumes it (it is
+    complete), evaluates it and names its source."""
+    from tests.sweeps import reproduce_fakes as fakes
+
+    (student,) = (t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, DistillTrial))
+    storage = tmp_path / "trials"
+    folder = runner.trial_folder(storage, student)
+    run = folder / "Reach__student_oaux__0__then"
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text("")
+    (folder / runner.ADOPTED).write_text(json.dumps({"source": "runs/distill/Reach__x"}))
+    outcome = runner.run_trial(student, storage, None, fakes.evaluate, fakes.distill)
+    assert outcome["status"] == "done"
+    (call,) = [json.loads(x) for x in (folder / "calls.jsonl").read_text().splitlines()]
+    assert call["resume"] == str(run)  # resumed (complete: kept), not distilled afresh
+    result = json.loads((folder / runner.RESULT).read_text())
+    assert result["adopted_from"] == "runs/distill/Reach__x" and result["run"] == run.name
