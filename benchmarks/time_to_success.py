@@ -309,13 +309,9 @@ def config_digest(config: TrainConfig) -> str:
     added later while it has the value that trains as before it existed (as trial ids do,
     `cfrs.sweeps.trials.NEUTRAL_ADDITIONS`): a row measured from this config on another
     machine, into another --out or by an older cfrs may be carried (`carry`)."""
-    from cfrs.sweeps.trials import NEUTRAL_ADDITIONS
+    from cfrs.sweeps.trials import NEUTRAL_ADDITIONS, identity_fields
 
-    values = {
-        k: v
-        for k, v in dataclasses.asdict(config).items()
-        if k != "out" and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
-    }
+    values = identity_fields(dataclasses.asdict(config), ("out",), NEUTRAL_ADDITIONS)
     text = json.dumps(values, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

@@ -106,7 +106,6 @@ class Student(nn.Module):
             width = size
         layers += [nn.Linear(width, action_dim), nn.Tanh()]
         self.head = nn.Sequential(*layers)
-        self.obstacle_dim = int(obstacle_dim)
         self.obstacle_head = (
             nn.Sequential(nn.Linear(features_dim, 128), nn.ReLU(), nn.Linear(128, obstacle_dim))
             if obstacle_dim > 0

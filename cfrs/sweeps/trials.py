@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,18 @@ NEUTRAL_ADDITIONS: dict[str, Any] = {
 """TrainConfig fields added after trials were first hashed, each with the value that trains
 exactly as before the field existed: at that value a field is left out of the trial id, so a
 new option does not orphan the trials of a sweep under way; any other value is hashed."""
+
+
+def identity_fields(
+    values: dict[str, Any], ignored: Sequence[str], neutral: dict[str, Any]
+) -> dict[str, Any]:
+    """The config `values` an id hashes: without the `ignored` fields, and without each
+    field of `neutral` while it has its neutral value (added later; trains as before)."""
+    return {
+        k: v
+        for k, v in values.items()
+        if k not in ignored and not (k in neutral and v == neutral[k])
+    }
 
 
 def arm_config(recipe: TrainConfig, arm: str, **changes: Any) -> TrainConfig:
@@ -265,12 +278,7 @@ class Trial(_Labelled):
 
     def spec(self) -> dict[str, Any]:
         """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
-        train = {
-            k: v
-            for k, v in config_dict(self.config).items()
-            if k not in IGNORED_FIELDS
-            and not (k in NEUTRAL_ADDITIONS and v == NEUTRAL_ADDITIONS[k])
-        }
+        train = identity_fields(config_dict(self.config), IGNORED_FIELDS, NEUTRAL_ADDITIONS)
         return {"train": train, "eval": self._held_out()}
 
     def describe(self) -> dict[str, Any]:
@@ -392,13 +400,9 @@ class DistillTrial(_Labelled):
 
     def spec(self) -> dict[str, Any]:
         """Everything that shapes the trial's numbers, JSON-able (what the id hashes)."""
-        fields = config_dict(self.config)
-        distill = {
-            k: v
-            for k, v in fields.items()
-            if k not in DISTILL_IGNORED_FIELDS
-            and not (k in DISTILL_NEUTRAL_ADDITIONS and v == DISTILL_NEUTRAL_ADDITIONS[k])
-        }
+        distill = identity_fields(
+            config_dict(self.config), DISTILL_IGNORED_FIELDS, DISTILL_NEUTRAL_ADDITIONS
+        )
         return {"distill": distill, "teacher": self.teacher.trial_id, "eval": self._held_out()}
 
     def describe(self) -> dict[str, Any]:
