@@ -437,13 +437,26 @@ def summary(rows: list[dict[str, Any]], variants: list[Variant]) -> list[dict[st
     return out
 
 
+def portable_word(word: str) -> str:
+    """A command-line word as the JSON may keep it: an absolute path relative to the working
+    folder when under it, else only its name (no machine's folders in a committed result)."""
+    if not word.startswith("/"):
+        return word
+    path = Path(word)
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return path.name
+
+
 def cfrs_command(args: str) -> str:
-    """``cfrs SUBCOMMAND ...`` of a process's command line (no interpreter or install path),
-    or "" for a process that is not a cfrs command (or is this benchmark)."""
+    """``cfrs SUBCOMMAND ...`` of a process's command line (no interpreter or install path,
+    `portable_word` paths), or "" for a process that is not a cfrs command (or is this
+    benchmark)."""
     words = args.split()
     for k, word in enumerate(words):
         if Path(word).name in ("cfrs", "cfrs.cli") and k + 1 < len(words):
-            return " ".join(["cfrs", *words[k + 1 :]])[:160]
+            return " ".join(["cfrs", *map(portable_word, words[k + 1 :])])[:160]
     return ""
 
 

@@ -166,6 +166,10 @@ class EvalConfig:
     """OMPL planner of the ompl policy: rrtconnect, rrtstar, bitstar or prm."""
     planning_time: float = 1.0
     """Planning-time budget per query of the ompl policy (s)."""
+    torch_threads: int = 1
+    """Torch CPU threads of a trained run's or student's networks (0: torch's default, one per
+    core). Their networks are small: on a 2-core machine with a training beside it, torch's
+    default made a student's episode 3x slower than one thread (benchmarks/RESULTS.md)."""
 
 
 # ---- envs -----------------------------------------------------------------------------------
@@ -253,6 +257,9 @@ def _validate(config: EvalConfig) -> None:
     count = config.video_episodes
     if isinstance(count, bool) or not isinstance(count, int) or count < 0:
         raise ConfigError(f"video_episodes must be a non-negative integer, got {count!r}")
+    threads = config.torch_threads
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ConfigError(f"torch_threads must be a non-negative integer, got {threads!r}")
     if config.video_format not in ("mp4", "gif"):
         raise ConfigError(f"video_format must be mp4 or gif, got {config.video_format!r}")
     if config.video_camera not in get_args(CameraChoice):
@@ -289,7 +296,12 @@ def policy_settings(config: EvalConfig) -> PolicySettings:
 
 
 def setup(config: EvalConfig) -> PolicySetup:
-    """The env and policy of ``config``'s policy, whatever its kind."""
+    """The env and policy of ``config``'s policy, whatever its kind; a trained kind's networks
+    on ``config.torch_threads`` threads (torch's setting is the process's)."""
+    if config.torch_threads > 0 and _runs_own_env(config):
+        import torch as th
+
+        th.set_num_threads(config.torch_threads)
     return policy_setup(config.policy, policy_settings(config))
 
 

@@ -296,6 +296,28 @@ def test_cfrs_eval_runs_a_distilled_student(tiny_run, tmp_path):
     assert config.iterations == 2 and student.keys == ("depth", "joints", "stage", "route")
 
 
+def test_cfrs_eval_runs_a_student_on_the_threads_it_is_given(tiny_run):
+    import torch as th
+
+    from cfrs.evaluation import evaluate
+
+    before = th.get_num_threads()
+    try:
+        for threads in (2, 1):
+            evaluate.evaluate(
+                evaluate.EvalConfig(
+                    policy=str(tiny_run),
+                    episodes=1,
+                    max_steps=1,
+                    n_obstacles=(3,),
+                    torch_threads=threads,
+                )
+            )
+            assert th.get_num_threads() == threads
+    finally:
+        th.set_num_threads(before)
+
+
 def test_cfrs_eval_perturbs_the_students_cameras_when_asked(tiny_run):
     from cfrs.evaluation import evaluate
 

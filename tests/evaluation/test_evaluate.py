@@ -107,6 +107,7 @@ def test_random_policy_is_reproducible():
         ({"max_steps": 0}, "max_steps must be a positive integer"),
         ({"n_obstacles": (3, 11)}, "n_obstacles must be integers in 0..10"),
         ({"n_obstacles": ()}, "at least one"),
+        ({"torch_threads": -1}, "torch_threads must be a non-negative integer"),
         ({"video_episodes": -1}, "video_episodes must be a non-negative integer"),
         ({"video_format": "avi"}, "video_format must be mp4 or gif"),
         ({"video_camera": "kinect_9"}, "video_camera must be one of kinect_0, kinect_1"),
