@@ -9,7 +9,12 @@ batch 64 (Table 5). Cases: DDPG with the MLP on the state obs and DDPG with the 
 64 x 64 (EGL renderer: three cameras, RGB + depth). Reach, 3 obstacles, CFRS reward.
 `--libraries` adds the SB3 vs SBX comparison on the shipped phase-goal recipe (TD3 and SAC,
 MLP (256, 256), batch 256, tcp_task actions, phase goals), the two libraries back to back in
-one process with the same env and hyper-parameters. Prints a markdown table.
+one process with the same env and hyper-parameters. `--config RECIPE --variant 'NAME:
+field = value, ...'` (repeatable, as `time_to_success.py` takes them) times a recipe's
+variants instead, e.g. the RL fine-tuning of a student with its critics on the images
+against a critic on the state (`asymmetric = true`); a recipe with ``init_student`` starts
+from the student, its cloning anchor included, and ``critic_warmup_steps`` is set to 0 so
+every timed step updates the actor too. Prints a markdown table.
 
 Run with XLA_FLAGS=--xla_cpu_multi_thread_eigen=false to give JAX one thread as torch has.
 """
@@ -20,6 +25,7 @@ import argparse
 import os
 import platform
 import time
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -32,6 +38,11 @@ def measure(config, steps: int) -> tuple[float, float]:
 
     env = make_vec_env(config)
     model = make_agent(agent_config(config), env, buffer_size=config.buffer_size)
+    if config.init_student is not None:
+        from cfrs.training.train import check_student, start_from_student
+
+        check_student(config)
+        start_from_student(model, config)
     model.learn(config.learning_starts + 1)  # warm-up: random actions, first update
     t0 = time.perf_counter()
     model.learn(steps, reset_num_timesteps=False)
@@ -45,6 +56,21 @@ def measure(config, steps: int) -> tuple[float, float]:
     return learn_rate, env_rate
 
 
+def recipe_cases(recipe: Path, variants: list[str]) -> dict:
+    """The recipe with each variant's changes, as TrainConfigs named by the variants."""
+    from time_to_success import parse_variant
+
+    from cfrs.configuration import from_dict, load_toml
+    from cfrs.saved_runs.train_config import TrainConfig
+
+    cases = {}
+    for text in variants:
+        variant = parse_variant(text)
+        values = {**load_toml(TrainConfig, recipe), **variant.changes, "critic_warmup_steps": 0}
+        cases[variant.name] = from_dict(TrainConfig, values, source=f"{recipe} + {variant.name}")
+    return cases
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=600)
@@ -52,6 +78,10 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--libraries", action="store_true", help="SB3 vs SBX (TD3, SAC)")
     parser.add_argument("--skip-paper", action="store_true", help="skip the DDPG cases")
+    parser.add_argument("--config", type=Path, help="time this recipe's --variant cases only")
+    parser.add_argument(
+        "--variant", action="append", default=[], help="NAME: field = value, ... (repeat)"
+    )
     args = parser.parse_args()
 
     import torch as th
@@ -60,7 +90,9 @@ def main() -> None:
 
     th.set_num_threads(args.threads)
     cases = {}
-    if not args.skip_paper:
+    if args.config is not None:
+        cases = recipe_cases(args.config, args.variant or ["recipe:"])
+    elif not args.skip_paper:
         cases["DDPG, MLP (400, 300), state (60)"] = TrainConfig(buffer_size=100_000)
         cases["DDPG, CNN 64 x 64 RGB-D x 3 cameras"] = TrainConfig(
             obs_mode="rgbd", image_size=64, renderer="egl", buffer_size=5_000
