@@ -17,6 +17,7 @@ from cfrs.agents.fine_tune import (
 )
 from cfrs.agents.student import Student
 from cfrs.configuration import ConfigError
+from cfrs.envs.cell_env import CRITIC_STATE_KEY
 from cfrs.saved_runs.train_config import TrainConfig, default_exp_name, learning_aids
 from tests.agents.fakes import FakeEnv, rgbd_space
 
@@ -24,10 +25,12 @@ from tests.agents.fakes import FakeEnv, rgbd_space
 class RouteEnv(FakeEnv):
     """FakeEnv's rgbd space with the route the cell env's phase goals add."""
 
-    def __init__(self, length: int = 15):
+    def __init__(self, length: int = 15, critic_state: bool = False):
         super().__init__("rgbd", length=length, height=16, width=16)
         parts = dict(rgbd_space(16, 16).spaces)
         parts["route"] = spaces.Box(-5.0, 5.0, (7,), np.float32)
+        if critic_state:  # the state an asymmetric critic reads (TextileCellEnv(critic_state))
+            parts[CRITIC_STATE_KEY] = spaces.Box(-np.inf, np.inf, (63,), np.float32)
         self.observation_space = spaces.Dict(parts)
 
 
@@ -51,7 +54,7 @@ def learner(**changes):
         seed=0,
     )
     config = dataclasses.replace(config, **changes)
-    return config, make_agent(config, RouteEnv())
+    return config, make_agent(config, RouteEnv(critic_state=config.asymmetric))
 
 
 def observations(n: int = 5) -> dict[str, np.ndarray]:
@@ -109,6 +112,29 @@ def test_the_learner_acts_as_the_student_after_the_copy():
         assert isinstance(part.features_extractor, RouteRGBDExtractor)
         for key, value in part.features_extractor.images.state_dict().items():
             assert th.equal(value, encoder[key]), key
+
+
+def test_an_asymmetric_learner_takes_the_students_actor_and_keeps_its_state_critic():
+    """With a critic on the state (asymmetric) only the actor and its target become the
+    student; the critics read the state vector, have no image layer to copy into, and the
+    anchored run learns: the critic moves, the anchor does not."""
+    from cfrs.agents.asymmetric import StateVectorExtractor
+
+    s = student()
+    _, model = learner(asymmetric=True, student_bc_weight=1.0, critic_warmup_steps=10)
+    assert copy_student(model, s) == ["actor", "actor_target"]
+    anchor_to_student(model)
+    obs = {**observations(), CRITIC_STATE_KEY: np.zeros((5, 63), np.float32)}
+    np.testing.assert_allclose(actor_actions(model, obs), student_actions(s, obs), atol=1e-6)
+    for part in (model.critic, model.critic_target):
+        assert isinstance(part.features_extractor, StateVectorExtractor)
+    critic = [p.detach().clone() for p in model.critic.parameters()]
+    anchor = [p.detach().clone() for p in model.student_actor.parameters()]
+    model.learn(60)
+    assert any(not th.equal(a, b) for a, b in zip(critic, model.critic.parameters(), strict=True))
+    assert all(
+        th.equal(a, b) for a, b in zip(anchor, model.student_actor.parameters(), strict=True)
+    )
 
 
 def test_warm_up_trains_the_critics_only_then_the_actor_learns():
