@@ -3,7 +3,7 @@
     MUJOCO_GL=egl .venv/bin/python benchmarks/blind_route_split.py \
         benchmarks/distill_clutter_reach_oaux_s1_obs7.json \
         benchmarks/distill_clutter_reach_oaux_s1_blank7.json \
-        --json benchmarks/blind_route_split_ce1_s1.json
+        --json benchmarks/blind_route_split_ce1.json
 
 In the cluttered cell the stacks stand in the way of the blind route on some layouts and not
 on others (at 7 obstacles the route follower gets through about a third of them). A student
@@ -44,21 +44,8 @@ def route_outcomes(env_id: str, layouts: list[tuple[int, int]]) -> dict[tuple[in
 
 
 def rates(records: list[dict]) -> dict:
-    if not records:
-        return {"episodes": 0}
-    found = outcome_rates(records)
-    return {
-        k: found[k]
-        for k in (
-            "episodes",
-            "successes",
-            "success_rate",
-            "success_ci95",
-            "collisions",
-            "collision_rate",
-            "collision_ci95",
-        )
-    }
+    """`outcome_rates` of the records; only the count where there are none (strict JSON)."""
+    return outcome_rates(records) if records else {"episodes": 0}
 
 
 def split(path: Path, route: dict[tuple[int, int], bool]) -> dict:

@@ -1,0 +1,110 @@
+"""Does a state policy need the obstacle set it reads? Its success with the set blanked.
+
+    MUJOCO_GL=egl .venv/bin/python benchmarks/teacher_set_probe.py \
+        --runs 'benchmarks/reproduce_clutter_cpu/trials/CL1__cfrs_pg_all__*/ClutteredReach*' \
+        --episodes 100 --json benchmarks/teacher_set_probe.json
+
+A student distilled from an obstacle-set teacher can only learn to look where the teacher's
+action depends on the boxes. This drives each `obstacles = "all"` run on the same held-out
+layouts (seeds 10,000,000 + k, all at --n-obstacles) with its state as it is and with the
+obstacle set zeroed (every row masked out: the policy is told there are no movable boxes;
+d_min and nearest_dir, the localized inputs, stay), and splits both by whether the blind
+route follower gets through each layout (`blind_route_split.route_outcomes`). A teacher
+that still passes most route-blocked layouts without its set has a habitual detour that
+its joints and route carry, and its student need not look to copy it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+from pathlib import Path
+
+import numpy as np
+from blind_route_split import route_outcomes
+
+from cfrs.atomic import atomic_write_text
+from cfrs.envs.cell_env import state_layout
+from cfrs.evaluation.episodes import run_episode
+from cfrs.evaluation.evaluate import EvalConfig, factories
+from cfrs.evaluation.stats import outcome_rates
+from cfrs.saved_runs.train_config import EVAL_SEED_BASE
+
+
+class SetBlanked:
+    """The policy, fed its state with the obstacle set zeroed."""
+
+    def __init__(self, policy, block: slice) -> None:
+        self.policy, self.block = policy, block
+
+    def reset(self, seed: int | None = None) -> None:
+        self.policy.reset(seed)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.array(obs, copy=True)
+        obs[..., self.block] = 0.0
+        return self.policy(obs)
+
+
+def probe(run: str, episodes: int, n: int) -> tuple[str, dict[str, list[dict]]]:
+    env_factory, policy_factory, env_id = factories(EvalConfig(policy=run))
+    env = env_factory(n)
+    block = state_layout("all")["obstacle_set"]
+    if env.observation_space.shape != (block.stop,):
+        raise SystemExit(f"{run}: its state has no obstacle set (obstacles 'all')")
+    rows: dict[str, list[dict]] = {"as is": [], "set blanked": []}
+    try:
+        for name in rows:
+            for k in range(episodes):
+                policy = policy_factory(env, EVAL_SEED_BASE)
+                if name == "set blanked":
+                    policy = SetBlanked(policy, block)
+                record = run_episode(env, policy, k, EVAL_SEED_BASE + k, n)
+                rows[name].append(
+                    {"seed": record.seed, "success": record.success, "collision": record.collision}
+                )
+    finally:
+        env.close()
+    return env_id, rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--runs", required=True, help="glob of obstacles-'all' run folders")
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--n-obstacles", type=int, default=7)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args()
+    runs = sorted(glob.glob(args.runs))
+    if not runs:
+        raise SystemExit(f"no run folder matches {args.runs!r}")
+    route = None
+    out = []
+    for run in runs:
+        env_id, rows = probe(run, args.episodes, args.n_obstacles)
+        if route is None:
+            layouts = [(EVAL_SEED_BASE + k, args.n_obstacles) for k in range(args.episodes)]
+            route = route_outcomes(env_id, layouts)
+        entry = {"run": run, "conditions": {}}
+        for name, records in rows.items():
+            blocked = [r for r in records if not route[(r["seed"], args.n_obstacles)]]
+            entry["conditions"][name] = {
+                "all": outcome_rates(records),
+                "route_blocked": outcome_rates(blocked),
+            }
+            a, b = entry["conditions"][name]["all"], entry["conditions"][name]["route_blocked"]
+            print(
+                f"{Path(run).name} {name:11s} success {a['successes']}/{a['episodes']} "
+                f"(collisions {a['collisions']}); route-blocked layouts "
+                f"{b['successes']}/{b['episodes']}",
+                flush=True,
+            )
+        out.append(entry)
+    if args.json:
+        record = {"n_obstacles": args.n_obstacles, "route_clear": sum(route.values()), "runs": out}
+        atomic_write_text(args.json, json.dumps(record, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
