@@ -40,6 +40,9 @@ ROUTE_INPUTS = 13
 """Width of `route_inputs`: phase one-hot 3, goals passed 1, three scalings of the vector 9."""
 PHASE_INPUTS = 4
 """Width of the route's phase part alone: phase one-hot 3, fraction of goals passed 1."""
+LOCALIZED_ESTIMATE = 4
+"""Outputs of the obstacle head the action may read (`Student(obstacle_to_action=True)`):
+d_min and nearest_dir, the first four obstacle targets."""
 ROUTE_SCALE_M = 0.1
 """The route vector's first scaling: metres / 10 cm."""
 
@@ -73,6 +76,9 @@ class Student(nn.Module):
             the obstacles near the TCP (`cfrs.distillation.distill.obstacle_targets`) in
             training; 0: none. It never drives the action: it makes the image encoder find
             the stacks, which the action loss alone may leave to the route and joints.
+        obstacle_to_action: whether the action head also reads that head's estimate of
+            d_min and nearest_dir (its first `LOCALIZED_ESTIMATE` outputs, detached), as the
+            teacher reads them in its state; needs ``obstacle_dim``.
     """
 
     def __init__(
@@ -83,8 +89,14 @@ class Student(nn.Module):
         net_arch: Sequence[int] = (256, 256),
         route_vector: bool = True,
         obstacle_dim: int = 0,
+        obstacle_to_action: bool = False,
     ):
         super().__init__()
+        if obstacle_to_action and obstacle_dim < LOCALIZED_ESTIMATE:
+            raise ValueError(
+                f"obstacle_to_action reads {LOCALIZED_ESTIMATE} outputs of the obstacle "
+                f"head, but obstacle_dim is {obstacle_dim}"
+            )
         if (
             not isinstance(observation_space, gym.spaces.Dict)
             or "depth" not in observation_space.spaces
@@ -100,7 +112,9 @@ class Student(nn.Module):
         self.route_vector = bool(route_vector)
         route_width = ROUTE_INPUTS if self.route_vector else PHASE_INPUTS
         layers: list[nn.Module] = []
+        self.obstacle_to_action = bool(obstacle_to_action)
         width = features_dim + (route_width if self.uses_route else 0)
+        width += LOCALIZED_ESTIMATE if self.obstacle_to_action else 0
         for size in net_arch:
             layers += [nn.Linear(width, size), nn.ReLU()]
             width = size
@@ -123,11 +137,13 @@ class Student(nn.Module):
         """(actions, predicted obstacles or None without the obstacle head), one encoder pass."""
         features = self.extractor({k: obs[k] for k in self.keys if k != "route"})
         predicted = self.obstacle_head(features) if self.obstacle_head is not None else None
+        parts = [features]
+        if self.obstacle_to_action:
+            parts.append(predicted[:, :LOCALIZED_ESTIMATE].detach())
         if self.uses_route:
             route = obs["route"].float()
-            inputs = route_inputs(route) if self.route_vector else route[:, :PHASE_INPUTS]
-            features = th.cat([features, inputs], dim=1)
-        return self.head(features), predicted
+            parts.append(route_inputs(route) if self.route_vector else route[:, :PHASE_INPUTS])
+        return self.head(th.cat(parts, dim=1)), predicted
 
     def tensors(self, obs: Mapping[str, np.ndarray], batched: bool = True) -> dict[str, th.Tensor]:
         """The arrays of the student's keys as tensors on its device (depth as float32:

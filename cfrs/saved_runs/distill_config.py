@@ -119,6 +119,12 @@ class DistillConfig:
     state's fields), so the encoder must find the stacks in the images. The head never drives
     the action and the student never reads the obstacles; a privileged training signal like
     the teacher's labels (learning aid obstacle_aux, run name _oaux). 0: none."""
+    obstacle_to_action: bool = False
+    """The action head also reads the obstacle head's own estimate of d_min and nearest_dir
+    (detached: the estimate learns from the obstacle loss only), the teacher's localized
+    inputs predicted from the images, so the action can lean on what the encoder finds of
+    the stacks (needs obstacle_aux_weight > 0; run name _o2a). Still no obstacle pose in
+    the observation: the estimate is a function of the student's own inputs."""
     buffer_size: int | None = None
     """Capacity of the aggregated buffer (samples; the oldest are dropped when full); unset:
     what buffer_ram_fraction of the available RAM holds, at most 1 000 000."""
@@ -197,6 +203,11 @@ class DistillConfig:
         need("net_arch", len(self.net_arch) > 0 and min(self.net_arch) >= 1, "positive sizes")
         need("features_dim", self.features_dim >= 1, ">= 1")
         need("obstacle_aux_weight", self.obstacle_aux_weight >= 0, ">= 0")
+        if self.obstacle_to_action and self.obstacle_aux_weight <= 0:
+            raise ConfigError(
+                "obstacle_to_action: reads the obstacle head's estimate: needs "
+                f"obstacle_aux_weight > 0, got {self.obstacle_aux_weight!r}"
+            )
         need("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or unset")
         need("buffer_ram_fraction", 0 < self.buffer_ram_fraction <= 1, "in (0, 1]")
         need("eval_every", self.eval_every >= 0, ">= 0")
@@ -348,7 +359,8 @@ def resolve(config: DistillConfig, teacher: TrainConfig) -> DistillConfig:
         exp_name=config.exp_name
         or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}"
         f"{'_dr' if randomized_sensors(config) else ''}"
-        f"{'_oaux' if config.obstacle_aux_weight > 0 else ''}",
+        f"{'_oaux' if config.obstacle_aux_weight > 0 else ''}"
+        f"{'_o2a' if config.obstacle_to_action else ''}",
     )
 
 

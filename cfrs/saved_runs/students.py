@@ -43,6 +43,7 @@ def make_student(space: gym.spaces.Dict, config: DistillConfig, device: str = "c
         config.net_arch,
         route_vector=config.route_vector,
         obstacle_dim=OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0,
+        obstacle_to_action=config.obstacle_to_action,
     )
     return student.to(device).eval()
 

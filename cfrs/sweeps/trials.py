@@ -362,7 +362,10 @@ class EvalTrial(_Labelled):
 DISTILL_IGNORED_FIELDS = ("teacher", "out", "resume", "exp_name", "device", "tensorboard")
 """DistillConfig fields left out of a distill trial's id: where it is written, how it talks,
 and the teacher's run folder (the id hashes the teacher trial's id instead)."""
-DISTILL_NEUTRAL_ADDITIONS: dict[str, Any] = {"obstacle_aux_weight": 0.0}
+DISTILL_NEUTRAL_ADDITIONS: dict[str, Any] = {
+    "obstacle_aux_weight": 0.0,
+    "obstacle_to_action": False,
+}
 """DistillConfig fields added after distill trials ran, with the value that distils as before
 they existed: left out of the id at that value (as `NEUTRAL_ADDITIONS` for training)."""
 

@@ -98,6 +98,12 @@ def check_student(config: TrainConfig) -> None:
     except Exception as error:
         raise ConfigError(f"init_student: {config.init_student}: {error}") from None
     student_config = from_dict(DistillConfig, {**meta["config"], "resume": None})
+    if student_config.obstacle_to_action:
+        raise ConfigError(
+            f"init_student: {config.init_student} acts on its obstacle head's estimate "
+            "(obstacle_to_action), which a TD3 actor has no layer for: fine-tune a student "
+            "distilled without it"
+        )
     route = None if meta["env_kwargs"].get("phase_goals") else "none"  # no route to read
     wanted = {
         "image_size": student_config.image_size,

@@ -7,7 +7,13 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
-from cfrs.agents.student import ROUTE_INPUTS, STUDENT_KEYS, Student, route_inputs
+from cfrs.agents.student import (
+    LOCALIZED_ESTIMATE,
+    ROUTE_INPUTS,
+    STUDENT_KEYS,
+    Student,
+    route_inputs,
+)
 from tests.agents.fakes import rgbd_space
 
 
@@ -102,3 +108,29 @@ def test_without_the_route_vector_the_student_reads_only_its_phase():
     np.testing.assert_array_equal(blind.predict(obs)[0], blind.predict(moved)[0])
     assert np.abs(blind.predict(obs)[0] - blind.predict(other_phase)[0]).max() > 1e-4
     assert np.abs(seeing.predict(obs)[0] - seeing.predict(moved)[0]).max() > 1e-4
+
+
+def test_the_action_reads_the_obstacle_heads_estimate_when_asked():
+    """obstacle_to_action: the head's first four outputs (d_min, nearest_dir) are action
+    inputs, detached: moving them moves the action, and the action's gradient never
+    reaches the obstacle head."""
+    space = _space()
+    obs = _obs(space)
+    th.manual_seed(0)
+    student = Student(
+        space, features_dim=16, net_arch=(8,), obstacle_dim=31, obstacle_to_action=True
+    )
+    assert student.head[0].in_features == 16 + LOCALIZED_ESTIMATE + ROUTE_INPUTS
+    before = student.predict(obs)[0]
+    with th.no_grad():
+        student.obstacle_head[-1].bias[:LOCALIZED_ESTIMATE] += 5.0
+    assert np.abs(student.predict(obs)[0] - before).max() > 1e-4
+    with th.no_grad():
+        student.obstacle_head[-1].bias[:LOCALIZED_ESTIMATE] -= 5.0
+        student.obstacle_head[-1].bias[LOCALIZED_ESTIMATE:] += 5.0  # the boxes' rows: unread
+    np.testing.assert_allclose(student.predict(obs)[0], before, atol=1e-6)
+    actions, _ = student.act_and_predict(student.tensors(obs, batched=False))
+    actions.sum().backward()
+    assert all(p.grad is None for p in student.obstacle_head.parameters())
+    with pytest.raises(ValueError, match="obstacle_to_action reads 4 outputs"):
+        Student(space, features_dim=16, net_arch=(8,), obstacle_to_action=True)

@@ -505,3 +505,24 @@ def test_a_run_with_the_obstacle_head_logs_it_keeps_it_and_resumes(tmp_path):
     assert read_jsonl(run / "metrics.jsonl")[1]["obstacle_loss"] == metrics[1]["obstacle_loss"]
     with pytest.raises(ConfigError, match="obstacle_aux_weight: must be >= 0"):
         DistillConfig(obstacle_aux_weight=-1.0)
+
+
+def test_a_student_whose_action_reads_its_obstacle_estimate_is_named_saved_and_refused_by_td3(
+    tmp_path,
+):
+    out = tmp_path / "o2a"
+    args = [*TINY, "--obstacle-aux-weight", "0.5", "--obstacle-to-action", "true"]
+    assert cli.main(["distill", *args, "--out", str(out)]) == 0
+    (run,) = out.iterdir()
+    assert run.name.startswith("TextileReach-v0__distill_route_oaux_o2a__3__")
+    student, config, _ = load_student(run)
+    assert config.obstacle_to_action and student.obstacle_to_action
+    assert student.head[0].in_features == config.features_dim + 4 + 13
+    with pytest.raises(ConfigError, match="obstacle_to_action: reads the obstacle head"):
+        DistillConfig(obstacle_to_action=True)
+    from cfrs.saved_runs.train_config import TrainConfig
+    from cfrs.training.train import check_student
+
+    fine_tune = TrainConfig(obs_mode="rgbd", init_student=str(run), route_features="vector")
+    with pytest.raises(ConfigError, match="acts on its obstacle head's estimate"):
+        check_student(fine_tune)
