@@ -56,10 +56,10 @@ def probe(run: str, episodes: int, n: int) -> tuple[str, dict[str, list[dict]]]:
     rows: dict[str, list[dict]] = {"as is": [], "set blanked": []}
     try:
         for name in rows:
+            policy = policy_factory(env, EVAL_SEED_BASE)  # run_episode resets it each episode
+            if name == "set blanked":
+                policy = SetBlanked(policy, block)
             for k in range(episodes):
-                policy = policy_factory(env, EVAL_SEED_BASE)
-                if name == "set blanked":
-                    policy = SetBlanked(policy, block)
                 record = run_episode(env, policy, k, EVAL_SEED_BASE + k, n)
                 rows[name].append(
                     {"seed": record.seed, "success": record.success, "collision": record.collision}

@@ -111,8 +111,8 @@ class Student(nn.Module):
         self.uses_route = "route" in self.keys
         self.route_vector = bool(route_vector)
         route_width = ROUTE_INPUTS if self.route_vector else PHASE_INPUTS
-        layers: list[nn.Module] = []
         self.obstacle_to_action = bool(obstacle_to_action)
+        layers: list[nn.Module] = []
         width = features_dim + (route_width if self.uses_route else 0)
         width += LOCALIZED_ESTIMATE if self.obstacle_to_action else 0
         for size in net_arch:
