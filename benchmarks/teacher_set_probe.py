@@ -1,4 +1,4 @@
-"""Does a state policy need the obstacle set it reads? Its success with the set blanked.
+"""Does a state policy need the obstacle inputs it reads? Its success with them blanked.
 
     MUJOCO_GL=egl .venv/bin/python benchmarks/teacher_set_probe.py \
         --runs 'benchmarks/reproduce_clutter_cpu/trials/CL1__cfrs_pg_all__*/ClutteredReach*' \
@@ -12,6 +12,13 @@ d_min and nearest_dir, the localized inputs, stay), and splits both by whether t
 route follower gets through each layout (`blind_route_split.route_outcomes`). A teacher
 that still passes most route-blocked layouts without its set has a habitual detour that
 its joints and route carry, and its student need not look to copy it.
+
+`--conditions 'as is,blind'` adds the teacher told nothing of any obstacle: the set zeroed,
+d_min at its cap (0.5 m), nearest_dir zero and the CFRS phase weights (which blend on the
+safety cost of d_min mid-course) those of its latched route phase, as if the cell were empty
+(the beam and posts vanish from these inputs too). Its success on route-blocked layouts is
+what a student could copy with no eyes at all. Runs without an obstacle set (the localized state)
+take every condition but "set blanked".
 """
 
 from __future__ import annotations
@@ -31,34 +38,64 @@ from cfrs.evaluation.evaluate import EvalConfig, factories
 from cfrs.evaluation.stats import outcome_rates
 from cfrs.saved_runs.train_config import EVAL_SEED_BASE
 
+D_MIN_CAP = 0.5
+"""d_min's value with nothing within reach (the state caps it there)."""
+CONDITIONS: dict[str, dict[str, float | str]] = {
+    "as is": {},
+    "set blanked": {"obstacle_set": 0.0},
+    "blind": {
+        "obstacle_set": 0.0,
+        "d_min": D_MIN_CAP,
+        "nearest_dir": 0.0,
+        "phase": "route_phase",  # nothing near: the latched phase's rule base alone
+    },
+}
+"""Each condition's state fields and the value they are held at (a field's name: that
+field's own values, of the same length)."""
 
-class SetBlanked:
-    """The policy, fed its state with the obstacle set zeroed."""
 
-    def __init__(self, policy, block: slice) -> None:
-        self.policy, self.block = policy, block
+class Blanked:
+    """The policy, fed its state with some fields held at fixed values."""
+
+    def __init__(self, policy, fills: list[tuple[slice, float | slice]]) -> None:
+        self.policy, self.fills = policy, fills
 
     def reset(self, seed: int | None = None) -> None:
         self.policy.reset(seed)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.array(obs, copy=True)
-        obs[..., self.block] = 0.0
+        for block, value in self.fills:
+            obs[..., block] = obs[..., value] if isinstance(value, slice) else value
         return self.policy(obs)
 
 
-def probe(run: str, episodes: int, n: int) -> tuple[str, dict[str, list[dict]]]:
+def probe(
+    run: str, episodes: int, n: int, conditions: list[str]
+) -> tuple[str, dict[str, list[dict]]]:
     env_factory, policy_factory, env_id = factories(EvalConfig(policy=run))
     env = env_factory(n)
-    block = state_layout("all")["obstacle_set"]
-    if env.observation_space.shape != (block.stop,):
-        raise SystemExit(f"{run}: its state has no obstacle set (obstacles 'all')")
-    rows: dict[str, list[dict]] = {"as is": [], "set blanked": []}
+    view = (
+        "all"
+        if env.observation_space.shape == (state_layout("all")["obstacle_set"].stop,)
+        else "nearest"
+    )
+    layout = state_layout(view)
+    if env.observation_space.shape != (max(b.stop for b in layout.values()),):
+        raise SystemExit(f"{run}: not a state policy of the cell ({env.observation_space.shape})")
+    rows: dict[str, list[dict]] = {}
     try:
-        for name in rows:
+        for name in conditions:
+            if any(field not in layout for field in CONDITIONS[name]):
+                continue  # "set blanked" of a localized run: it has no set
+            rows[name] = []
             policy = policy_factory(env, EVAL_SEED_BASE)  # run_episode resets it each episode
-            if name == "set blanked":
-                policy = SetBlanked(policy, block)
+            if CONDITIONS[name]:
+                fills = [
+                    (layout[field], layout[value] if isinstance(value, str) else value)
+                    for field, value in CONDITIONS[name].items()
+                ]
+                policy = Blanked(policy, fills)
             for k in range(episodes):
                 record = run_episode(env, policy, k, EVAL_SEED_BASE + k, n)
                 rows[name].append(
@@ -75,14 +112,21 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--n-obstacles", type=int, default=7)
     parser.add_argument("--json", type=Path)
+    parser.add_argument(
+        "--conditions", default="as is,set blanked", help=f"comma list of {list(CONDITIONS)}"
+    )
     args = parser.parse_args()
+    conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    unknown = [c for c in conditions if c not in CONDITIONS]
+    if unknown or not conditions:
+        raise SystemExit(f"--conditions: {unknown or 'none'} not among {list(CONDITIONS)}")
     runs = sorted(glob.glob(args.runs))
     if not runs:
         raise SystemExit(f"no run folder matches {args.runs!r}")
     route = None
     out = []
     for run in runs:
-        env_id, rows = probe(run, args.episodes, args.n_obstacles)
+        env_id, rows = probe(run, args.episodes, args.n_obstacles, conditions)
         if route is None:
             layouts = [(EVAL_SEED_BASE + k, args.n_obstacles) for k in range(args.episodes)]
             route = route_outcomes(env_id, layouts)

@@ -61,6 +61,36 @@ def difference_interval(
     return d, lo, hi
 
 
+def mcnemar_exact(only_first: int, only_second: int) -> float:
+    """Two-sided exact McNemar p-value of a paired comparison: of the pairs on which two
+    policies disagree (the same layouts), `only_first` were solved by the first alone and
+    `only_second` by the second alone. Under no difference each disagreement is a fair coin,
+    so p is twice the smaller binomial tail (at most 1); 1.0 without disagreements."""
+    for name, value in (("only_first", only_first), ("only_second", only_second)):
+        if isinstance(value, bool) or int(value) != value or value < 0:
+            raise ValueError(f"{name} must be a count (a non-negative integer), got {value!r}")
+    n, k = int(only_first + only_second), int(min(only_first, only_second))
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
+    return min(1.0, 2.0 * tail)
+
+
+def paired_outcomes(first: Sequence[dict], second: Sequence[dict], key: str = "success"):
+    """``(both, only_first, only_second, neither)`` counts of `key` over the episodes two
+    evaluations share, matched by their layout ``seed``; a ValueError names a seed either
+    lacks, since unpaired episodes would bias the comparison."""
+    a = {e["seed"]: bool(e[key]) for e in first}
+    b = {e["seed"]: bool(e[key]) for e in second}
+    if a.keys() != b.keys():
+        missing = sorted(a.keys() ^ b.keys(), key=str)
+        raise ValueError(f"paired episodes: layout seeds {missing[:5]} are in one evaluation only")
+    both = sum(a[s] and b[s] for s in a)
+    only_first = sum(a[s] and not b[s] for s in a)
+    only_second = sum(b[s] and not a[s] for s in a)
+    return both, only_first, only_second, len(a) - both - only_first - only_second
+
+
 def outcome_rates(episodes: Any) -> dict[str, Any]:
     """Success and collision counts, rates and 95 % Wilson intervals of episode records (any
     mappings with boolean ``success`` and ``collision``); rates are NaN for no episodes."""

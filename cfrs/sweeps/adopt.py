@@ -48,14 +48,23 @@ def _default_episode_steps(env_id: str) -> int | None:
     return gym.spec(env_id).max_episode_steps
 
 
-def learning_differences(trial: Trial, run: TrainConfig) -> dict[str, tuple[Any, Any]]:
+def _same_path(a: Any, b: Any) -> bool:
+    return a is not None and b is not None and Path(a).resolve() == Path(b).resolve()
+
+
+def learning_differences(
+    trial: Trial, run: TrainConfig, wanted: TrainConfig | None = None
+) -> dict[str, tuple[Any, Any]]:
     """Field -> (trial's value, run's value) for every field that shapes learning and differs;
-    empty when the run trained exactly what the trial would."""
-    want, have = config_dict(trial.config), config_dict(run)
+    empty when the run trained exactly what the trial would. `wanted`: the trial's config as
+    it runs, where the plan's lacks a folder (`trial_runner.trial_config`)."""
+    want, have = config_dict(wanted or trial.config), config_dict(run)
     out = {}
     for name in sorted(set(want) | set(have)):
         a, b = want.get(name), have.get(name)
         if name in NOT_LEARNING or a == b:
+            continue
+        if name == "init_student" and _same_path(a, b):  # the same student, however named
             continue
         if name == "buffer_size":  # None: sized to RAM (at least total_steps on any machine
             # that can hold the trial); equal in effect while neither wraps around
@@ -70,13 +79,25 @@ def learning_differences(trial: Trial, run: TrainConfig) -> dict[str, tuple[Any,
     return out
 
 
-def _ignored(trial: Trial, run: TrainConfig) -> dict[str, tuple[Any, Any]]:
-    want, have = config_dict(trial.config), config_dict(run)
+def _ignored(trial: Trial, run: TrainConfig, wanted: TrainConfig) -> dict[str, tuple[Any, Any]]:
+    want, have = config_dict(wanted), config_dict(run)
     return {
         k: (want.get(k), have.get(k))
         for k in sorted(set(want) | set(have))
-        if want.get(k) != have.get(k) and k not in learning_differences(trial, run)
+        if want.get(k) != have.get(k) and k not in learning_differences(trial, run, wanted)
     }
+
+
+def _wanted_configs(trials: list[Trial], storage: Path) -> dict[str, TrainConfig]:
+    """Trial id -> its config as it runs; a fine-tuning trial whose student is not done yet
+    is left out (no run can be matched to a student that does not exist)."""
+    wanted = {}
+    for t in trials:
+        try:
+            wanted[t.trial_id] = runner.trial_config(t, storage)
+        except RuntimeError:
+            continue
+    return wanted
 
 
 def run_folders(patterns: tuple[str, ...]) -> list[Path]:
@@ -101,15 +122,22 @@ def _copy_run(run_dir: Path, folder: Path, staging: Path) -> Path:
     return target
 
 
-def _no_match(run_dir: Path, config: TrainConfig, candidates: list[Trial]) -> str:
+def _no_match(
+    run_dir: Path, config: TrainConfig, candidates: list[Trial], wanted: dict[str, TrainConfig]
+) -> str:
     """Why `run_dir` matches no trial: the nearest candidate's differences, or none at all."""
     if not candidates:
         return (
             f"not adopted {run_dir.name}: no trial of this plan trains {config.env_id} "
-            f"({config.obs_mode}) with seed {config.seed}"
+            f"({config.obs_mode}) with seed {config.seed} (a fine-tuning trial: once its "
+            "student is done)"
         )
-    nearest = min(candidates, key=lambda t: len(learning_differences(t, config)))
-    diff = learning_differences(nearest, config)
+
+    def differences(t: Trial) -> dict[str, tuple[Any, Any]]:
+        return learning_differences(t, config, wanted[t.trial_id])
+
+    nearest = min(candidates, key=lambda t: len(differences(t)))
+    diff = differences(nearest)
     what = ", ".join(f"{k} {b!r} (trial: {a!r})" for k, (a, b) in diff.items())
     return (
         f"not adopted {run_dir.name}: nearest trial {nearest.label} {nearest.arm} differs in {what}"
@@ -123,9 +151,11 @@ def adopt(
     say which). Returns one line per run (adopted as which trial, or why not) and the ids of
     the trials adopted (or, in a dry run, that would be)."""
     lines, adopted = [], set()
+    wanted = _wanted_configs(trials, storage)
     by_key: dict[tuple[str, str, int], list[Trial]] = {}
     for t in trials:
-        by_key.setdefault((t.config.env_id, t.obs_mode, t.seed), []).append(t)
+        if t.trial_id in wanted:
+            by_key.setdefault((t.config.env_id, t.obs_mode, t.seed), []).append(t)
     for run_dir in run_folders(patterns):
         try:
             config = read_config(run_dir)
@@ -133,9 +163,12 @@ def adopt(
             lines.append(f"not adopted {run_dir.name}: {exc}")
             continue
         candidates = by_key.get((config.env_id, config.obs_mode, config.seed), [])
-        match = next((t for t in candidates if not learning_differences(t, config)), None)
+        match = next(
+            (t for t in candidates if not learning_differences(t, config, wanted[t.trial_id])),
+            None,
+        )
         if match is None:
-            lines.append(_no_match(run_dir, config, candidates))
+            lines.append(_no_match(run_dir, config, candidates, wanted))
             continue
         name = f"{match.label} {match.arm} seed {match.seed} [{match.trial_id}]"
         steps, total = runner.trained_steps(run_dir), match.config.total_steps
@@ -156,7 +189,10 @@ def adopt(
                 record = {
                     "source": str(run_dir),
                     "run": run_dir.name,
-                    "differs_in": {k: list(v) for k, v in _ignored(match, config).items()},
+                    "differs_in": {
+                        k: list(v)
+                        for k, v in _ignored(match, config, wanted[match.trial_id]).items()
+                    },
                 }
                 text = json.dumps(record, indent=1, default=str) + "\n"
                 atomic_write_text(folder / runner.ADOPTED, text)

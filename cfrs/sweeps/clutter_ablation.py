@@ -18,7 +18,13 @@ from typing import Any
 import numpy as np
 
 from cfrs.evaluation.stats import outcome_rates, wilson_interval
-from cfrs.sweeps.clutter_trials import ABLATION_ARMS, ALL_OBSTACLES_ARM, CHAIN_ARM, STUDENT_ARM
+from cfrs.sweeps.clutter_trials import (
+    ABLATION_ARMS,
+    ALL_OBSTACLES_ARM,
+    CHAIN_ARM,
+    FINETUNE_ARM,
+    STUDENT_ARM,
+)
 from cfrs.sweeps.trials import Planned
 
 THRESHOLDS = (0.8, 0.95)
@@ -32,6 +38,7 @@ ARM_NAMES = {
     "cfrs_pg": "CFRS",
     ALL_OBSTACLES_ARM: "CFRS, obstacles all",
     STUDENT_ARM: "RGB-D student (distilled)",
+    FINETUNE_ARM: "RGB-D student, RL fine-tuned",
     CHAIN_ARM: "chain of the CFRS runs",
     "route": "blind route follower",
     "ompl": "OMPL RRT-Connect",

@@ -8,8 +8,10 @@ per seed and pooled over seeds.
 
 - Table 6 in the cluttered cell: success and collision rate by obstacle count for CFRS with
   the whole obstacle set in the state, CFRS on the localized state (the paper's BS row), the
-  full task as the chain of each seed's CFRS runs, the blind route follower (the floor) and
-  OMPL (the ceiling).
+  RGB-D student and its RL fine-tuning (end to end), the full task as the chain of each
+  seed's CFRS runs, the blind route follower (the floor) and OMPL (the ceiling); whether end
+  to end degrades less with the count than the localized baseline, and whether RL improves
+  the student (paired on the same layouts, McNemar's exact test).
 - The reward ablation per segment (URS, UFRS, CFRS, each with phase goals and the recipe's
   reward route; `cfrs.sweeps.clutter_ablation`): env steps to 80 % and to 95 % validation
   success, the training episodes' collision rate per block of env steps (Fig. 11), held-out
@@ -29,7 +31,12 @@ import numpy as np
 
 from cfrs.atomic import atomic_savefig
 from cfrs.evaluation.protocol import PAPER_TABLE6
-from cfrs.evaluation.stats import difference_interval, outcome_rates
+from cfrs.evaluation.stats import (
+    difference_interval,
+    mcnemar_exact,
+    outcome_rates,
+    paired_outcomes,
+)
 from cfrs.sweeps.clutter_ablation import (
     ARM_NAMES,
     SEGMENT_LABELS,
@@ -51,6 +58,7 @@ from cfrs.sweeps.clutter_trials import (
     BUILTIN_ARMS,
     CHAIN_ARM,
     CLUTTER_SCALES,
+    FINETUNE_ARM,
     LOCALIZED_ARM,
     STUDENT_ARM,
 )
@@ -68,6 +76,7 @@ TABLE6_ROWS: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("CFRS, obstacles all", ALL_OBSTACLES_ARM, ("CL1", "CL2", "CL3")),
     ("CFRS, localized (the paper's BS row)", LOCALIZED_ARM, ("CL1", "CL2", "CL3")),
     ("end to end: RGB-D student of the obstacle-set reach", STUDENT_ARM, ("CE1",)),
+    ("end to end, RL fine-tuned: the student trained on by TD3 with CFRS", FINETUNE_ARM, ("CE1",)),
     ("full task: chain of the CFRS runs", CHAIN_ARM, ("CL0",)),
     ("blind route follower (floor)", "route", ("CL1", "CL2", "CL3")),
     ("OMPL RRT-Connect (ceiling)", "ompl", ("CL1", "CL2", "CL3")),
@@ -160,6 +169,7 @@ def degradation(row: dict[str, Any], fewest: str = COLUMNS[0], most: str = COLUM
 
 DEGRADATION_ROWS: tuple[tuple[str, str, str], ...] = (
     ("end to end: the RGB-D student (CE1)", STUDENT_ARM, "CE1"),
+    ("end to end, RL fine-tuned (CE1)", FINETUNE_ARM, "CE1"),
     ("CFRS, localized, on the reach (CL1)", LOCALIZED_ARM, "CL1"),
     ("CFRS, obstacles all, on the reach (CL1)", ALL_OBSTACLES_ARM, "CL1"),
 )
@@ -196,20 +206,98 @@ def degradation_lines(rows: list[dict[str, Any]]) -> list[str]:
         "37.9 (89.2 to 51.3 %).",
         "",
     ]
-    for arm in (STUDENT_ARM, LOCALIZED_ARM, ALL_OBSTACLES_ARM):
+    for arm in (STUDENT_ARM, FINETUNE_ARM, LOCALIZED_ARM, ALL_OBSTACLES_ARM):
         name, drop = drops[arm]
         text = "not measured" if drop is None else _points(drop)
         lines.append(f"- {name}: {text}")
-    student, base = drops[STUDENT_ARM][1], drops[LOCALIZED_ARM][1]
-    if student is None or base is None:
-        verdict = "Verdict: not yet measured (both rows need episodes at 3 and at 7)."
-    elif student[2] < base[1]:
-        verdict = "Verdict: **holds**: the student's drop lies wholly below the baseline's."
-    elif student[1] > base[2]:
-        verdict = "Verdict: **does not hold**: the student's drop lies wholly above the baseline's."
-    else:
-        verdict = "Verdict: **undecided**: the two intervals overlap at these sample sizes."
-    return [*lines, "", verdict, ""]
+    base = drops[LOCALIZED_ARM][1]
+    verdicts = [
+        f"Verdict, {who}: {_claim(drops[arm][1], base, who)}"
+        for arm, who in ((STUDENT_ARM, "the student"), (FINETUNE_ARM, "the fine-tuned student"))
+    ]
+    return [*lines, "", *verdicts, ""]
+
+
+def _claim(drop, base, who: str) -> str:
+    """Whether `drop` (end to end) is smaller than the localized baseline's `base`."""
+    if drop is None or base is None:
+        return "not yet measured (both rows need episodes at 3 and at 7)."
+    if drop[2] < base[1]:
+        return f"**holds**: {who}'s drop lies wholly below the baseline's."
+    if drop[1] > base[2]:
+        return f"**does not hold**: {who}'s drop lies wholly above the baseline's."
+    return "**undecided**: the two intervals overlap at these sample sizes."
+
+
+def fine_tune_pairs(plan: Plan, results: Results) -> list[dict[str, Any]]:
+    """Per seed with both done, the student (CE1 student) against its RL fine-tuning (CE1
+    student_rl) on the same held-out layouts: their outcome rates, the layouts each alone
+    solved or collided on, and McNemar's exact p of each; then all seeds pooled."""
+
+    def episodes(arm: str) -> dict[int, list[dict[str, Any]]]:
+        return {
+            t.seed: results[t.trial_id]["episodes"]
+            for t in plan
+            if (t.label, t.arm) == ("CE1", arm) and t.trial_id in results
+        }
+
+    before, after = episodes(STUDENT_ARM), episodes(FINETUNE_ARM)
+    seeds = sorted(set(before) & set(after))
+    groups = [(str(s), before[s], after[s]) for s in seeds]
+    if len(seeds) > 1:
+        pooled = [
+            [e | {"seed": (s, e["seed"])} for s in seeds for e in d[s]] for d in (before, after)
+        ]
+        groups.append(("pooled", *pooled))
+    rows = []
+    for name, a, b in groups:
+        _, student_only, tuned_only, _ = paired_outcomes(a, b)
+        _, fewer, more, _ = paired_outcomes(a, b, key="collision")
+        rows.append(
+            {
+                "seed": name,
+                "before": outcome_rates(a),
+                "after": outcome_rates(b),
+                "success": {"student_only": student_only, "fine_tuned_only": tuned_only,
+                            "p": mcnemar_exact(student_only, tuned_only)},
+                "collision": {"student_only": fewer, "fine_tuned_only": more,
+                              "p": mcnemar_exact(fewer, more)},
+            }
+        )  # fmt: skip
+    return rows
+
+
+def fine_tune_lines(plan: Plan, results: Results) -> list[str]:
+    """Issue 29's before and after: does RL with the cascaded fuzzy reward keep or improve
+    the distilled student, and lower its collisions? Paired on the same layouts."""
+    lines = [
+        "### Does RL with the cascaded fuzzy reward improve the student?",
+        "",
+        "Each seed's student (CE1 student) against the same student trained on by TD3 in the "
+        "image env with CFRS (CE1 student_rl), on the same held-out layouts. Solved / "
+        "collided by one alone: the layouts on which the two differ; p: McNemar's exact "
+        "two-sided test on them. The fine-tuned model is the one `keep_best` kept on "
+        "validation (it can be the student itself, before any actor update).",
+        "",
+        "| seed | student | fine-tuned | solved by the student alone / the fine-tuned alone "
+        "(p) | collided: the student alone / the fine-tuned alone (p) |",
+        "|---|---|---|---|---|",
+    ]
+    rows = fine_tune_pairs(plan, results)
+    for r in rows:
+        s, c = r["success"], r["collision"]
+        lines.append(
+            f"| {r['seed']} | {_cell(r['before'])} | {_cell(r['after'])} "
+            f"| {s['student_only']} / {s['fine_tuned_only']} ({_p(s['p'])}) "
+            f"| {c['student_only']} / {c['fine_tuned_only']} ({_p(c['p'])}) |"
+        )
+    if not rows:
+        lines.append("| – | not yet measured (a seed needs both trials done) | – | – | – |")
+    return [*lines, ""]
+
+
+def _p(p: float) -> str:
+    return "p < 0.0001" if p < 1e-4 else f"p = {p:.2g}"
 
 
 def _points(drop: tuple[float, float, float]) -> str:
@@ -249,6 +337,7 @@ def _table6_lines(plan: Plan, results: Results) -> list[str]:
         "![Table 6 in the cluttered cell](clutter_table6.png)",
         "",
         *degradation_lines(reach_rows(plan, results)),
+        *fine_tune_lines(plan, results),
     ]
 
 

@@ -17,7 +17,12 @@ return). Per segment (CL1 reach, CL2 transfer, CL3 return) and seed of the scale
 Then, distilled (`trials.DistillTrial`, CE1): per seed an RGB-D student of the reach
 (``configs/distill_clutter_reach.toml``), taught by that seed's ``cfrs_pg_all`` reach, which
 reads the whole obstacle set (privileged) while the student sees the stacks only in its
-three cameras: Table 6's end-to-end row. Learning aids: distilled, and its teacher.
+three cameras: Table 6's end-to-end row. Learning aids: distilled, and its teacher. Each
+student is then trained on by RL (`trials.FineTuneTrial`, CE1 arm ``student_rl``): TD3 on its
+three cameras with the cascaded fuzzy reward, from the student
+(``configs/ete_finetune_clutter_reach.toml``: a state critic, a cloning term towards the
+student), judged on the student's held-out layouts: issue 29's before and after. Learning
+aids: the student's, ftstudent, asymcritic.
 
 Then, evaluated only (`trials.EvalTrial`, nothing trained): per seed the full task (CL0) as
 the chain of that seed's three ``cfrs_pg`` runs (``cfrs eval --policy chain:REACH,TRANSFER,
@@ -41,11 +46,13 @@ from pathlib import Path
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
 from cfrs.saved_runs.distill_config import DistillConfig
+from cfrs.saved_runs.train_config import TrainConfig
 from cfrs.sweeps.trials import (
     CLUTTER_LABELS,
     SCALES,
     DistillTrial,
     EvalTrial,
+    FineTuneTrial,
     Planned,
     Trial,
     arm_config,
@@ -79,12 +86,27 @@ STUDENT_SMOKE: dict[str, object] = {
     "eval_every": 0,
 }
 """The smoke scale's student: one DAgger episode through tiny depth-only cameras."""
+FINETUNE_ARM = "student_rl"
+"""The student trained on by RL: TD3 on its three cameras with the cascaded fuzzy reward."""
+FINETUNE_RECIPE = "ete_finetune_clutter_reach.toml"
+FINETUNE_SMOKE: dict[str, object] = {
+    "total_steps": 200,
+    "learning_starts": 100,
+    "critic_warmup_steps": 50,
+    "buffer_size": 200,
+    "batch_size": 16,
+    "checkpoint_every": 50,
+    "eval_every": 0,
+    "keep_best": False,
+}
+"""The smoke scale's fine-tuning: 200 steps from the smoke student, every stage run once."""
 BUILTIN_ARMS: tuple[str, ...] = ("route", "ompl")
 """Table 6's floor (the blind route follower) and ceiling (OMPL, which sees the obstacles)."""
 CLUTTER_ARMS: tuple[str, ...] = (
     *ABLATION_ARMS,
     ALL_OBSTACLES_ARM,
     STUDENT_ARM,
+    FINETUNE_ARM,
     CHAIN_ARM,
     *BUILTIN_ARMS,
 )
@@ -153,6 +175,29 @@ def student_recipe(configs: Path, teacher: Trial, scale: str) -> DistillConfig:
     )
 
 
+def fine_tune_recipe(configs: Path, student: DistillTrial, scale: str) -> TrainConfig:
+    """RL fine-tuning of `student` at `scale`: the shipped recipe with the student's seed and
+    every setting its networks fix (image size, widths, renderer, route input), so a smoke
+    student fits too; the student's run folder is filled in when it runs."""
+    recipe = load_recipe(configs, FINETUNE_RECIPE)
+    s = student.config
+    return dataclasses.replace(
+        recipe,
+        **(FINETUNE_SMOKE if scale == "smoke" else {}),
+        seed=s.seed,
+        image_size=s.image_size,
+        renderer=s.renderer,
+        features_dim=s.features_dim,
+        net_arch=tuple(s.net_arch),
+        route_features="vector" if s.route_vector else "phase",
+        max_episode_steps=student.eval_max_steps,
+        final_eval_episodes=0,  # the trial's own evaluation covers 3-7 obstacles
+        progress_bar=False,
+        torch_threads=1,
+        exp_name=FINETUNE_ARM,
+    )
+
+
 def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Planned]:
     """Every trial of the cluttered cell at `scale`, in a fixed order: the training trials
     (segment, then seed, then arm), the built-in policies per segment, the students per
@@ -198,6 +243,9 @@ def clutter_plan(scale: str, configs: Path = Path("configs")) -> list[Planned]:
                 student = student_recipe(configs, teacher, scale)
                 students.append(DistillTrial("CE1", STUDENT_ARM, scale, student,
                                              s.eval_episodes, teacher))  # fmt: skip
+                tuned = fine_tune_recipe(configs, students[-1], scale)
+                students.append(FineTuneTrial("CE1", FINETUNE_ARM, scale, tuned,
+                                              s.eval_episodes, students[-1]))  # fmt: skip
         limit = localized[(segment, s.seeds[0])].eval_max_steps
         for policy in BUILTIN_ARMS:
             builtins.append(EvalTrial(label, policy, scale, recipe.env_id, s.eval_episodes, limit))

@@ -335,11 +335,13 @@ class Progress:
         print(text, file=self.stream, flush=True)
 
     def steps(self, trial_id: str) -> tuple[int, float | None]:
-        """(env steps, steps/s) the trial's progress.json reports for this attempt."""
+        """(env steps, steps/s) the trial's progress.json reports for this attempt; before
+        its first write, the step the attempt started from (a complete run: its last)."""
         folder = runner.trial_folder(self.storage, self.trials[trial_id])
         record = runner.progress_of(folder)
         if record is None:
-            return 0, None
+            attempts = read_jsonl(folder / runner.ATTEMPTS)
+            return (int(attempts[-1]["start_step"]) if attempts else 0), None
         return int(record["step"]), float(record["steps_per_s"])
 
     def is_running(self, trial_id: str) -> bool:
@@ -386,7 +388,7 @@ class Progress:
                 evaluation = estimate_seconds(t, t.total_steps) * k
                 eta = (t.total_steps - step) / rate + evaluation
             left.append(eta)
-            if not t.total_steps:  # no RL steps to count: an evaluation, or DAgger first
+            if not t.total_steps or step >= t.total_steps:  # no RL steps (left) to count
                 what = (
                     "distilling, then evaluating" if isinstance(t, DistillTrial) else "evaluating"
                 )

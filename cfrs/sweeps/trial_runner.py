@@ -4,7 +4,8 @@ A trial folder ``{storage}/{label}__{arm}__{seed}__{id}/`` holds (an evaluation 
 `trials.EvalTrial`, has no run folder or progress: it evaluates a built-in policy, or the
 chain of the run folders of the trials it depends on, once they are done; a distill trial,
 `trials.DistillTrial`, holds a `cfrs distill` run of its teacher trial's run instead of a
-`cfrs train` run)
+`cfrs train` run; a fine-tuning trial, `trials.FineTuneTrial`, a `cfrs train` run that starts
+from its student trial's run)
 
 =================  ===========================================================================
 trial.json         the trial's spec (what its id hashes) and labels, written first
@@ -44,7 +45,14 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.saved_runs.folder import list_checkpoints, read_jsonl
-from cfrs.sweeps.trials import EVAL_OBSTACLES, DistillTrial, EvalTrial, Planned, Trial
+from cfrs.sweeps.trials import (
+    EVAL_OBSTACLES,
+    DistillTrial,
+    EvalTrial,
+    FineTuneTrial,
+    Planned,
+    Trial,
+)
 
 TrainFn = Callable[..., Path]
 """``train_fn(config, callbacks=[...]) -> run folder``: `cfrs.training.train.train`."""
@@ -217,6 +225,24 @@ def teacher_run(trial: DistillTrial, storage: Path) -> Path:
     return run_dir
 
 
+def student_run(trial: FineTuneTrial, storage: Path) -> Path:
+    """The run folder of a fine-tuning trial's student trial (which must be done): the
+    ``init_student`` it starts from, relative to the working folder where it lies under it."""
+    folder = trial_folder(storage, trial.student)
+    run_dir = find_run(folder)
+    if trial_state(folder) != "done" or run_dir is None:
+        raise RuntimeError(f"its student {trial.student.folder_name} is not done")
+    return _as_local(run_dir)
+
+
+def trial_config(trial: Trial, storage: Path):
+    """The `cfrs train` config of a training trial as it runs: a fine-tuning trial's with
+    its student's run folder filled in (the plan cannot know it before the student ran)."""
+    if isinstance(trial, FineTuneTrial):
+        return dataclasses.replace(trial.config, init_student=str(student_run(trial, storage)))
+    return trial.config
+
+
 def _as_local(path: Path) -> Path:
     """`path` relative to the working folder where it lies under it: a local sweep's run
     configs and models (which git keeps) name no machine path; a Ray worker, whose working
@@ -369,7 +395,7 @@ def _attempt(folder: Path, start: int) -> None:
         fh.write(json.dumps({"start_step": start, "time": time.time()}) + "\n")
 
 
-def _train(trial: Trial, folder: Path, train_fn: TrainFn) -> Path:
+def _train(trial: Trial, folder: Path, storage: Path, train_fn: TrainFn) -> Path:
     """The trial's run folder, trained to its total_steps (started, resumed or kept)."""
     _drop_unstarted_runs(folder)
     run_dir = find_run(folder)
@@ -382,7 +408,7 @@ def _train(trial: Trial, folder: Path, train_fn: TrainFn) -> Path:
     )
     if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
         callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
-        config = dataclasses.replace(trial.config, out=_as_local(folder))
+        config = dataclasses.replace(trial_config(trial, storage), out=_as_local(folder))
         if run_dir is not None:
             config = dataclasses.replace(config, resume=run_dir)
         run_dir = Path(train_fn(config, callbacks=callbacks))
@@ -425,7 +451,7 @@ def run_trial(
             elif isinstance(trial, DistillTrial):
                 policy = _distill(trial, folder, storage, distill_fn)
             else:
-                policy = _train(trial, folder, train_fn)
+                policy = _train(trial, folder, storage, train_fn)
             evaluation = (eval_fn or held_out_eval)(trial, policy)
             atomic_write_text(folder / EVAL, json.dumps(evaluation, indent=1) + "\n")
             if isinstance(trial, EvalTrial):

@@ -31,7 +31,12 @@ from typing import Any
 from cfrs.configuration import ConfigError, from_dict, load_toml
 from cfrs.evaluation.protocol import LABELS, PAPER_TABLE5  # LABELS: label -> (segment, obs)
 from cfrs.saved_runs.distill_config import DistillConfig, training_signal_aids
-from cfrs.saved_runs.train_config import TrainConfig, config_dict, learning_aids
+from cfrs.saved_runs.train_config import (
+    FINE_TUNED_STUDENT,
+    TrainConfig,
+    config_dict,
+    learning_aids,
+)
 
 ARMS: tuple[str, ...] = ("urs", "ufrs", "cfrs", "urs_pg", "ufrs_pg", "cfrs_pg")
 """Reward arms: a reward system, with _pg for phase goals (`cfrs.envs.phase_goals`)."""
@@ -428,8 +433,39 @@ class DistillTrial(_Labelled):
         }
 
 
+@dataclass(frozen=True)
+class FineTuneTrial(Trial):
+    """A `cfrs train` run that starts from a distill trial's student (`student`, done first)
+    and trains it on by RL in the image env (``init_student``, filled in with the student
+    trial's run folder when it runs), and its held-out evaluation on the layouts the student
+    was judged on: Table 6's RL fine-tuned end-to-end row."""
+
+    student: DistillTrial
+
+    @property
+    def depends(self) -> tuple[DistillTrial, ...]:
+        return (self.student,)
+
+    def spec(self) -> dict[str, Any]:
+        """The training trial's spec with the student trial's id for its student (the id
+        hashes no folder)."""
+        return {**super().spec(), "student": self.student.trial_id}
+
+    def describe(self) -> dict[str, Any]:
+        """As a training trial's; learning_aids: its own, ftstudent, and everything the
+        student learned from (a fine-tuned student is never pure RL)."""
+        own = [a for a in learning_aids(self.config) if a != FINE_TUNED_STUDENT]
+        own.append(FINE_TUNED_STUDENT)  # init_student is filled in only when it runs
+        inherited = self.student.describe()["learning_aids"]
+        return {
+            **super().describe(),
+            "learning_aids": [*own, *(a for a in inherited if a not in own)],
+            "student": self.student.folder_name,
+        }
+
+
 Planned = Trial | EvalTrial | DistillTrial
-"""Any trial of a plan."""
+"""Any trial of a plan (a `FineTuneTrial` is a `Trial`)."""
 
 
 def trial_id(spec: dict[str, Any]) -> str:
@@ -493,13 +529,27 @@ CLUTTER_FACTOR = 0.5
 26-32 steps/s beside a second run, the transfer 28, the return 32 (benchmarks/RESULTS.md,
 issue 28), against 60 below: every reset draws a layout checked feasible and, with a geodesic
 reward route, computes a field per leg."""
-TRAIN_RATE = {"state": 60.0, "rgbd16": 35.0, "rgbd": 2.5, "clutter": CLUTTER_FACTOR * 60.0}
+TRAIN_RATE = {
+    "state": 60.0,
+    "rgbd16": 35.0,
+    "rgbd": 2.5,
+    "clutter": CLUTTER_FACTOR * 60.0,
+    "clutter_rgbd": 8.0,
+}
 """Env steps/s of one training process on a shared 2-core CPU (benchmarks/RESULTS.md: SBX TD3
 47-136 steps/s on the state; SB3 TD3 on RGB-D 39-49 steps/s at 16 x 16 pixels in the cpu
 sweep's end-to-end trials, beside one state run; 2.9 at 64 x 64; the cluttered cell at
-`CLUTTER_FACTOR` of the state's)."""
-ENV_RATE = {"state": 800.0, "rgbd16": 80.0, "rgbd": 30.0, "clutter": CLUTTER_FACTOR * 800.0}
-"""Env steps/s before learning_starts (uniform random actions, no gradient steps)."""
+`CLUTTER_FACTOR` of the state's; RL fine-tuning of a cluttered student at 64 x 64 px with a
+state critic 6-11 steps/s beside another run, session 32)."""
+ENV_RATE = {
+    "state": 800.0,
+    "rgbd16": 80.0,
+    "rgbd": 30.0,
+    "clutter": CLUTTER_FACTOR * 800.0,
+    "clutter_rgbd": 20.0,
+}
+"""Env steps/s before learning_starts (uniform random actions, no gradient steps; a
+fine-tuning run's are the student's own, rendered)."""
 EVAL_RATE = {"state": 500.0, "rgbd16": 60.0, "rgbd": 25.0}
 """Env steps/s of a deterministic evaluation (policy + env; RGB-D renders three cameras)."""
 CLUTTER_EPISODE_S = {
@@ -515,7 +565,7 @@ reset's layout draw (1.0-1.5 resets/s under a second process) outweighs the step
 run per segment (the reach and the return measured, benchmarks/clutter_*_table6.json; the
 transfer's longer carry assumed 2.5 s; a chain of the three 6 s) and the built-in policies
 on any segment (no reward field; ompl plans 20-70 ms a query)."""
-STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0, "clutter": 18.0}
+STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0, "clutter": 18.0, "clutter_rgbd": 18.0}
 """Per-trial fixed cost: building the env and learner, JIT compiling SBX (measured: 11 s;
 the cluttered cell adds the arm's reachability mask, 4-6 s, for arm_geodesic)."""
 EVAL_LENGTH_FRACTION = 0.5
@@ -524,7 +574,7 @@ EVAL_LENGTH_FRACTION = 0.5
 
 def _rate_key(trial: Trial) -> str:
     if trial.cell == "cluttered":
-        return "clutter"
+        return "clutter" if trial.obs_mode == "state" else "clutter_rgbd"
     if trial.obs_mode == "state":
         return "state"
     return "rgbd16" if trial.config.image_size <= 32 else "rgbd"
@@ -568,6 +618,8 @@ def estimate_seconds(trial: Planned, steps_done: int = 0) -> float:
     key = _rate_key(trial)
     if key == "clutter":
         eval_s = trial.eval_episodes * CLUTTER_EPISODE_S[trial.segment]
+    elif key == "clutter_rgbd":
+        eval_s = trial.eval_episodes * STUDENT_EPISODE_S
     else:
         limit = trial.eval_max_steps or 2000
         eval_s = trial.eval_episodes * limit * EVAL_LENGTH_FRACTION / EVAL_RATE[key]

@@ -3,7 +3,13 @@
 import pytest
 from scipy.stats import binomtest
 
-from cfrs.evaluation.stats import difference_interval, summarise, wilson_interval
+from cfrs.evaluation.stats import (
+    difference_interval,
+    mcnemar_exact,
+    paired_outcomes,
+    summarise,
+    wilson_interval,
+)
 
 
 @pytest.mark.parametrize(
@@ -94,3 +100,28 @@ def test_newcombe_difference_interval_golden_values(k1, n1, k2, n2, expected):
     assert difference_interval(k1, n1, k2, n2) == pytest.approx(expected, abs=5e-5)
     d, lo, hi = difference_interval(k2, n2, k1, n1)  # swapping the two mirrors the interval
     assert (d, lo, hi) == pytest.approx((-expected[0], -expected[2], -expected[1]), abs=5e-5)
+
+
+@pytest.mark.parametrize(("b", "c"), [(52, 9), (34, 8), (3, 3), (0, 5), (1, 0), (10, 2), (40, 41)])
+def test_mcnemar_exact_matches_scipy_binomtest(b, c):
+    assert mcnemar_exact(b, c) == pytest.approx(binomtest(b, b + c, 0.5).pvalue, rel=1e-9)
+
+
+def test_mcnemar_exact_golden_values_and_bad_input():
+    assert mcnemar_exact(0, 0) == 1.0
+    assert mcnemar_exact(0, 5) == pytest.approx(2 / 32)  # by hand: 2 * 0.5^5
+    assert mcnemar_exact(1, 3) == pytest.approx(2 * 5 / 16)  # 2 * (1 + 4) / 2^4
+    with pytest.raises(ValueError, match="only_second"):
+        mcnemar_exact(3, -1)
+    with pytest.raises(ValueError, match="only_first"):
+        mcnemar_exact(2.5, 1)
+
+
+def test_paired_outcomes_match_by_layout_seed_not_order():
+    first = [{"seed": s, "success": ok} for s, ok in [(1, True), (2, True), (3, False), (4, False)]]
+    second = [
+        {"seed": s, "success": ok} for s, ok in [(4, True), (3, False), (2, False), (1, True)]
+    ]
+    assert paired_outcomes(first, second) == (1, 1, 1, 1)
+    with pytest.raises(ValueError, match=r"layout seeds \[5\]"):
+        paired_outcomes(first, [*second, {"seed": 5, "success": True}])

@@ -121,3 +121,34 @@ def test_unfinished_unmatched_and_dry_run_adopt_nothing(tmp_path):
     assert lines[-1].startswith("2 trials, 2 to run:")  # the adopted one still evaluates
     with pytest.raises(ConfigError, match=r"adopt: .*names no run folder"):
         A.adopt(trials, storage, (str(tmp_path / "typo*"),))
+
+
+def test_a_fine_tuning_is_adopted_only_from_its_own_student(tmp_path, monkeypatch):
+    """A fine-tuning run matches its trial once the trial's student is done, and only when
+    its init_student is that student's run folder (however the path is written)."""
+    from cfrs.sweeps import clutter_trials as C
+    from cfrs.sweeps.trials import FineTuneTrial
+
+    monkeypatch.chdir(tmp_path)
+    plan = C.clutter_plan("smoke", CONFIGS)
+    (tuned,) = (t for t in plan if isinstance(t, FineTuneTrial))
+    storage = Path("trials")
+    student_run = runner.trial_folder(storage, tuned.student) / "Reach__student__0__then"
+    student_run.mkdir(parents=True)
+    (student_run / "config.toml").write_text("")
+    (student_run / "student.npz").write_bytes(b"x")
+    other = Path("elsewhere") / "Reach__student__0__other"
+    other.mkdir(parents=True)
+    (other / "student.npz").write_bytes(b"x")
+    ours = hand_run(Path("hand"), tuned, init_student=str(student_run.absolute()))
+    theirs = hand_run(Path("hand2"), tuned, init_student=str(other))
+
+    lines, adopted = A.adopt([tuned], storage, (str(ours),), dry_run=True)
+    assert adopted == set() and "no trial of this plan trains" in lines[0]  # student not done
+    (student_run.parent / runner.RESULT).write_text("{}")
+    lines, adopted = A.adopt([tuned], storage, (str(theirs),), dry_run=True)
+    assert adopted == set() and "differs in init_student" in lines[0]
+    lines, adopted = A.adopt([tuned], storage, (str(ours),))
+    assert adopted == {tuned.trial_id} and lines == [
+        f"adopted {ours.name} as CE1 student_rl seed 0 [{tuned.trial_id}]"
+    ]

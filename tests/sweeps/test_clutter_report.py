@@ -77,7 +77,42 @@ def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
     assert "- end to end: the RGB-D student (CE1): 50.0 points [-27.3, 90.5]" in md
     assert "- CFRS, localized, on the reach (CL1): 0.0 points [-49.4, 49.4]" in md
     assert "- CFRS, obstacles all, on the reach (CL1): not measured" in md
-    assert "Verdict: **undecided**: the two intervals overlap" in md
+    assert "Verdict, the student: **undecided**: the two intervals overlap" in md
+    assert "- end to end, RL fine-tuned (CE1): not measured" in md
+    assert "Verdict, the fine-tuned student: not yet measured" in md
+    assert "| – | not yet measured (a seed needs both trials done) |" in md
+
+
+def test_the_fine_tuning_is_paired_with_its_student_on_the_same_layouts():
+    plan = C.clutter_plan("cpu", CONFIGS)
+    outcomes = {  # the fine-tuned student solves 3 layouts its student did not, loses 1
+        ("student", 0): "ss-cc-ssss",
+        ("student_rl", 0): "sss-s-sss-",
+        ("student", 1): "ssssssssss",
+        ("student_rl", 1): "ssssssssss",
+        ("student", 2): "cccccccccc",  # no fine-tuning done for seed 2: not paired
+    }
+    results = {}
+    for (arm, seed), o in outcomes.items():
+        t = pick(plan, "CE1", arm, seed)
+        results[t.trial_id] = result(t, o)
+    rows = {r["seed"]: r for r in CR.fine_tune_pairs(plan, results)}
+    assert list(rows) == ["0", "1", "pooled"]
+    zero = rows["0"]
+    assert (zero["before"]["successes"], zero["after"]["successes"]) == (6, 7)
+    assert (zero["success"]["student_only"], zero["success"]["fine_tuned_only"]) == (1, 2)
+    assert zero["success"]["p"] == pytest.approx(1.0)  # 2 * P(X <= 1 | 3, 1/2) = 2 * 4/8
+    assert (zero["collision"]["student_only"], zero["collision"]["fine_tuned_only"]) == (2, 0)
+    assert zero["collision"]["p"] == pytest.approx(0.5)
+    assert rows["1"]["success"]["p"] == 1.0 and rows["1"]["success"]["student_only"] == 0
+    pooled = rows["pooled"]  # the seeds' episodes side by side, each paired within its seed
+    assert (pooled["before"]["episodes"], pooled["after"]["successes"]) == (20, 17)
+    assert pooled["success"] == zero["success"]
+    md = "\n".join(CR.fine_tune_lines(plan, results))
+    assert "| 0 | 60.0 % (6/10) [31.3, 83.2]<br>coll. 20.0 % [5.7, 51.0] | 70.0 % (7/10)" in md
+    assert "| 1 / 2 (p = 1) | 2 / 0 (p = 0.5) |" in md
+    seven = CR.reach_rows(plan, results)[1]  # the fine-tuned row pools its two seeds
+    assert seven["arm"] == C.FINETUNE_ARM and seven["pooled"]["all"]["successes"] == 17
 
 
 def _row(arm, three, seven):
@@ -99,11 +134,13 @@ def _rates(k, n):
 def test_the_degradation_verdict_compares_the_drops_intervals(student, baseline, verdict):
     rows = [
         _row(C.STUDENT_ARM, _rates(student[0], 100), _rates(student[1], 100)),
+        _row(C.FINETUNE_ARM, _rates(baseline[0], 100), _rates(baseline[1], 100)),
         _row(C.LOCALIZED_ARM, _rates(baseline[0], 100), _rates(baseline[1], 100)),
         {"arm": C.ALL_OBSTACLES_ARM, "name": "all", "pooled": {}},
     ]
     text = "\n".join(CR.degradation_lines(rows))
-    assert f"Verdict: {verdict}" in text and "- all: not measured" in text
+    assert f"Verdict, the student: {verdict}" in text and "- all: not measured" in text
+    assert "Verdict, the fine-tuned student: **undecided**" in text  # the baseline's own drop
     d, lo, hi = CR.degradation(rows[0])
     assert d == pytest.approx((student[0] - student[1]) / 100) and lo < d < hi
 
@@ -115,7 +152,7 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
         plan, results, failures, partial={pick(plan, "CL2", "urs_pg").trial_id: 30_000}
     )
     assert "Scale **cpu**. CPU SCALE: the shipped cluttered recipes" in md
-    assert "48 planned, 6 done, 1 failed, 41 not run (1 of them partial)." in md
+    assert "51 planned, 6 done, 1 failed, 44 not run (1 of them partial)." in md
     headings = ("## The recipes", "## Table 6 in the cluttered cell", "## The reward ablation",
                 "### Verdict", "## Trials", "## Failed trials")  # fmt: skip
     assert all(heading in md for heading in headings)
@@ -128,10 +165,13 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
         in md
     )
     trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
-    assert len(trial_rows) == 48
-    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all obstacle_aux |")
+    assert len(trial_rows) == 51
+    tuned = "| asymcritic ftstudent distilled teacher_cfrs_pg_all obstacle_aux |"
+    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all obstacle_aux |",
+            tuned)  # fmt: skip
     assert all(any(a in x for a in aids) for x in trial_rows)
     assert sum("| distilled teacher_cfrs_pg_all obstacle_aux |" in x for x in trial_rows) == 3
+    assert sum(tuned in x and "RGB-D student, RL fine-tuned" in x for x in trial_rows) == 3
     assert "| partial (step 30000 of 250000) |" in md
     assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md
     assert "- **reach**: not judged (an arm has no finished trial yet)." in md

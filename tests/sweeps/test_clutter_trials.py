@@ -50,15 +50,17 @@ def test_the_paper_cells_plan_and_ids_are_unchanged():
 
 
 def test_the_cpu_plan_has_exactly_the_issues_trials(cpu_plan):
-    kind = {T.EvalTrial: "eval", T.DistillTrial: "distill", T.Trial: "train"}
+    kind = {T.EvalTrial: "eval", T.DistillTrial: "distill", T.Trial: "train",
+            T.FineTuneTrial: "fine-tune"}  # fmt: skip
     kinds = Counter((kind[type(t)], t.segment, t.arm, t.seed) for t in cpu_plan)
     train = {("train", s, a, seed): 1 for s in SEGMENTS for a in (*C.ABLATION_ARMS, "cfrs_pg_all")
              for seed in (0, 1, 2)}  # fmt: skip
     chains = {("eval", "full", "chain", seed): 1 for seed in (0, 1, 2)}
     builtins = {("eval", s, p, None): 1 for s in SEGMENTS for p in ("route", "ompl")}
     students = {("distill", "reach", "student", seed): 1 for seed in (0, 1, 2)}
-    assert kinds == Counter({**train, **chains, **builtins, **students})
-    assert len(cpu_plan) == 36 + 3 + 6 + 3 == len({t.trial_id for t in cpu_plan})
+    tuned = {("fine-tune", "reach", "student_rl", seed): 1 for seed in (0, 1, 2)}
+    assert kinds == Counter({**train, **chains, **builtins, **students, **tuned})
+    assert len(cpu_plan) == 36 + 3 + 6 + 3 + 3 == len({t.trial_id for t in cpu_plan})
     assert {t.eval_episodes for t in cpu_plan} == {1000}  # 200 per obstacle count
     labels = {(t.segment, t.obs_mode): t.label for t in cpu_plan}
     assert labels == {("reach", "state"): "CL1", ("transfer", "state"): "CL2",
@@ -89,9 +91,41 @@ def test_a_student_distils_its_seeds_obstacle_set_reach(cpu_plan):
     assert len({s.trial_id for s in students}) == 3
 
 
+def test_a_fine_tuning_trains_its_seeds_student_on_by_rl(cpu_plan):
+    students = {t.trial_id: t for t in cpu_plan if isinstance(t, T.DistillTrial)}
+    tuned = [t for t in cpu_plan if isinstance(t, T.FineTuneTrial)]
+    recipe = T.load_recipe(CONFIGS, C.FINETUNE_RECIPE)
+    assert (recipe.total_steps, recipe.asymmetric, recipe.student_bc_weight) == (10_000, True, 1.0)
+    order = [t.trial_id for t in cpu_plan]
+    for t in tuned:
+        (student,) = t.depends
+        assert students[student.trial_id] is student and student.seed == t.seed
+        assert order.index(student.trial_id) < order.index(t.trial_id)
+        # the recipe with the student's seed; every network setting already the student's
+        planned = dataclasses.replace(
+            recipe, seed=t.seed, final_eval_episodes=0, progress_bar=False, torch_threads=1,
+            exp_name="student_rl",
+        )  # fmt: skip
+        assert t.config == planned and t.config.init_student is None
+        assert (t.config.image_size, t.config.features_dim) == (student.config.image_size, 256)
+        assert t.eval_max_steps == student.eval_max_steps == 200
+        spec = t.spec()
+        assert spec["student"] == student.trial_id and "init_student" not in spec["train"]
+        aids = t.describe()["learning_aids"]
+        assert aids == ["asymcritic", "ftstudent", "distilled", "teacher_cfrs_pg_all",
+                        "obstacle_aux"]  # fmt: skip
+        assert t.folder_name == f"CE1__student_rl__{t.seed}__{t.trial_id}"
+    assert len({t.trial_id for t in tuned}) == 3
+    smoke = next(t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, T.FineTuneTrial))
+    (student,) = smoke.depends  # a smoke fine-tuning fits the smoke student's tiny networks
+    assert (smoke.config.image_size, smoke.config.renderer) == (16, "raycast")
+    assert smoke.config.net_arch == student.config.net_arch == (16,)
+    assert smoke.config.features_dim == 16 and smoke.total_steps == 200
+
+
 def test_a_training_trial_is_its_recipe_with_only_reward_or_obstacles_changed(cpu_plan):
     for t in cpu_plan:
-        if not isinstance(t, T.Trial):
+        if not isinstance(t, T.Trial) or isinstance(t, T.FineTuneTrial):
             continue
         recipe = T.load_recipe(CONFIGS, f"clutter_{t.segment}.toml")
         c = t.config
@@ -156,23 +190,28 @@ def test_a_changed_recipe_renews_its_trials_and_the_chains_that_use_them(tmp_pat
     path.write_text(path.read_text().replace("gaussian_sigma = 0.1", "gaussian_sigma = 0.15"))
     again = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
     changed = {k for k in again if again[k] != after[k]}
-    assert changed == {f"CL1__{arm}__0" for arm in arms} | {"CL0__chain__0", "CE1__student__0"}
+    ete = {"CE1__student__0", "CE1__student_rl__0"}  # the student, and the RL from it
+    assert changed == {f"CL1__{arm}__0" for arm in arms} | {"CL0__chain__0", *ete}
     path = configs / "distill_clutter_reach.toml"  # the student's own recipe: the student alone
     path.write_text(path.read_text().replace("beta_decay = 0.5", "beta_decay = 0.6"))
     last = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
-    assert {k for k in last if last[k] != again[k]} == {"CE1__student__0"}
+    assert {k for k in last if last[k] != again[k]} == ete
+    path = configs / "ete_finetune_clutter_reach.toml"  # the fine-tuning's: that trial alone
+    path.write_text(path.read_text().replace("gaussian_sigma = 0.05", "gaussian_sigma = 0.1"))
+    tuned = {t.folder_name.rsplit("__", 1)[0]: t.trial_id for t in C.clutter_plan("smoke", configs)}
+    assert {k for k in tuned if tuned[k] != last[k]} == {"CE1__student_rl__0"}
 
 
 def test_the_scales_of_the_cluttered_cell():
     smoke = C.clutter_plan("smoke", CONFIGS)
-    assert len(smoke) == 12 + 1 + 6 + 1
+    assert len(smoke) == 12 + 1 + 6 + 1 + 1
     assert {t.total_steps for t in smoke if isinstance(t, T.Trial)} == {200}
     assert {t.eval_max_steps for t in smoke} == {40, 120}  # the smoke scale's episodes
     (student,) = (t for t in smoke if isinstance(t, T.DistillTrial))
     assert (student.config.iterations, student.config.image_size) == (1, 16)
     assert student.config.renderer == "raycast"
     paper = C.clutter_plan("paper", CONFIGS)  # the cpu plan with 5 seeds and 2000 episodes
-    assert len(paper) == 3 * 4 * 5 + 5 + 6 + 5 and {t.eval_episodes for t in paper} == {2000}
+    assert len(paper) == 3 * 4 * 5 + 5 + 6 + 5 + 5 and {t.eval_episodes for t in paper} == {2000}
     transfer = {t.total_steps for t in paper if t.segment == "transfer" and isinstance(t, T.Trial)}
     assert transfer == {250_000}  # the recipe's budget, not Table 5's 400 k
     with pytest.raises(ConfigError, match="'huge' is not one of smoke, cpu, paper"):
@@ -191,6 +230,10 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     fitted = 5 * 880 * sum(range(1, 21)) / 650
     evaluations = (10 * c.eval_episodes + 1000) * 0.7
     assert T.estimate_seconds(student) == pytest.approx(8 + 400 * 1.0 + fitted + evaluations)
+    tuned = next(t for t in cpu_plan if t.arm == "student_rl")
+    # 18 s start, 1000 of the student's own steps at 20/s, 9000 learned at 8/s, 1000 episodes
+    assert T.estimate_seconds(tuned) == pytest.approx(18 + 1000 / 20 + 9000 / 8 + 1000 * 0.7)
+    assert T.estimate_seconds(tuned, 10_000) == pytest.approx(1000 * 0.7)  # adopted: its eval
     total = [T.estimate_seconds(t) for t in cpu_plan]
     assert 30 * 3600 <= T.makespan(total, 2) <= 40 * 3600  # a day and a half on 2 cores
 
@@ -218,7 +261,7 @@ def test_git_keeps_the_models_that_dependents_need_and_no_replay_buffer(cpu_plan
     import subprocess
 
     trials = ROOT / "benchmarks" / "reproduce_clutter_cpu" / "trials"
-    needed = {d.folder_name for t in cpu_plan for d in t.depends}
+    needed = {d.folder_name for t in cpu_plan for d in t.depends if d.arm != "student"}
     assert needed and all("__cfrs_pg" in name for name in needed)
 
     def ignored(path: str) -> bool:
@@ -233,8 +276,11 @@ def test_git_keeps_the_models_that_dependents_need_and_no_replay_buffer(cpu_plan
     students = [t.folder_name for t in cpu_plan if t.arm == "student"]
     ablation = [t.folder_name for t in cpu_plan if t.arm in ("urs_pg", "ufrs_pg")]
     assert len(students) == 3 and len(ablation) == 18
-    for name in students:
+    for name in students:  # what a fine-tuning on the next machine starts from
         assert not ignored(f"{name}/Run__x/student.npz")
+        assert not ignored(f"{name}/Run__x/config.toml")
+    for name in (t.folder_name for t in cpu_plan if t.arm == "student_rl"):  # 11 MB a model
+        assert not ignored(f"{name}/Run__x/config.toml") and ignored(f"{name}/Run__x/model.zip")
     for name in ablation:
         assert ignored(f"{name}/Run__x/model.zip") and ignored(f"{name}/Run__x/config.toml")
         assert not ignored(f"{name}/result.json") and not ignored(f"{name}/trial.json")

@@ -12,7 +12,7 @@ from cfrs.saved_runs.folder import read_jsonl
 from cfrs.saved_runs.train_config import read_run_config
 from cfrs.sweeps import clutter_trials as C
 from cfrs.sweeps import trial_runner as runner
-from cfrs.sweeps.trials import DistillTrial
+from cfrs.sweeps.trials import DistillTrial, FineTuneTrial
 from tests.sweeps.test_clutter_trials import CONFIGS
 from tests.tiny_runs import tiny_trained_run
 
@@ -112,3 +112,31 @@ def test_a_student_distilled_by_hand_is_adopted_and_evaluated_not_distilled_agai
     assert call["resume"] == str(run)  # resumed (complete: kept), not distilled afresh
     result = json.loads((folder / runner.RESULT).read_text())
     assert result["adopted_from"] == "runs/distill/Reach__x" and result["run"] == run.name
+
+
+def test_a_fine_tuning_waits_for_its_student_then_trains_it_on_by_rl(student_and_storage):
+    """The real `cfrs train` of the smoke fine-tuning: TD3 in the image env from the smoke
+    student's run, which the trial's config names only once the student trial is done."""
+    from cfrs.agents import read_checkpoint
+    from cfrs.training.train import train
+
+    student, storage = student_and_storage
+    (tuned,) = (t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, FineTuneTrial))
+    assert tuned.student == student
+    with pytest.raises(RuntimeError, match=f"its student {student.folder_name} is not done"):
+        runner.trial_config(tuned, storage / "elsewhere")
+    (runner.trial_folder(storage, student.teacher) / runner.RESULT).write_text("{}")
+    assert runner.run_trial(student, storage, train_fn=None)["status"] in ("done", "skipped")
+
+    assert runner.run_trial(tuned, storage, train_fn=train)["status"] == "done"
+    folder = runner.trial_folder(storage, tuned)
+    run = runner.find_run(folder)
+    config = read_run_config(run)
+    assert config.init_student == str(runner.find_run(runner.trial_folder(storage, student)))
+    assert "ftstudent" in run.name and "asymcritic" in run.name
+    assert read_checkpoint(run / "model.zip").num_timesteps == 200
+    result = json.loads((folder / runner.RESULT).read_text())
+    assert result["learning_aids"] == ["asymcritic", "ftstudent", "distilled",
+                                       "teacher_cfrs_pg_all", "obstacle_aux"]  # fmt: skip
+    assert result["student"] == student.folder_name and result["evaluation"]["episodes"] == 5
+    assert [e["seed"] for e in result["episodes"]] == [10_000_000 + k for k in range(5)]

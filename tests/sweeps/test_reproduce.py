@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 from cfrs.cli import main as cli_main
+from cfrs.saved_runs.train_config import read_run_config
 from cfrs.sweeps import reproduce as R
 from cfrs.sweeps import trial_runner as runner
 from cfrs.sweeps.trials import EvalTrial
@@ -206,7 +207,7 @@ def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
     assert R.run(cfg, *FAKES, R.InProcessBackend(2), fakes.distill) == 0
     trials = R.selected_plan(cfg)
     storage = cfg.storage_path()
-    assert len(trials) == 20
+    assert len(trials) == 21
     for t in trials:
         folder = runner.trial_folder(storage, t)
         assert runner.trial_state(folder) == "done"
@@ -236,10 +237,15 @@ def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
     assert result["training"]["seconds"] == 4.0 and result["training"]["env_steps"] == 40
     assert result["dagger_validation"][0]["success_rate"] == 0.9
     assert json.loads((folder / runner.EVAL).read_text())["policy"] == str(runner.find_run(folder))
+    # the fine-tuning, once the student was done, trained from that student's run
+    tuned = next(t for t in trials if t.arm == "student_rl")
+    (run,) = runner.trial_folder(storage, tuned).glob("Fake__*")
+    assert read_run_config(run).init_student == str(runner.find_run(folder))
     report = (cfg.out / "report.md").read_text()
-    assert "20 planned, 20 done, 0 failed" in report and "the numbers mean nothing" in report
+    assert "21 planned, 21 done, 0 failed" in report and "the numbers mean nothing" in report
     for row in ("CFRS, obstacles all", "CFRS, localized (the paper's BS row)",
                 "end to end: RGB-D student of the obstacle-set reach",
+                "end to end, RL fine-tuned: the student trained on by TD3 with CFRS",
                 "full task: chain of the CFRS runs", "blind route follower (floor)",
                 "OMPL RRT-Connect (ceiling)"):  # fmt: skip
         assert f"| **{row}** (" in report
@@ -268,11 +274,11 @@ def test_a_chain_whose_run_failed_fails_with_the_reason_then_runs_once_mended(
         ("CL2", arm) for arm in ("urs_pg", "ufrs_pg", "cfrs_pg", "cfrs_pg_all")
     } | {("CL0", "chain")}  # the transfer's route follower and OMPL train nothing: done
     report = (cfg.out / "report.md").read_text()
-    assert "15 done, 5 failed" in report and f"- `{chain.folder_name}`: {reason}" in report
+    assert "16 done, 5 failed" in report and f"- `{chain.folder_name}`: {reason}" in report
 
     monkeypatch.delenv(fakes.FAIL_LABEL_ENV)
     assert R.run(cfg, *FAKES, R.InProcessBackend(2), fakes.distill) == 0
-    assert "20 planned, 20 done, 0 failed" in (cfg.out / "report.md").read_text()
+    assert "21 planned, 21 done, 0 failed" in (cfg.out / "report.md").read_text()
     reach = chain.depends[0]
     assert len(calls(runner.trial_folder(cfg.storage_path(), reach))) == 1  # not trained again
 
@@ -281,9 +287,9 @@ def test_the_cluttered_dry_run_and_a_bad_cell(tmp_path, capsys):
     args = ["--cell", "cluttered", "--scale", "cpu", "--dry-run", "--workers", "2"]
     rc = cli_main(["reproduce", *args, "--configs", str(CONFIGS), "--out", str(tmp_path)])
     lines = capsys.readouterr().out.splitlines()
-    assert rc == 0 and len(lines) == 48 + 1
+    assert rc == 0 and len(lines) == 51 + 1
     assert "CL0  chain   seed 2 [" in lines[-2] and " 1000 eval episodes  new " in lines[-2]
-    assert lines[-1].startswith("48 trials, 48 to run:") and "on 2 workers" in lines[-1]
+    assert lines[-1].startswith("51 trials, 51 to run:") and "on 2 workers" in lines[-1]
     assert not (tmp_path / "trials").exists()
     assert cli_main(["reproduce", "--cell", "garden", "--dry-run"]) == 2
     assert "--cell: 'garden' is not one of paper, cluttered" in capsys.readouterr().err
@@ -357,7 +363,7 @@ def test_a_seed_filter_picks_a_student_and_its_teacher_and_keeps_the_seedless_tr
     cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", out=tmp_path, configs=CONFIGS)
     picked = R.selected_plan(dataclasses.replace(cfg, labels=("CE1",), seeds=(1,)))
     assert [(t.label, t.arm, t.seed) for t in picked] == [
-        ("CL1", "cfrs_pg_all", 1), ("CE1", "student", 1)]  # fmt: skip
+        ("CL1", "cfrs_pg_all", 1), ("CE1", "student", 1), ("CE1", "student_rl", 1)]  # fmt: skip
     reach = R.selected_plan(dataclasses.replace(cfg, labels=("CL1",), seeds=(0, 2)))
     assert {t.seed for t in reach} == {0, 2, None} and len(reach) == 2 * 4 + 2
     try:
@@ -366,3 +372,26 @@ def test_a_seed_filter_picks_a_student_and_its_teacher_and_keeps_the_seedless_tr
         assert str(exc) == "seeds: must be >= 0, got [-1]"
     else:
         raise AssertionError("a negative seed was accepted")
+
+
+def test_progress_says_evaluating_of_a_complete_run_before_any_progress_file(tmp_path):
+    """An adopted (or killed-after-training) run starts its attempt at its last step and
+    writes no progress.json: the line says it is evaluating, not "step 0 starting"."""
+    import io
+
+    cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", out=tmp_path, configs=CONFIGS)
+    tuned = next(t for t in R.selected_plan(cfg) if t.arm == "student_rl")
+    folder = runner.trial_folder(tmp_path, tuned)
+    folder.mkdir(parents=True)
+    stream = io.StringIO()
+    progress = R.Progress([tuned], tmp_path, workers=1, stream=stream)
+    record = {"start_step": tuned.total_steps, "time": progress.since + 1}
+    (folder / runner.ATTEMPTS).write_text(json.dumps(record) + "\n")
+    assert progress.is_running(tuned.trial_id)
+    progress.report([tuned.trial_id], [])
+    line = stream.getvalue().splitlines()[0]
+    assert line.startswith("running  CE1  student_rl seed 0 [") and "  evaluating  ETA " in line
+    record["start_step"] = 4000  # resumed from a checkpoint: its step, until progress.json
+    (folder / runner.ATTEMPTS).write_text(json.dumps(record) + "\n")
+    progress.report([tuned.trial_id], [])
+    assert "step 4000/10000  starting" in stream.getvalue().splitlines()[2]

@@ -110,16 +110,17 @@ def test_a_sigkill_and_a_restart_lose_nothing(pool_run, tmp_path):
 
 def test_the_cluttered_cell_at_smoke_scale(tmp_path):
     """The cluttered plan for real: twelve tiny runs on the geodesic reward routes, the blind
-    route follower and OMPL on each segment, and the chain of the CFRS runs on the full task
-    (which runs once those three are done)."""
+    route follower and OMPL on each segment, the chain of the CFRS runs on the full task
+    (which runs once those three are done), the student and its RL fine-tuning."""
     cfg = R.ReproduceConfig(
         cell="cluttered", scale="smoke", out=tmp_path, configs=CONFIGS, workers=2
     )
     assert R.run(cfg, train_fn()) == 0
     report = (tmp_path / "report.md").read_text()
-    assert "20 planned, 20 done, 0 failed" in report and "the numbers mean nothing" in report
+    assert "21 planned, 21 done, 0 failed" in report and "the numbers mean nothing" in report
     for row in ("CFRS, obstacles all", "full task: chain of the CFRS runs", "OMPL RRT-Connect",
-                "end to end: RGB-D student of the obstacle-set reach"):  # fmt: skip
+                "end to end: RGB-D student of the obstacle-set reach",
+                "end to end, RL fine-tuned: the student trained on by TD3 with CFRS"):  # fmt: skip
         assert f"| **{row}" in report
     assert (
         "### Verdict" in report
