@@ -127,10 +127,10 @@ def _no_match(
 ) -> str:
     """Why `run_dir` matches no trial: the nearest candidate's differences, or none at all."""
     if not candidates:
+        later = " (a fine-tuning trial: once its student is done)" if config.init_student else ""
         return (
             f"not adopted {run_dir.name}: no trial of this plan trains {config.env_id} "
-            f"({config.obs_mode}) with seed {config.seed} (a fine-tuning trial: once its "
-            "student is done)"
+            f"({config.obs_mode}) with seed {config.seed}{later}"
         )
 
     def differences(t: Trial) -> dict[str, tuple[Any, Any]]:

@@ -45,6 +45,7 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.saved_runs.folder import list_checkpoints, read_jsonl
+from cfrs.saved_runs.train_config import TrainConfig
 from cfrs.sweeps.trials import (
     EVAL_OBSTACLES,
     DistillTrial,
@@ -235,7 +236,7 @@ def student_run(trial: FineTuneTrial, storage: Path) -> Path:
     return _as_local(run_dir)
 
 
-def trial_config(trial: Trial, storage: Path):
+def trial_config(trial: Trial, storage: Path) -> TrainConfig:
     """The `cfrs train` config of a training trial as it runs: a fine-tuning trial's with
     its student's run folder filled in (the plan cannot know it before the student ran)."""
     if isinstance(trial, FineTuneTrial):
