@@ -310,6 +310,19 @@ def student_env_kwargs(config: DistillConfig, teacher: TrainConfig) -> dict[str,
     }
 
 
+def fine_tune_fit(config: DistillConfig, phase_goals: bool) -> dict[str, Any]:
+    """The `TrainConfig` settings an RL run started from this student (``init_student``)
+    must have for the student's networks to fit its learner: image size, widths and the
+    route input (none without phase goals, there being no route to read)."""
+    route = ("vector" if config.route_vector else "phase") if phase_goals else "none"
+    return {
+        "image_size": config.image_size,
+        "features_dim": config.features_dim,
+        "net_arch": tuple(config.net_arch),
+        "route_features": route,
+    }
+
+
 def randomized_sensors(config: DistillConfig) -> dict[str, Any]:
     """The env keyword arguments of `config`'s domain randomisation (empty: none), added to
     `student_env_kwargs` for the DAgger episodes only."""

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cfrs.configuration import ConfigError, from_dict, load_toml
-from cfrs.saved_runs.distill_config import DistillConfig
+from cfrs.saved_runs.distill_config import DistillConfig, fine_tune_fit
 from cfrs.saved_runs.train_config import TrainConfig
 from cfrs.sweeps.trials import (
     CLUTTER_LABELS,
@@ -184,12 +184,9 @@ def fine_tune_recipe(configs: Path, student: DistillTrial, scale: str) -> TrainC
     return dataclasses.replace(
         recipe,
         **(FINETUNE_SMOKE if scale == "smoke" else {}),
+        **fine_tune_fit(s, student.teacher.config.phase_goals),
         seed=s.seed,
-        image_size=s.image_size,
         renderer=s.renderer,
-        features_dim=s.features_dim,
-        net_arch=tuple(s.net_arch),
-        route_features="vector" if s.route_vector else "phase",
         max_episode_steps=student.eval_max_steps,
         final_eval_episodes=0,  # the trial's own evaluation covers 3-7 obstacles
         progress_bar=False,

@@ -90,7 +90,7 @@ def resolve(config: TrainConfig) -> TrainConfig:
 def check_student(config: TrainConfig) -> None:
     """A ConfigError naming each setting that must be the student's (`init_student`) for
     its networks to fit the learner's: checked before the run folder is made."""
-    from cfrs.saved_runs.distill_config import DistillConfig
+    from cfrs.saved_runs.distill_config import DistillConfig, fine_tune_fit
     from cfrs.saved_runs.students import read_student, student_file
 
     try:
@@ -104,13 +104,7 @@ def check_student(config: TrainConfig) -> None:
             "(obstacle_to_action), which a TD3 actor has no layer for: fine-tune a student "
             "distilled without it"
         )
-    route = None if meta["env_kwargs"].get("phase_goals") else "none"  # no route to read
-    wanted = {
-        "image_size": student_config.image_size,
-        "features_dim": student_config.features_dim,
-        "net_arch": tuple(student_config.net_arch),
-        "route_features": route or ("vector" if student_config.route_vector else "phase"),
-    }
+    wanted = fine_tune_fit(student_config, bool(meta["env_kwargs"].get("phase_goals")))
     differ = {k: v for k, v in wanted.items() if getattr(config, k) != v}
     if differ:
         fix = ", ".join(
