@@ -33,6 +33,7 @@ from blind_route_split import route_outcomes
 
 from cfrs.atomic import atomic_write_text
 from cfrs.envs.cell_env import state_layout
+from cfrs.envs.observations import OBSTACLE_VIEWS
 from cfrs.evaluation.episodes import run_episode
 from cfrs.evaluation.evaluate import EvalConfig, factories
 from cfrs.evaluation.stats import outcome_rates
@@ -75,25 +76,23 @@ def probe(
 ) -> tuple[str, dict[str, list[dict]]]:
     env_factory, policy_factory, env_id = factories(EvalConfig(policy=run))
     env = env_factory(n)
-    view = (
-        "all"
-        if env.observation_space.shape == (state_layout("all")["obstacle_set"].stop,)
-        else "nearest"
-    )
-    layout = state_layout(view)
-    if env.observation_space.shape != (max(b.stop for b in layout.values()),):
+    sizes = {v: max(b.stop for b in state_layout(v).values()) for v in OBSTACLE_VIEWS}
+    view = next((v for v, size in sizes.items() if env.observation_space.shape == (size,)), None)
+    if view is None:
         raise SystemExit(f"{run}: not a state policy of the cell ({env.observation_space.shape})")
+    layout = state_layout(view)
     rows: dict[str, list[dict]] = {}
     try:
         for name in conditions:
-            if any(field not in layout for field in CONDITIONS[name]):
+            held = {f: v for f, v in CONDITIONS[name].items() if f in layout}
+            if CONDITIONS[name] and not held:
                 continue  # "set blanked" of a localized run: it has no set
             rows[name] = []
             policy = policy_factory(env, EVAL_SEED_BASE)  # run_episode resets it each episode
-            if CONDITIONS[name]:
+            if held:
                 fills = [
                     (layout[field], layout[value] if isinstance(value, str) else value)
-                    for field, value in CONDITIONS[name].items()
+                    for field, value in held.items()
                 ]
                 policy = Blanked(policy, fills)
             for k in range(episodes):

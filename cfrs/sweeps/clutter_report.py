@@ -252,7 +252,7 @@ def fine_tune_pairs(plan: Plan, results: Results) -> list[dict[str, Any]]:
     rows = []
     for name, a, b in groups:
         _, student_only, tuned_only, _ = paired_outcomes(a, b)
-        _, fewer, more, _ = paired_outcomes(a, b, key="collision")
+        _, student_collided, tuned_collided, _ = paired_outcomes(a, b, key="collision")
         rows.append(
             {
                 "seed": name,
@@ -260,8 +260,9 @@ def fine_tune_pairs(plan: Plan, results: Results) -> list[dict[str, Any]]:
                 "after": outcome_rates(b),
                 "success": {"student_only": student_only, "fine_tuned_only": tuned_only,
                             "p": mcnemar_exact(student_only, tuned_only)},
-                "collision": {"student_only": fewer, "fine_tuned_only": more,
-                              "p": mcnemar_exact(fewer, more)},
+                "collision": {"student_only": student_collided,
+                              "fine_tuned_only": tuned_collided,
+                              "p": mcnemar_exact(student_collided, tuned_collided)},
             }
         )  # fmt: skip
     return rows
