@@ -144,6 +144,14 @@ class RunTeacher:
         action, _ = self.model.predict(state, deterministic=True)
         return np.asarray(action, dtype=np.float32)
 
+    def bare_action(self, cell: Any) -> np.ndarray:
+        """Its action in the current state with the movable boxes off the table
+        (`TextileCellEnv.state_without_obstacles`): the difference from its action is what
+        only the boxes explain."""
+        state = cell.state_without_obstacles(obstacles=self.obstacles)
+        action, _ = self.model.predict(state, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
 
 def make_teacher(config: DistillConfig, env: gym.Env, device: str = "cpu") -> Teacher:
     """The teacher `config` names, for `env` (the student's env)."""
@@ -195,6 +203,9 @@ class Buffer:
         self.labels = np.zeros((self.capacity, ACTION_DIM), np.float32)
         self.obstacles = np.zeros((self.capacity, obstacle_dim), np.float32)
         """The obstacle head's targets (`obstacle_targets`); no columns without the head."""
+        self.looks = np.zeros(self.capacity, np.float32)
+        """|a(s) - a(s without boxes)| of each label (`DistillConfig.look_weight`); 0
+        without it."""
         self.pos = 0
         self.size = 0
 
@@ -202,15 +213,22 @@ class Buffer:
         return self.size
 
     def extend(
-        self, obs: dict[str, np.ndarray], labels: np.ndarray, obstacles: np.ndarray | None = None
+        self,
+        obs: dict[str, np.ndarray],
+        labels: np.ndarray,
+        obstacles: np.ndarray | None = None,
+        looks: np.ndarray | None = None,
     ) -> None:
         """Append samples (arrays with a leading sample axis) in order; `obstacles`: their
-        obstacle targets, which a buffer with an obstacle width needs."""
+        obstacle targets, which a buffer with an obstacle width needs; `looks`: their
+        look gaps (zero where not given)."""
         n = len(labels)
         width = self.obstacles.shape[1]
         if width and (obstacles is None or obstacles.shape != (n, width)):
             got = None if obstacles is None else obstacles.shape
             raise ValueError(f"obstacles: {n} rows of {width} targets needed, got {got}")
+        if looks is not None and np.shape(looks) != (n,):
+            raise ValueError(f"looks: one per sample ({n}) needed, got {np.shape(looks)}")
         if n == 0:
             return
         skip = max(0, n - self.capacity)  # more than fits: only the newest stay
@@ -220,6 +238,7 @@ class Buffer:
         self.labels[idx] = labels[skip:]
         if width:
             self.obstacles[idx] = obstacles[skip:]
+        self.looks[idx] = 0.0 if looks is None else looks[skip:]
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.capacity, self.size + n)
 
@@ -244,6 +263,9 @@ class Rollouts(NamedTuple):
     """Steps that executed the student's action."""
     obstacles: np.ndarray | None = None
     """The obstacle targets of every visited state (`obstacle_targets`), or None."""
+    looks: np.ndarray | None = None
+    """|teacher's action - its action with the boxes off| in every visited state (`look_fn`),
+    or None."""
 
 
 def collect(
@@ -254,18 +276,26 @@ def collect(
     seeds: Sequence[int],
     rng: np.random.Generator,
     obstacle_fn: Callable[[Any], np.ndarray] | None = None,
+    look_fn: Callable[[Any], np.ndarray] | None = None,
+    counterfactuals: int = 0,
+    counterfactual_rng: np.random.Generator | None = None,
 ) -> Rollouts:
     """Episodes on `seeds` (an `EpisodeStats`-wrapped rgbd env) in which each step executes
     the teacher's action with probability `beta` (one `rng` draw per step, whatever beta is)
     and the student's otherwise; every visited state is labelled with the teacher's action.
     The student is called only on the observation (`Student.predict`), never on the env.
     `obstacle_fn(cell)` (`obstacle_targets`), where given, records each state's obstacle
-    targets beside its label."""
+    targets beside its label; `look_fn(cell)` (`RunTeacher.bare_action`), where given,
+    the distance of each label from the teacher's action with the boxes off the table.
+    `counterfactuals` > 0: after each visited state, that many samples of it with a random
+    half of its boxes off (`counterfactual_samples`, drawn from `counterfactual_rng`), never
+    executed."""
     cell = env.unwrapped
     keys = student.keys
     obs_parts: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     labels: list[np.ndarray] = []
     targets: list[np.ndarray] = []
+    looks: list[float] = []
     episodes: list[dict[str, Any]] = []
     by_student = 0
     for seed in seeds:
@@ -277,6 +307,18 @@ def collect(
             labels.append(label)
             if obstacle_fn is not None:
                 targets.append(obstacle_fn(cell))
+            if look_fn is not None:
+                looks.append(float(np.linalg.norm(label - look_fn(cell))))
+            for sample in counterfactual_samples(
+                cell, teacher, counterfactuals, counterfactual_rng, obstacle_fn, look_fn
+            ):
+                for k in keys:
+                    obs_parts[k].append(sample.obs[k])
+                labels.append(sample.label)
+                if obstacle_fn is not None:
+                    targets.append(sample.obstacles)
+                if look_fn is not None:
+                    looks.append(sample.look)
             if rng.random() < beta:
                 action = label
             else:
@@ -288,7 +330,56 @@ def collect(
         episodes.append({"seed": int(seed), **info["episode_stats"]})
     stacked = {k: np.stack(v) for k, v in obs_parts.items()}
     obstacles = np.stack(targets).astype(np.float32) if obstacle_fn is not None else None
-    return Rollouts(stacked, np.stack(labels).astype(np.float32), episodes, by_student, obstacles)
+    gaps = np.asarray(looks, np.float32) if look_fn is not None else None
+    return Rollouts(
+        stacked, np.stack(labels).astype(np.float32), episodes, by_student, obstacles, gaps
+    )
+
+
+class Sample(NamedTuple):
+    """One labelled state that was not executed (`counterfactual_samples`)."""
+
+    obs: dict[str, np.ndarray]
+    label: np.ndarray
+    obstacles: np.ndarray | None
+    look: float
+
+
+def counterfactual_samples(
+    cell: Any,
+    teacher: Teacher,
+    count: int,
+    rng: np.random.Generator | None,
+    obstacle_fn: Callable[[Any], np.ndarray] | None = None,
+    look_fn: Callable[[Any], np.ndarray] | None = None,
+) -> list[Sample]:
+    """`count` samples of the cell's current state, each with a random half of its boxes
+    off the table (each kept with probability 1/2 from `rng`, at least one removed): the
+    images rendered in that clutter (depth noise from `rng` where the env draws it), the
+    teacher's action there, its obstacle targets and look gap where asked. The joints,
+    stage and route are the state's own: only the images tell the samples apart. None
+    without boxes; the env is left as it was."""
+    n = cell.layout.n_obstacles if count else 0
+    if n == 0:
+        return []
+    if rng is None:
+        raise ValueError("counterfactual_samples: a generator is needed for the draws")
+    own, out = cell.layout, []
+    for _ in range(count):
+        keep = rng.random(n) < 0.5
+        if keep.all():
+            keep[rng.integers(n)] = False
+        with cell.obstacles_replaced(own.with_obstacles(keep)):
+            label = teacher(cell)
+            out.append(
+                Sample(
+                    cell.image_observation(rng if cell.depth_noise else None),
+                    label,
+                    obstacle_fn(cell) if obstacle_fn is not None else None,
+                    float(np.linalg.norm(label - look_fn(cell))) if look_fn is not None else 0.0,
+                )
+            )
+    return out
 
 
 class FitLoss(NamedTuple):
@@ -308,11 +399,13 @@ def fit(
     batch_size: int,
     generator,
     obstacle_weight: float = 0.0,
+    look_weight: float = 0.0,
 ) -> FitLoss:
     """`epochs` passes of mini-batch MSE regression of the student on the buffer's labels
-    (order drawn from the torch `generator`), plus `obstacle_weight` times the obstacle
-    head's MSE on the buffer's obstacle targets where the student has the head; returns
-    the mean losses of the last pass."""
+    (order drawn from the torch `generator`), each sample weighted 1 + `look_weight` times
+    its look gap (the batch's weights normalised to mean 1), plus `obstacle_weight` times
+    the obstacle head's MSE on the buffer's obstacle targets where the student has the
+    head; returns the mean losses of the last pass (the action's unweighted)."""
     import torch as th
 
     mse = th.nn.functional.mse_loss
@@ -330,6 +423,10 @@ def fit(
             actions, predicted = student.act_and_predict(student.tensors(obs))
             loss = mse(actions, target)
             totals[0] += float(loss.detach()) * len(idx)
+            if look_weight > 0:
+                weights = th.as_tensor(1.0 + look_weight * buffer.looks[idx], device=student.device)
+                per_sample = ((actions - target) ** 2).mean(dim=1)
+                loss = (weights * per_sample).sum() / weights.sum()
             if with_obstacles:
                 wanted = th.as_tensor(buffer.obstacles[idx], device=student.device)
                 obstacle_loss = mse(predicted, wanted)
@@ -384,7 +481,7 @@ def _resume_point(run_dir: Path, iterations: int) -> tuple[int, dict[str, Any] |
     return 0, None
 
 
-def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
+def _refill(run_dir: Path, buffer: Buffer, done: int, look_weight: float = 0.0) -> None:
     """Drop the dataset chunks of iterations >= `done`; add the others to `buffer` in order."""
     from cfrs.agents.checkpoints import read_record
 
@@ -398,7 +495,12 @@ def _refill(run_dir: Path, buffer: Buffer, done: int) -> None:
                 f"obstacle_aux_weight: {path} holds no obstacle targets (distilled without "
                 "the obstacle head); resume it with obstacle_aux_weight = 0"
             )
-        buffer.extend(tree["obs"], tree["labels"], tree.get("obstacles"))
+        if "looks" not in tree and look_weight > 0:
+            raise ConfigError(
+                f"look_weight: {path} holds no look gaps (distilled without look_weight); "
+                "resume it with look_weight = 0"
+            )
+        buffer.extend(tree["obs"], tree["labels"], tree.get("obstacles"), tree.get("looks"))
 
 
 def _append_jsonl(path: Path, record: dict[str, Any]) -> None:
@@ -472,7 +574,7 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             optimizer.load_state_dict(tree["optimizer"])
         obstacle_dim = OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0
         buffer = Buffer(space, config.buffer_size, obstacle_dim)
-        _refill(run_dir, buffer, done)
+        _refill(run_dir, buffer, done, config.look_weight)
         history = read_jsonl(run_dir / "metrics.jsonl")
         env_steps = int(history[-1]["env_steps"]) if history else 0
 
@@ -498,6 +600,9 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 seeds,
                 draws,
                 obstacle_targets if obstacle_dim else None,
+                teacher.bare_action if config.look_weight > 0 else None,
+                config.counterfactual_boxes,
+                np.random.default_rng([config.seed, it, 2]),
             )
             collect_s = time.perf_counter() - started
             n_new = len(rollouts.labels)
@@ -508,10 +613,11 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                     "obs": rollouts.obs,
                     "labels": rollouts.labels,
                     **({"obstacles": rollouts.obstacles} if obstacle_dim else {}),
+                    **({"looks": rollouts.looks} if rollouts.looks is not None else {}),
                 },
                 {"iteration": it, "samples": n_new},
             )
-            buffer.extend(rollouts.obs, rollouts.labels, rollouts.obstacles)
+            buffer.extend(rollouts.obs, rollouts.labels, rollouts.obstacles, rollouts.looks)
             started = time.perf_counter()
             loss = fit(
                 student,
@@ -521,9 +627,11 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 config.batch_size,
                 _generator(config.seed, it),
                 config.obstacle_aux_weight,
+                config.look_weight,
             )
             fit_s = time.perf_counter() - started
-            env_steps += n_new
+            visited = sum(int(e["length"]) for e in rollouts.episodes)
+            env_steps += visited
             outcome = summarise(rollouts.episodes)
             record = {
                 "iteration": it + 1,
@@ -532,13 +640,23 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                 "episodes": len(rollouts.episodes),
                 "new_samples": n_new,
                 "buffer_size": len(buffer),
-                "student_step_fraction": rollouts.student_steps / max(n_new, 1),
+                "student_step_fraction": rollouts.student_steps / max(visited, 1),
+                **(
+                    {"counterfactual_samples": n_new - visited}
+                    if config.counterfactual_boxes
+                    else {}
+                ),
                 "loss": loss.action,
                 **({"obstacle_loss": loss.obstacles} if obstacle_dim else {}),
+                **(
+                    {"look_mean": float(rollouts.looks.mean()) if n_new else 0.0}
+                    if rollouts.looks is not None
+                    else {}
+                ),
                 "rollout_success_rate": outcome["success_rate"],
                 "rollout_collision_rate": outcome["collision_rate"],
                 "rollout_mean_length": outcome["mean_length"],
-                "env_steps_per_s": n_new / max(collect_s, 1e-9),
+                "env_steps_per_s": visited / max(collect_s, 1e-9),
                 "train_samples_per_s": config.epochs * len(buffer) / max(fit_s, 1e-9),
                 "collect_s": collect_s,
                 "fit_s": fit_s,
@@ -609,6 +727,7 @@ def _write_scalars(writer, record: dict[str, Any], step: int) -> None:
     names = {
         "loss": "losses/mse",
         "obstacle_loss": "losses/obstacle_mse",
+        "look_mean": "charts/look_mean",
         "beta": "charts/beta",
         "buffer_size": "charts/buffer_size",
         "env_steps": "charts/env_steps",

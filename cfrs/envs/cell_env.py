@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from typing import Any, ClassVar, Literal
 
 import gymnasium as gym
@@ -602,18 +603,54 @@ class TextileCellEnv(gym.Env):
         )
         if self.obs_mode == "state":
             return self._state_vector(stage_hot, weights), info
-        rng = self.np_random if self.depth_noise else None
-        w, h = self.camera_width, self.camera_height
-        route = self._route_features()
-        if self.blank_cameras:
-            obs = observations.blank_images(self.observation_space, last["q"], stage_hot, route)
-        else:
-            obs = observations.images(
-                self.sim, self.renderer, w, h, rng, last["q"], stage_hot, route
-            )
+        obs = self._images(stage_hot, self.np_random if self.depth_noise else None)
         if self.critic_state:
             obs[observations.CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
         return obs, info
+
+    def _images(self, stage_hot: np.ndarray, rng: np.random.Generator | None) -> dict:
+        """The rgbd observation's cameras, joints, stage and route now (depth noise from
+        `rng`; None: nominal)."""
+        q, route = self._last["q"], self._route_features()
+        if self.blank_cameras:
+            return observations.blank_images(self.observation_space, q, stage_hot, route)
+        w, h = self.camera_width, self.camera_height
+        return observations.images(self.sim, self.renderer, w, h, rng, q, stage_hot, route)
+
+    def image_observation(self, rng: np.random.Generator | None = None) -> dict:
+        """The rgbd observation of the current state as `step` returns it, the cameras
+        rendered now; Kinect depth noise drawn from `rng` where given (else nominal), so the
+        env's own random stream is not touched. For labels of states the env did not step
+        into (`obstacles_replaced`)."""
+        if self.obs_mode != "rgbd":
+            raise RuntimeError(f"image_observation: the env's obs_mode is {self.obs_mode!r}")
+        stage_hot = observations.stage_one_hot(self.stage)
+        obs = self._images(stage_hot, rng)
+        if self.critic_state:
+            weights = self._phase_weights()
+            obs[observations.CRITIC_STATE_KEY] = self._state_vector(stage_hot, weights)
+        return obs
+
+    @contextmanager
+    def obstacles_replaced(self, layout: Layout) -> Iterator[None]:
+        """Within: the same arm, spool, route and stage among `layout`'s obstacles instead of
+        its own (`layout` has the same targets and start), measured anew, so the state, the
+        images and d_min read as in that clutter. After: the env as it was, to the bit. For
+        counterfactual labels (`DistillConfig.counterfactual_boxes`); nothing steps inside."""
+        own, measured = self.layout, self._last
+        if own is None:
+            raise RuntimeError("call reset() before obstacles_replaced()")
+        for name in ("spool_xy", "place_xy", "start_tcp"):
+            if not np.array_equal(getattr(layout, name), getattr(own, name)):
+                raise ValueError(f"obstacles_replaced: the layout's {name} is not the env's")
+        self.sim.place_obstacles(layout)
+        self.layout = layout
+        try:
+            self._measure()
+            yield
+        finally:
+            self.sim.place_obstacles(own)
+            self.layout, self._last = own, measured
 
     def state_observation(self, obstacles: str | None = None) -> np.ndarray:
         """The `obs_mode="state"` observation (`state_fields(obstacles)`) of the current
@@ -629,16 +666,40 @@ class TextileCellEnv(gym.Env):
         stage_hot = observations.stage_one_hot(self.stage)
         return self._state_vector(stage_hot, self._phase_weights(), view)
 
+    def state_without_obstacles(self, obstacles: str | None = None) -> np.ndarray:
+        """`state_observation` as it would read with the movable boxes off the table: d_min,
+        nearest_dir and the CFRS phase weights measured to the fixed cell alone (table,
+        beam, posts, platform), the obstacle set empty, the rest unchanged. A teacher's
+        action on it, against its action on the true state, is the part that only the boxes
+        explain (`DistillConfig.look_weight`). Nothing of the env changes."""
+        if self.layout is None:
+            raise RuntimeError("call reset() before state_without_obstacles()")
+        view = observations.check_obstacle_view(self.obstacles if obstacles is None else obstacles)
+        measured = self._last
+        ignored = self._support_of_goal() + self.sim.obstacle_labels()
+        self._last = {**measured, **measure(self.sim, self.goal, self.costs, ignored)}
+        try:
+            stage_hot = observations.stage_one_hot(self.stage)
+            return self._state_vector(stage_hot, self._phase_weights(), view, boxes=False)
+        finally:
+            self._last = measured
+
     def _state_vector(
-        self, stage_hot: np.ndarray, weights: np.ndarray, view: str | None = None
+        self,
+        stage_hot: np.ndarray,
+        weights: np.ndarray,
+        view: str | None = None,
+        boxes: bool = True,
     ) -> np.ndarray:
         """`observations.state_vector` of the last measurements, in the action's frame, with
-        the obstacles as `view` (default: the env's `obstacles`)."""
+        the obstacles as `view` (default: the env's `obstacles`; ``boxes=False``: an empty
+        obstacle set)."""
         last, frame = self._last, self._policy_frame()
         obstacles = None
         if (view or self.obstacles) == "all":
+            layout = self.layout if boxes else self.layout.without_obstacles()
             obstacles = observations.obstacle_set(
-                self.layout, last["pos"], np.eye(3) if frame is None else frame
+                layout, last["pos"], np.eye(3) if frame is None else frame
             )
         return observations.state_vector(
             last,

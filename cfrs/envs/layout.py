@@ -332,6 +332,22 @@ class Layout:
         empty = np.zeros((0, 3))
         return Layout(self.spool_xy, self.place_xy, self.start_tcp, _frozen(empty), self.spec)
 
+    def with_obstacles(self, keep: np.ndarray) -> Layout:
+        """The same targets and start with only the obstacles where the boolean mask
+        `keep` (one per obstacle) is true."""
+        keep = np.asarray(keep, dtype=bool)
+        if keep.shape != (self.n_obstacles,):
+            raise ValueError(f"keep: one flag per obstacle ({self.n_obstacles}), got {keep.shape}")
+        return Layout(
+            self.spool_xy,
+            self.place_xy,
+            self.start_tcp,
+            _frozen(self.obstacles[keep]),
+            self.spec,
+            _frozen(self.obstacle_sizes[keep]),
+            _frozen(self.obstacle_bottoms[keep]),
+        )
+
     def obstacle_centers(self) -> np.ndarray:
         """World centre of each obstacle box, shape (n_obstacles, 3)."""
         z = self.obstacle_bottoms + 0.5 * self.obstacle_sizes[:, 2]

@@ -314,10 +314,7 @@ class Simulation:
         d.qpos[self.claw_qpos_adr] = claw
         d.ctrl[self.claw_actuator] = claw
         d.qpos[self.spool_qpos_adr : self.spool_qpos_adr + 7] = [*layout.spool_center, 1, 0, 0, 0]
-        self._size_obstacles(layout.obstacle_sizes)
-        pos, quat = cell_model.obstacle_mocap_poses(layout)
-        d.mocap_pos[self.obstacle_mocap] = pos
-        d.mocap_quat[self.obstacle_mocap] = quat
+        self._put_obstacles(layout)
         d.mocap_pos[self.place_mocap] = [*layout.place_xy, s.platform_z + 0.0005]
         self._set_eq(False)
         mujoco.mj_forward(m, d)
@@ -329,6 +326,26 @@ class Simulation:
             result = self.attach_spool()
             if not result.ok:
                 raise RuntimeError(f"could not attach the spool at reset: {result.reason}")
+
+    def place_obstacles(self, layout: Layout) -> None:
+        """Put the obstacles where ``layout`` says (sizes, poses, the distance pruning) and
+        forward, leaving the arm, the claw and the spool as they are: the same state in
+        another clutter. Placing the first layout back restores the simulation to the bit."""
+        if layout.n_obstacles > MAX_OBSTACLES:
+            raise ValueError(
+                f"layout has {layout.n_obstacles} obstacles, the model has {MAX_OBSTACLES}"
+            )
+        self._put_obstacles(layout)
+        mujoco.mj_forward(self.model, self.data)
+        self._set_active(layout.n_obstacles)
+        self._cache_obstacle_boxes()
+
+    def _put_obstacles(self, layout: Layout) -> None:
+        """The obstacles' sizes and mocap poses of ``layout`` (forward after)."""
+        self._size_obstacles(layout.obstacle_sizes)
+        pos, quat = cell_model.obstacle_mocap_poses(layout)
+        self.data.mocap_pos[self.obstacle_mocap] = pos
+        self.data.mocap_quat[self.obstacle_mocap] = quat
 
     def _size_obstacles(self, sizes: np.ndarray) -> None:
         """Give the first obstacle geoms the layout's full extents (the rest the paper's box),
@@ -510,6 +527,10 @@ class Simulation:
     def static_labels(self) -> tuple[str, ...]:
         """The labels `min_distance` reports and can ``ignore`` ("beam", "obstacle_0", ...)."""
         return tuple(dict.fromkeys(self._geom_label[int(g)] for g in self._env_active))
+
+    def obstacle_labels(self) -> tuple[str, ...]:
+        """The labels of the active movable obstacles ("obstacle_0", ...), for ``ignore``."""
+        return tuple(self._geom_label[int(g)] for g in self.obstacle_geoms[: self._n_active])
 
     def min_distance(
         self, cutoff: float = 0.5, ignore: tuple[str, ...] = (), carried: bool = True

@@ -125,6 +125,23 @@ class DistillConfig:
     inputs predicted from the images, so the action can lean on what the encoder finds of
     the stacks (needs obstacle_aux_weight > 0; run name _o2a). Still no obstacle pose in
     the observation: the estimate is a function of the student's own inputs."""
+    look_weight: float = 0.0
+    """Weight of the states where looking matters: each labelled state counts 1 +
+    look_weight * |a(s) - a(s')| in the regression, a(s) the teacher's action and a(s') its
+    action in the same state with the movable boxes off the table
+    (`TextileCellEnv.state_without_obstacles`): the part of the label only the boxes
+    explain, which an action loss over mostly free-space states lets a student fit by
+    joints and route alone (session 32's seeds 0 and 2). A privileged training signal
+    (learning aid look_weighted, run name _look); needs a teacher run. 0: every state
+    counts 1."""
+    counterfactual_boxes: int = 0
+    """Extra labelled samples per visited state, each the same state with a random half of
+    its boxes taken off the table (each kept with probability 1/2, at least one removed;
+    `TextileCellEnv.obstacles_replaced`): the same joints, stage and route, the images of
+    the sparser clutter, the teacher's label in it. Only the images tell such samples
+    apart, so a detour carried by the joints and route cannot fit them all. Privileged
+    (the simulator moves the boxes; learning aid counterfactual_boxes, run name _cf); never
+    executed. 0: none."""
     buffer_size: int | None = None
     """Capacity of the aggregated buffer (samples; the oldest are dropped when full); unset:
     what buffer_ram_fraction of the available RAM holds, at most 1 000 000."""
@@ -208,6 +225,14 @@ class DistillConfig:
                 "obstacle_to_action: reads the obstacle head's estimate: needs "
                 f"obstacle_aux_weight > 0, got {self.obstacle_aux_weight!r}"
             )
+        need("look_weight", self.look_weight >= 0, ">= 0")
+        if self.look_weight > 0 and self.teacher == ROUTE_TEACHER:
+            raise ConfigError(
+                "look_weight: weighs the teacher's action against its action without the "
+                "boxes, which the route teacher (it reads no obstacle) does not have: name a "
+                "teacher run"
+            )
+        need("counterfactual_boxes", 0 <= self.counterfactual_boxes <= 8, "in 0..8")
         need("buffer_size", self.buffer_size is None or self.buffer_size >= 1, ">= 1 or unset")
         need("buffer_ram_fraction", 0 < self.buffer_ram_fraction <= 1, "in (0, 1]")
         need("eval_every", self.eval_every >= 0, ">= 0")
@@ -341,8 +366,12 @@ def teacher_name(config: DistillConfig) -> str:
 
 def training_signal_aids(config: DistillConfig) -> list[str]:
     """The aids of the distillation itself beyond its teacher: obstacle_aux where the
-    student's obstacle head learns from the privileged state."""
-    return ["obstacle_aux"] if config.obstacle_aux_weight > 0 else []
+    student's obstacle head learns from the privileged state, look_weighted where the
+    privileged state weighs the labels, counterfactual_boxes where the simulator moves the
+    boxes for extra labels."""
+    aids = ["obstacle_aux"] if config.obstacle_aux_weight > 0 else []
+    aids += ["look_weighted"] if config.look_weight > 0 else []
+    return aids + (["counterfactual_boxes"] if config.counterfactual_boxes else [])
 
 
 def learning_aids(config: DistillConfig, teacher: TrainConfig) -> list[str]:
@@ -373,7 +402,9 @@ def resolve(config: DistillConfig, teacher: TrainConfig) -> DistillConfig:
         or f"distill_{teacher_name(config)}{'' if config.route_vector else '_novec'}"
         f"{'_dr' if randomized_sensors(config) else ''}"
         f"{'_oaux' if config.obstacle_aux_weight > 0 else ''}"
-        f"{'_o2a' if config.obstacle_to_action else ''}",
+        f"{'_o2a' if config.obstacle_to_action else ''}"
+        f"{'_look' if config.look_weight > 0 else ''}"
+        f"{'_cf' if config.counterfactual_boxes else ''}",
     )
 
 

@@ -370,6 +370,8 @@ and the teacher's run folder (the id hashes the teacher trial's id instead)."""
 DISTILL_NEUTRAL_ADDITIONS: dict[str, Any] = {
     "obstacle_aux_weight": 0.0,
     "obstacle_to_action": False,
+    "look_weight": 0.0,
+    "counterfactual_boxes": 0,
 }
 """DistillConfig fields added after distill trials ran, with the value that distils as before
 they existed: left out of the id at that value (as `NEUTRAL_ADDITIONS` for training)."""

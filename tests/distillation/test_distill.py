@@ -526,3 +526,157 @@ def test_a_student_whose_action_reads_its_obstacle_estimate_is_named_saved_and_r
     fine_tune = TrainConfig(obs_mode="rgbd", init_student=str(run), route_features="vector")
     with pytest.raises(ConfigError, match="acts on its obstacle head's estimate"):
         check_student(fine_tune)
+
+
+# ---- the states where looking matters (look_weight) ------------------------------------------
+
+
+class HalfBlindTeacher(D.RouteTeacher):
+    """The route follower, whose action without the boxes is zero: every look gap is the
+    norm of its action."""
+
+    def bare_action(self, cell):
+        return np.zeros(6, np.float32)
+
+
+def test_collection_records_each_labels_distance_from_the_action_without_boxes():
+    env = _route_env(max_steps=15)
+    teacher = HalfBlindTeacher(env)
+    rollouts = D.collect(
+        env, teacher, ScriptedStudent(), 1.0, [6], np.random.default_rng(0), None,
+        teacher.bare_action,
+    )  # fmt: skip
+    assert rollouts.looks.shape == (15,) and rollouts.looks.dtype == np.float32
+    np.testing.assert_allclose(rollouts.looks, np.linalg.norm(rollouts.labels, axis=1), rtol=1e-6)
+    assert rollouts.looks.min() > 0
+    plain = D.collect(env, teacher, ScriptedStudent(), 1.0, [6], np.random.default_rng(0))
+    assert plain.looks is None
+    np.testing.assert_array_equal(plain.labels, rollouts.labels)
+
+
+def test_the_look_weight_pulls_the_fit_towards_the_states_where_looking_matters():
+    """The same inputs labelled +a (look gap 0) and -a (look gap 1) in equal numbers: the
+    plain regression settles near their mean, zero; with look_weight 3 the second group
+    counts 4 to 1, so the fit settles near (4 * -a + a) / 5 = -0.6 a."""
+    space = _space()
+    filled = _filled(space, n=1)
+    n = 32
+    obs = {k: np.repeat(v[:1], n, axis=0) for k, v in filled.obs.items()}
+    a = np.array([0.5, -0.5, 0.25, 0.0, 0.5, -0.25], np.float32)
+    labels = np.concatenate([np.tile(a, (n // 2, 1)), np.tile(-a, (n // 2, 1))])
+    looks = np.concatenate([np.zeros(n // 2), np.ones(n // 2)]).astype(np.float32)
+    fitted = {}
+    for weight in (0.0, 3.0):
+        buffer = D.Buffer(space, 100)
+        buffer.extend(obs, labels, looks=looks)
+        np.testing.assert_array_equal(buffer.looks[:n], looks)
+        student = D.make_student(space, DistillConfig(features_dim=16, net_arch=(16,)))
+        optimizer = th.optim.Adam(student.parameters(), lr=3e-3)
+        D.fit(student, optimizer, buffer, 60, n, th.Generator().manual_seed(0), 0.0, weight)
+        fitted[weight], _ = student.predict({k: v[0] for k, v in obs.items()})
+    np.testing.assert_allclose(fitted[0.0], 0.0, atol=0.05)
+    np.testing.assert_allclose(fitted[3.0], -0.6 * a, atol=0.05)
+    with pytest.raises(ValueError, match=r"looks: one per sample \(32\) needed, got \(3,\)"):
+        D.Buffer(space, 100).extend(obs, labels, looks=looks[:3])
+
+
+def test_the_look_weight_is_named_and_refused_where_it_cannot_work():
+    from cfrs.saved_runs.distill_config import learning_aids, resolve
+
+    with pytest.raises(ConfigError, match="look_weight: must be >= 0"):
+        DistillConfig(look_weight=-1.0, teacher="runs/x")
+    with pytest.raises(ConfigError, match=r"look_weight: .*route teacher"):
+        DistillConfig(look_weight=1.0)
+    config = DistillConfig(look_weight=2.0, teacher="runs/some__clutter_reach__0__1")
+    taught = teacher_env_config(DistillConfig())
+    assert learning_aids(config, taught)[:3] == [
+        "distilled",
+        "teacher_clutter_reach",
+        "look_weighted",
+    ]
+    assert resolve(config, taught).exp_name == "distill_clutter_reach_look"
+
+
+@pytest.mark.slow
+def test_a_look_weighted_run_stores_the_gaps_of_a_trained_teacher_and_resumes(tmp_path):
+    """A tiny obstacle-set run in the cluttered cell as the teacher: every chunk's look gaps
+    are that model's action on the state against its action with the boxes off; the run is
+    named, and a resume after
+    the last checkpoint was lost refills the gaps and redoes the same weights."""
+    from cfrs.saved_runs.models import load_model
+
+    teacher = tiny_trained_run(
+        tmp_path / "teacher", env_id="cfrs/ClutteredReach-v0", obstacles="all",
+        action_mode="tcp_leg", algorithm="ddpg", total_steps=20,
+        learning_starts=10, batch_size=8, max_episode_steps=10, buffer_size=100,
+    )  # fmt: skip
+    out = tmp_path / "look"
+    args = [*TINY, "--teacher", str(teacher), "--env-id", "cfrs/ClutteredReach-v0"]
+    args += ["--look-weight", "2", "--out", str(out)]
+    args.remove("--max-episode-steps")
+    args.remove("25")
+    assert cli.main(["distill", *args]) == 0
+    (run,) = out.iterdir()
+    assert "_look__3__" in run.name
+    result = json.loads((run / "eval.json").read_text())
+    assert "look_weighted" in result["learning_aids"]
+    metrics = read_jsonl(run / "metrics.jsonl")
+    tree, _ = read_record(run / "dataset" / "iter_000000.npz", D.DATASET_FORMAT)
+    assert tree["looks"].shape == (len(tree["labels"]),)
+    assert metrics[0]["look_mean"] == pytest.approx(float(tree["looks"].mean()), rel=1e-6)
+    # the gaps by hand: the first episode replayed in a state env
+    model, _ = load_model(teacher)
+    state_env = gym.make(
+        "cfrs/ClutteredReach-v0", phase_goals=True, action_mode="tcp_leg", obstacles="all"
+    )
+    state, _ = state_env.reset(seed=layout_seed(3, 0))
+    for label, look in zip(tree["labels"], tree["looks"], strict=True):
+        seen = model.predict(state, deterministic=True)[0]
+        bare = model.predict(state_env.unwrapped.state_without_obstacles(), deterministic=True)[0]
+        np.testing.assert_allclose(label, seen, atol=1e-6)
+        assert look == pytest.approx(float(np.linalg.norm(seen - bare)), abs=1e-5)
+        state, *_ = state_env.step(label)
+    assert tree["looks"].max() > 0
+    weights, _ = _weights(run)
+    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
+        (run / name).unlink()
+    D.distill(DistillConfig(resume=run))
+    again, _ = _weights(run)
+    for key, value in weights.items():
+        assert th.equal(value, again[key]), key
+
+
+# ---- counterfactual clutter (counterfactual_boxes) -------------------------------------------
+
+
+def test_counterfactual_samples_share_the_state_and_differ_in_the_boxes():
+    """Two counterfactuals per visited state: each has the visited state's joints, stage and
+    route, fewer boxes in its obstacle targets, and other depth images where a removed box
+    was in view; the episode itself is the one collected without them."""
+    config = DistillConfig(
+        env_id="cfrs/ClutteredReach-v0", renderer="raycast", image_size=16, max_episode_steps=12
+    )
+    env = make_env(config.env_id, student_env_kwargs(config, teacher_env_config(config)))
+    teacher = D.RouteTeacher(env)
+    plain = D.collect(env, teacher, ScriptedStudent(), 1.0, [9], np.random.default_rng(0),
+                      D.obstacle_targets)  # fmt: skip
+    rollouts = D.collect(
+        env, teacher, ScriptedStudent(), 1.0, [9], np.random.default_rng(0), D.obstacle_targets,
+        counterfactuals=2, counterfactual_rng=np.random.default_rng(5),
+    )  # fmt: skip
+    n = len(plain.labels)
+    assert len(rollouts.labels) == 3 * n and rollouts.episodes == plain.episodes
+    visited = np.arange(0, 3 * n, 3)
+    np.testing.assert_array_equal(rollouts.labels[visited], plain.labels)
+    np.testing.assert_array_equal(rollouts.obs["depth"][visited], plain.obs["depth"])
+    boxes = rollouts.obstacles[:, 4::9][:, :3].sum(axis=1)  # masks of the 3 nearest rows
+    differ = 0
+    for j in range(1, 3):
+        for key in ("joints", "stage", "route"):
+            np.testing.assert_array_equal(rollouts.obs[key][visited + j], plain.obs[key])
+        assert (boxes[visited + j] < boxes[visited]).all()  # 3 boxes: fewer than 3 remain
+        differ += (rollouts.obs["depth"][visited + j] != plain.obs["depth"]).any(axis=(1, 2, 3))
+    assert differ.sum() >= n
+    with pytest.raises(ConfigError, match=r"counterfactual_boxes: must be in 0\.\.8"):
+        DistillConfig(counterfactual_boxes=9)
+    env.close()

@@ -283,3 +283,84 @@ def test_contacts_reach_the_whole_of_a_resized_obstacle():
         plat in p and m.geom(int(next(iter(p - {plat})))).name.startswith("spool") for p in pairs
     )
     assert mujoco.mj_geomDistance(m, d, plat, hull, 0.5, None) < 0
+
+
+def test_the_state_without_obstacles_is_the_state_of_the_same_arm_in_a_cell_without_them():
+    """`state_without_obstacles`: the state of a twin env reset on the same layout with its
+    boxes taken off and driven by the same actions (the route is blind, so it is the same
+    route): d_min, nearest_dir, phase weights and the empty set agree, and where a box is
+    the nearest thing the true state's d_min is shorter. Nothing of the env itself changes.
+    Layout 4: the route follower passes its boxes closely and gets through."""
+    env = TextileCellEnv("reach", cell="cluttered", n_obstacles=7, obstacles="all",
+                         phase_goals=True, action_mode="tcp_leg")  # fmt: skip
+    bare = TextileCellEnv("reach", cell="cluttered", n_obstacles=7, obstacles="all",
+                          phase_goals=True, action_mode="tcp_leg")  # fmt: skip
+    env.reset(seed=4)
+    bare.reset(seed=4, options={"layout": env.layout.without_obstacles()})
+    follower = RouteFollower(env)
+    layout = state_layout("all")
+    shorter = 0
+    for _ in range(40):
+        action = follower()
+        for cell in (env, bare):
+            *_, terminated, truncated, info = cell.step(action)
+            assert not (terminated or truncated), info
+        before = env.state_observation()
+        for view in ("all", "nearest"):
+            np.testing.assert_allclose(
+                env.state_without_obstacles(view), bare.state_observation(view), atol=1e-6
+            )
+        np.testing.assert_array_equal(env.state_observation(), before)
+        true_d, bare_d = before[layout["d_min"]][0], bare.state_observation()[layout["d_min"]][0]
+        assert true_d <= bare_d + 1e-9
+        shorter += true_d < bare_d - 1e-3
+    assert shorter >= 10
+    env.close()
+    bare.close()
+
+
+def test_obstacles_replaced_shows_another_clutter_and_restores_the_env_to_the_bit():
+    """Within `obstacles_replaced`, a subset of the boxes: the state's set and the depth
+    images are those of that clutter (d_min no shorter); after it, the episode goes on
+    exactly as an episode that never swapped (observations, rewards, infos)."""
+    kwargs = dict(cell="cluttered", n_obstacles=6, phase_goals=True, action_mode="tcp_task")
+    kwargs |= dict(obs_mode="rgbd", renderer="raycast", camera_width=16, camera_height=16)
+    env, twin = TextileCellEnv("reach", **kwargs), TextileCellEnv("reach", **kwargs)
+    obs, _ = env.reset(seed=7)
+    twin_obs, _ = twin.reset(seed=7)
+    follower = RouteFollower(env)
+    layout = state_layout("all")
+    rng = np.random.default_rng(0)
+    differ = 0
+    for _ in range(30):
+        keep = rng.random(6) < 0.5
+        true_state = env.state_observation(obstacles="all")
+        with env.obstacles_replaced(env.layout.with_obstacles(keep)):
+            state = env.state_observation(obstacles="all")
+            seen = env.image_observation()
+            rows = state[layout["obstacle_set"]].reshape(MAX_OBSTACLES, OBSTACLE_FEATURES)
+            assert rows[:, 0].sum() == keep.sum()
+            assert state[layout["d_min"]][0] >= true_state[layout["d_min"]][0] - 1e-9
+            np.testing.assert_array_equal(seen["joints"], obs["joints"])
+            np.testing.assert_array_equal(seen["route"], obs["route"])
+            differ += not np.array_equal(seen["depth"], obs["depth"])
+        np.testing.assert_array_equal(env.state_observation(obstacles="all"), true_state)
+        np.testing.assert_array_equal(env.image_observation()["depth"], obs["depth"])
+        action = follower()
+        obs, reward, terminated, truncated, info = env.step(action)
+        twin_obs, twin_reward, *twin_end, twin_info = twin.step(action)
+        for key in obs:
+            np.testing.assert_array_equal(obs[key], twin_obs[key], key)
+        assert reward == twin_reward and [terminated, truncated] == twin_end
+        if terminated or truncated:
+            break
+    assert differ >= 10
+    with pytest.raises(ValueError, match="the layout's spool_xy is not the env's"):
+        other = TextileCellEnv("reach", cell="cluttered", n_obstacles=6)
+        other.reset(seed=8)
+        with env.obstacles_replaced(other.layout):
+            pass
+    with pytest.raises(ValueError, match=r"keep: one flag per obstacle \(6\)"):
+        env.layout.with_obstacles(np.ones(3, bool))
+    env.close()
+    twin.close()
