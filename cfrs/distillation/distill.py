@@ -16,6 +16,15 @@ ones. Iteration i executes, at each step, the teacher's action with probability
 iteration 0 is behaviour cloning of the teacher's own trajectories. Every visited state is
 labelled with the teacher's action, whoever acted.
 
+Students that do not look. In the cluttered cell a student can meet the action loss on
+most states by its joints and route alone (a detour of its own that passes many layouts),
+so the images matter only where the boxes change the label. Two privileged reshapings of
+the data aim there: `look_weight` weighs each label by how far the teacher's action moves
+with the boxes off the table (`TextileCellEnv.state_without_obstacles`), and
+`counterfactual_boxes` labels each visited state again with a random half of its boxes off
+(`counterfactual_samples`): the same joints and route with other images and another label,
+which nothing but the images can tell apart.
+
 One env state, two observations: the env runs with ``obs_mode="rgbd"``, and the student
 sees only that observation's images, joints, stage and its own route (`cfrs.agents.student`,
 `STUDENT_KEYS`); the teacher reads the state vector of the same state
