@@ -222,6 +222,18 @@ def tiny_run(tmp_path_factory) -> Path:
     return run
 
 
+def _assert_a_resume_redoes_the_last_iteration(run: Path) -> None:
+    """Killed before its last checkpoint (iteration 2 of 2): the resume gives the same
+    student, to the bit."""
+    weights, _ = _weights(run)
+    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
+        (run / name).unlink()
+    D.distill(DistillConfig(resume=run))
+    again, _ = _weights(run)
+    for key, value in weights.items():
+        assert th.equal(value, again[key]), key
+
+
 def _weights(run: Path):
     tree, meta = D.read_student(run / "student.npz")
     return tree["student"], meta
@@ -495,13 +507,7 @@ def test_a_run_with_the_obstacle_head_logs_it_keeps_it_and_resumes(tmp_path):
     tree, _ = read_record(run / "dataset" / "iter_000001.npz", D.DATASET_FORMAT)
     assert tree["obstacles"].shape == (len(tree["labels"]), 31)
     # killed before its last checkpoint: the resume refills the targets and redoes the same
-    weights, _ = _weights(run)
-    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
-        (run / name).unlink()
-    D.distill(DistillConfig(resume=run))
-    again, _ = _weights(run)
-    for key, value in weights.items():
-        assert th.equal(value, again[key]), key
+    _assert_a_resume_redoes_the_last_iteration(run)
     assert read_jsonl(run / "metrics.jsonl")[1]["obstacle_loss"] == metrics[1]["obstacle_loss"]
     with pytest.raises(ConfigError, match="obstacle_aux_weight: must be >= 0"):
         DistillConfig(obstacle_aux_weight=-1.0)
@@ -637,13 +643,7 @@ def test_a_look_weighted_run_stores_the_gaps_of_a_trained_teacher_and_resumes(tm
         assert look == pytest.approx(float(np.linalg.norm(seen - bare)), abs=1e-5)
         state, *_ = state_env.step(label)
     assert tree["looks"].max() > 0
-    weights, _ = _weights(run)
-    for name in ("student.npz", "eval.json", "checkpoints/iter_000002.npz"):
-        (run / name).unlink()
-    D.distill(DistillConfig(resume=run))
-    again, _ = _weights(run)
-    for key, value in weights.items():
-        assert th.equal(value, again[key]), key
+    _assert_a_resume_redoes_the_last_iteration(run)
 
 
 # ---- counterfactual clutter (counterfactual_boxes) -------------------------------------------
