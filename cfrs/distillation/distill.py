@@ -310,26 +310,18 @@ def collect(
     for seed in seeds:
         obs, _ = env.reset(seed=int(seed))
         while True:
-            label = teacher(cell)
-            for k in keys:
-                obs_parts[k].append(obs[k])
-            labels.append(label)
-            if obstacle_fn is not None:
-                targets.append(obstacle_fn(cell))
-            if look_fn is not None:
-                looks.append(float(np.linalg.norm(label - look_fn(cell))))
-            for sample in counterfactual_samples(
+            visited = _labelled(cell, obs, teacher, obstacle_fn, look_fn)
+            extra = counterfactual_samples(
                 cell, teacher, counterfactuals, counterfactual_rng, obstacle_fn, look_fn
-            ):
+            )
+            for sample in (visited, *extra):
                 for k in keys:
                     obs_parts[k].append(sample.obs[k])
                 labels.append(sample.label)
-                if obstacle_fn is not None:
-                    targets.append(sample.obstacles)
-                if look_fn is not None:
-                    looks.append(sample.look)
+                targets.append(sample.obstacles)
+                looks.append(sample.look)
             if rng.random() < beta:
-                action = label
+                action = visited.label
             else:
                 action, _ = student.predict(obs)
                 by_student += 1
@@ -346,12 +338,27 @@ def collect(
 
 
 class Sample(NamedTuple):
-    """One labelled state that was not executed (`counterfactual_samples`)."""
+    """One labelled state: the student's observation, the teacher's action, and where
+    asked its obstacle targets and look gap."""
 
     obs: dict[str, np.ndarray]
     label: np.ndarray
     obstacles: np.ndarray | None
     look: float
+
+
+def _labelled(
+    cell: Any,
+    obs: dict[str, np.ndarray],
+    teacher: Teacher,
+    obstacle_fn: Callable[[Any], np.ndarray] | None,
+    look_fn: Callable[[Any], np.ndarray] | None,
+) -> Sample:
+    """The cell's current state, seen as `obs`, labelled by the teacher."""
+    label = teacher(cell)
+    targets = obstacle_fn(cell) if obstacle_fn is not None else None
+    look = float(np.linalg.norm(label - look_fn(cell))) if look_fn is not None else 0.0
+    return Sample(obs, label, targets, look)
 
 
 def counterfactual_samples(
@@ -379,15 +386,8 @@ def counterfactual_samples(
         if keep.all():
             keep[rng.integers(n)] = False
         with cell.obstacles_replaced(own.with_obstacles(keep)):
-            label = teacher(cell)
-            out.append(
-                Sample(
-                    cell.image_observation(rng if cell.depth_noise else None),
-                    label,
-                    obstacle_fn(cell) if obstacle_fn is not None else None,
-                    float(np.linalg.norm(label - look_fn(cell))) if look_fn is not None else 0.0,
-                )
-            )
+            seen = cell.image_observation(rng if cell.depth_noise else None)
+            out.append(_labelled(cell, seen, teacher, obstacle_fn, look_fn))
     return out
 
 

@@ -674,32 +674,19 @@ class TextileCellEnv(gym.Env):
         explain (`DistillConfig.look_weight`). Nothing of the env changes."""
         if self.layout is None:
             raise RuntimeError("call reset() before state_without_obstacles()")
-        view = observations.check_obstacle_view(self.obstacles if obstacles is None else obstacles)
-        measured = self._last
-        ignored = self._support_of_goal() + self.sim.obstacle_labels()
-        self._last = {**measured, **measure(self.sim, self.goal, self.costs, ignored)}
-        try:
-            stage_hot = observations.stage_one_hot(self.stage)
-            return self._state_vector(stage_hot, self._phase_weights(), view, boxes=False)
-        finally:
-            self._last = measured
+        with self.obstacles_replaced(self.layout.without_obstacles()):
+            return self.state_observation(obstacles)
 
     def _state_vector(
-        self,
-        stage_hot: np.ndarray,
-        weights: np.ndarray,
-        view: str | None = None,
-        boxes: bool = True,
+        self, stage_hot: np.ndarray, weights: np.ndarray, view: str | None = None
     ) -> np.ndarray:
         """`observations.state_vector` of the last measurements, in the action's frame, with
-        the obstacles as `view` (default: the env's `obstacles`; ``boxes=False``: an empty
-        obstacle set)."""
+        the obstacles as `view` (default: the env's `obstacles`)."""
         last, frame = self._last, self._policy_frame()
         obstacles = None
         if (view or self.obstacles) == "all":
-            layout = self.layout if boxes else self.layout.without_obstacles()
             obstacles = observations.obstacle_set(
-                layout, last["pos"], np.eye(3) if frame is None else frame
+                self.layout, last["pos"], np.eye(3) if frame is None else frame
             )
         return observations.state_vector(
             last,

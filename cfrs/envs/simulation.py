@@ -528,10 +528,6 @@ class Simulation:
         """The labels `min_distance` reports and can ``ignore`` ("beam", "obstacle_0", ...)."""
         return tuple(dict.fromkeys(self._geom_label[int(g)] for g in self._env_active))
 
-    def obstacle_labels(self) -> tuple[str, ...]:
-        """The labels of the active movable obstacles ("obstacle_0", ...), for ``ignore``."""
-        return tuple(self._geom_label[int(g)] for g in self.obstacle_geoms[: self._n_active])
-
     def min_distance(
         self, cutoff: float = 0.5, ignore: tuple[str, ...] = (), carried: bool = True
     ) -> Proximity:
