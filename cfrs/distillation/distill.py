@@ -583,7 +583,9 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             optimizer.load_state_dict(tree["optimizer"])
         obstacle_dim = OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0
         buffer = Buffer(space, config.buffer_size, obstacle_dim)
-        _refill(run_dir, buffer, done, config.look_weight)
+        complete = done >= config.iterations and (run_dir / "student.npz").is_file()
+        if not complete:  # a complete run only reports: no buffer to read
+            _refill(run_dir, buffer, done, config.look_weight)
         history = read_jsonl(run_dir / "metrics.jsonl")
         env_steps = int(history[-1]["env_steps"]) if history else 0
 

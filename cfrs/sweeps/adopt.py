@@ -11,10 +11,18 @@ differ. The replay buffer may differ in size when neither holds fewer transition
 run's steps, so that none is ever overwritten and every batch is drawn from the same data.
 Only complete runs are adopted (model.zip at the trial's total_steps); the copy leaves out
 the replay buffers, which only a resume reads.
+
+A `cfrs distill` run (its config.toml a DistillConfig) is matched to a distill trial the same
+way: distilled from that trial's teacher run (however the path is written), every field that
+shapes the student equal once the trial's config is resolved against that teacher as
+`cfrs distill` resolves it, and complete (student.npz and every DAgger iteration). Its
+aggregated buffer may differ in capacity where neither drops a sample the run collected; the
+copy leaves out its dataset chunks, which only a resume to more iterations reads.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import json
 import os
@@ -24,9 +32,14 @@ from typing import Any
 
 from cfrs.atomic import atomic_write_text
 from cfrs.configuration import ConfigError, from_dict, load_toml
+from cfrs.saved_runs import distill_config as distill_cfg
+from cfrs.saved_runs.folder import read_jsonl
 from cfrs.saved_runs.train_config import RESUME_CHANGES, TrainConfig, config_dict
 from cfrs.sweeps import trial_runner as runner
-from cfrs.sweeps.trials import IGNORED_FIELDS, Trial
+from cfrs.sweeps.trials import DISTILL_IGNORED_FIELDS, IGNORED_FIELDS, DistillTrial, Trial
+
+Adoptable = Trial | DistillTrial
+RunConfig = TrainConfig | distill_cfg.DistillConfig
 
 NOT_LEARNING = tuple(
     sorted({*IGNORED_FIELDS, *RESUME_CHANGES, "exp_name", "save_replay_buffer"} - {"total_steps"})
@@ -35,9 +48,25 @@ NOT_LEARNING = tuple(
 the folder; a run's learning aids are fields of their own, compared like the rest)."""
 
 
-def read_config(run_dir: Path) -> TrainConfig:
+DISTILL_NOT_LEARNING = tuple(
+    sorted(
+        {*DISTILL_IGNORED_FIELDS, *distill_cfg.RESUME_CHANGES}
+        - {"teacher", "iterations", "buffer_size"}
+    )
+)
+"""DistillConfig fields a distill run may differ in from its trial: where it is written, how
+it reports, checkpoints and computes (the teacher is compared as a folder, the buffer by what
+it held)."""
+
+
+def read_config(run_dir: Path) -> RunConfig:
+    """The run's config: a DistillConfig where config.toml says so (its first line names the
+    class, `cfrs.configuration.to_toml`), else a TrainConfig."""
     path = run_dir / "config.toml"
-    return from_dict(TrainConfig, load_toml(TrainConfig, path), source=str(path))
+    with path.open(encoding="utf-8") as f:
+        header = f.readline().strip()
+    cls = distill_cfg.DistillConfig if header == "# DistillConfig" else TrainConfig
+    return from_dict(cls, load_toml(cls, path), source=str(path))
 
 
 def _default_episode_steps(env_id: str) -> int | None:
@@ -79,25 +108,98 @@ def learning_differences(
     return out
 
 
-def _ignored(trial: Trial, run: TrainConfig, wanted: TrainConfig) -> dict[str, tuple[Any, Any]]:
+def _samples_kept(run_dir: Path) -> int | None:
+    """The samples a distill run collected, where its aggregated buffer still holds every
+    one of them; None where it dropped some."""
+    metrics = read_jsonl(run_dir / "metrics.jsonl")
+    collected = sum(int(m.get("new_samples", 0)) for m in metrics)
+    held = int(metrics[-1].get("buffer_size", -1)) if metrics else 0
+    return collected if held == collected else None
+
+
+def distill_differences(
+    run: distill_cfg.DistillConfig,
+    wanted: distill_cfg.DistillConfig,
+    run_dir: Path | None = None,
+) -> dict[str, tuple[Any, Any]]:
+    """Field -> (trial's value, run's value) for every field that shapes the student and
+    differs; `wanted` the trial's config resolved against its teacher's run (`_wanted`). The
+    buffer capacity may differ where neither the run's (`run_dir`) nor the trial's drops a
+    sample the run collected."""
     want, have = config_dict(wanted), config_dict(run)
+    out = {}
+    for name in sorted(set(want) | set(have)):
+        a, b = want.get(name), have.get(name)
+        if name in DISTILL_NOT_LEARNING or a == b:
+            continue
+        if name == "teacher" and _same_path(a, b):
+            continue
+        if name == "buffer_size" and run_dir is not None:  # None: sized to RAM; equal in
+            kept = _samples_kept(run_dir)  # effect while neither drops a sample
+            if kept is not None and (a is None or a >= kept):
+                continue
+        out[name] = (a, b)
+    return out
+
+
+def _differences(
+    trial: Adoptable, run: RunConfig, wanted: RunConfig, run_dir: Path | None = None
+) -> dict[str, tuple[Any, Any]]:
+    if isinstance(trial, DistillTrial):
+        return distill_differences(run, wanted, run_dir)
+    return learning_differences(trial, run, wanted)
+
+
+def _ignored(
+    trial: Adoptable, run: RunConfig, wanted: RunConfig, run_dir: Path
+) -> dict[str, tuple[Any, Any]]:
+    want, have = config_dict(wanted), config_dict(run)
+    differ = _differences(trial, run, wanted, run_dir)
     return {
         k: (want.get(k), have.get(k))
         for k in sorted(set(want) | set(have))
-        if want.get(k) != have.get(k) and k not in learning_differences(trial, run, wanted)
+        if want.get(k) != have.get(k) and k not in differ
     }
 
 
-def _wanted_configs(trials: list[Trial], storage: Path) -> dict[str, TrainConfig]:
-    """Trial id -> its config as it runs; a fine-tuning trial whose student is not done yet
-    is left out (no run can be matched to a student that does not exist)."""
+def _wanted(trial: Adoptable, storage: Path) -> RunConfig:
+    """A trial's config as it runs: a distill trial's with its teacher's run folder filled in
+    and resolved against that run as `cfrs distill` resolves it."""
+    if not isinstance(trial, DistillTrial):
+        return runner.trial_config(trial, storage)
+    teacher = runner.teacher_run(trial, storage)
+    config = dataclasses.replace(trial.config, teacher=str(teacher))
+    return distill_cfg.resolve(config, read_config(teacher))
+
+
+def _wanted_configs(trials: list[Adoptable], storage: Path) -> dict[str, RunConfig]:
+    """Trial id -> its config as it runs; a fine-tuning trial whose student, or a distill
+    trial whose teacher, is not done yet is left out (no run can be matched to it)."""
     wanted = {}
     for t in trials:
         try:
-            wanted[t.trial_id] = runner.trial_config(t, storage)
+            wanted[t.trial_id] = _wanted(t, storage)
         except RuntimeError:
             continue
     return wanted
+
+
+def _key(config: RunConfig) -> tuple[str, str, int]:
+    obs_mode = "rgbd" if isinstance(config, distill_cfg.DistillConfig) else config.obs_mode
+    return (config.env_id, obs_mode, config.seed)
+
+
+def _unfinished(trial: Adoptable, run_dir: Path) -> str | None:
+    """Why `run_dir` is not a finished run of `trial`'s length, or None."""
+    if isinstance(trial, DistillTrial):
+        done, total = len(read_jsonl(run_dir / "metrics.jsonl")), trial.config.iterations
+        if (run_dir / "student.npz").is_file() and done >= total:
+            return None
+        return f"not finished ({done} of {total} DAgger iterations)"
+    steps, total = runner.trained_steps(run_dir), trial.config.total_steps
+    if (run_dir / "model.zip").is_file() and steps >= total:
+        return None
+    return f"not finished ({steps} of {total} steps)"
 
 
 def run_folders(patterns: tuple[str, ...]) -> list[Path]:
@@ -113,28 +215,39 @@ def run_folders(patterns: tuple[str, ...]) -> list[Path]:
 
 
 def _copy_run(run_dir: Path, folder: Path, staging: Path) -> Path:
-    """Copy `run_dir` into `folder` without its replay buffers: staged beside the trial
+    """Copy `run_dir` into `folder` without its replay buffers (a distill run: without its
+    dataset chunks), which only a resume to a longer run reads: staged beside the trial
     folders and renamed into place, so the sweep never finds half a run."""
     shutil.rmtree(staging, ignore_errors=True)
-    shutil.copytree(run_dir, staging, ignore=shutil.ignore_patterns("replay_*.npz", "*.tmp"))
+    left_out = shutil.ignore_patterns("replay_*.npz", "*.tmp", "dataset")
+    shutil.copytree(run_dir, staging, ignore=left_out)
     target = folder / run_dir.name
     os.replace(staging, target)
     return target
 
 
 def _no_match(
-    run_dir: Path, config: TrainConfig, candidates: list[Trial], wanted: dict[str, TrainConfig]
+    run_dir: Path,
+    config: RunConfig,
+    candidates: list[Adoptable],
+    wanted: dict[str, RunConfig],
 ) -> str:
     """Why `run_dir` matches no trial: the nearest candidate's differences, or none at all."""
     if not candidates:
-        later = " (a fine-tuning trial: once its student is done)" if config.init_student else ""
+        env_id, obs_mode, seed = _key(config)
+        if isinstance(config, distill_cfg.DistillConfig):
+            later, what = " (once its teacher is done)", "distils"
+        else:
+            tuning = config.init_student is not None
+            later = " (a fine-tuning trial: once its student is done)" if tuning else ""
+            what = "trains"
         return (
-            f"not adopted {run_dir.name}: no trial of this plan trains {config.env_id} "
-            f"({config.obs_mode}) with seed {config.seed}{later}"
+            f"not adopted {run_dir.name}: no trial of this plan {what} {env_id} "
+            f"({obs_mode}) with seed {seed}{later}"
         )
 
-    def differences(t: Trial) -> dict[str, tuple[Any, Any]]:
-        return learning_differences(t, config, wanted[t.trial_id])
+    def differences(t: Adoptable) -> dict[str, tuple[Any, Any]]:
+        return _differences(t, config, wanted[t.trial_id], run_dir)
 
     nearest = min(candidates, key=lambda t: len(differences(t)))
     diff = differences(nearest)
@@ -145,35 +258,39 @@ def _no_match(
 
 
 def adopt(
-    trials: list[Trial], storage: Path, patterns: tuple[str, ...], dry_run: bool = False
+    trials: list[Adoptable], storage: Path, patterns: tuple[str, ...], dry_run: bool = False
 ) -> tuple[list[str], set[str]]:
     """Copy each finished run that `patterns` name into the trial it matches (`dry_run`: only
     say which). Returns one line per run (adopted as which trial, or why not) and the ids of
     the trials adopted (or, in a dry run, that would be)."""
     lines, adopted = [], set()
     wanted = _wanted_configs(trials, storage)
-    by_key: dict[tuple[str, str, int], list[Trial]] = {}
+    by_key: dict[tuple[str, str, int], list[Adoptable]] = {}
     for t in trials:
         if t.trial_id in wanted:
-            by_key.setdefault((t.config.env_id, t.obs_mode, t.seed), []).append(t)
+            by_key.setdefault(_key(wanted[t.trial_id]), []).append(t)
     for run_dir in run_folders(patterns):
         try:
             config = read_config(run_dir)
         except ConfigError as exc:
             lines.append(f"not adopted {run_dir.name}: {exc}")
             continue
-        candidates = by_key.get((config.env_id, config.obs_mode, config.seed), [])
+        candidates = [
+            t
+            for t in by_key.get(_key(config), [])
+            if isinstance(t, DistillTrial) == isinstance(config, distill_cfg.DistillConfig)
+        ]
         match = next(
-            (t for t in candidates if not learning_differences(t, config, wanted[t.trial_id])),
+            (t for t in candidates if not _differences(t, config, wanted[t.trial_id], run_dir)),
             None,
         )
         if match is None:
             lines.append(_no_match(run_dir, config, candidates, wanted))
             continue
         name = f"{match.label} {match.arm} seed {match.seed} [{match.trial_id}]"
-        steps, total = runner.trained_steps(run_dir), match.config.total_steps
-        if not (run_dir / "model.zip").is_file() or steps < total:
-            lines.append(f"not adopted {run_dir.name}: not finished ({steps} of {total} steps)")
+        unfinished = _unfinished(match, run_dir)
+        if unfinished:
+            lines.append(f"not adopted {run_dir.name}: {unfinished}")
             continue
         folder = runner.trial_folder(storage, match)
         with runner.trial_lock(folder) as held:
@@ -191,7 +308,7 @@ def adopt(
                     "run": run_dir.name,
                     "differs_in": {
                         k: list(v)
-                        for k, v in _ignored(match, config, wanted[match.trial_id]).items()
+                        for k, v in _ignored(match, config, wanted[match.trial_id], run_dir).items()
                     },
                 }
                 text = json.dumps(record, indent=1, default=str) + "\n"

@@ -103,9 +103,10 @@ class ReproduceConfig:
     """Run only the trials of these seeds (0-4; the route follower and OMPL, which have no
     seed, are kept); empty: all. With --labels CE1 --seeds 1: one student and its teacher."""
     adopt: tuple[str, ...] = ()
-    """Glob patterns of finished `cfrs train` runs to use as trials instead of training them:
-    each run is copied into the trial whose learning config it matches field for field
-    (`cfrs.sweeps.adopt`); a run that matches none is listed with the difference."""
+    """Glob patterns of finished `cfrs train` (or `cfrs distill`) runs to use as trials
+    instead of training them: each run is copied into the trial whose learning config it
+    matches field for field (`cfrs.sweeps.adopt`); a run that matches none is listed with
+    the difference."""
     progress_every: float = 15.0
     """Seconds between progress lines of running trials."""
 
@@ -205,11 +206,12 @@ def dry_run_lines(
         folder = runner.trial_folder(storage, t)
         state = "adoptable" if t.trial_id in adoptable else runner.trial_state(folder)
         state = "done, run to restore" if t.trial_id in restore else state
-        done = runner.trained_steps(runner.find_run(folder)) if state == "partial" else 0
-        done = t.total_steps if state == "adoptable" else done
+        done = runner.run_progress(t, runner.find_run(folder)) if state == "partial" else 0
+        done = runner.run_length(t) if state == "adoptable" else done
         estimate = 0.0 if state == "done" else estimate_seconds(t, done)
         left.append(estimate)
-        what = f"{state} at step {done}" if state == "partial" else state
+        unit = "iteration" if isinstance(t, DistillTrial) else "step"
+        what = f"{state} at {unit} {done}" if state == "partial" else state
         lines.append(
             f"{_name(t)}  {t.total_steps:>7} steps  {t.eval_episodes:>4} eval "
             f"episodes  {what:<20} est. {_duration(estimate)}"
@@ -550,7 +552,8 @@ def run(config: ReproduceConfig, train_fn, eval_fn=None, backend=None, distill_f
     if config.adopt:
         from cfrs.sweeps.adopt import adopt
 
-        trained = [t for t in trials if isinstance(t, Trial)]  # an evaluation trains no run
+        # an evaluation trains no run; a student is a distill run
+        trained = [t for t in trials if isinstance(t, (Trial, DistillTrial))]
         lines, adoptable = adopt(trained, storage, config.adopt, dry_run=config.dry_run)
         print("\n".join(lines))
     if config.dry_run:

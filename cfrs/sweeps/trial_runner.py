@@ -136,6 +136,19 @@ def trained_steps(run_dir: Path | None) -> int:
     return checkpoints[-1][0] if checkpoints else 0
 
 
+def run_progress(trial: Planned, run_dir: Path | None) -> int:
+    """How far a trial's run got, in the units its estimate counts (`trials.estimate_seconds`):
+    DAgger iterations for a distill trial, env steps otherwise."""
+    if isinstance(trial, DistillTrial):
+        return len(read_jsonl(run_dir / "metrics.jsonl")) if run_dir is not None else 0
+    return trained_steps(run_dir)
+
+
+def run_length(trial: Planned) -> int:
+    """A trial's whole run in those units."""
+    return trial.config.iterations if isinstance(trial, DistillTrial) else trial.total_steps
+
+
 @contextlib.contextmanager
 def trial_lock(folder: Path) -> Iterator[bool]:
     """Hold the trial's lock for the block; yields False (and holds nothing) when another

@@ -596,24 +596,29 @@ STUDENT_EPISODE_S = 0.7
 cell (the same trial: 1000 episodes and its validations in about 11 minutes)."""
 
 
-def _distill_seconds(trial: DistillTrial) -> float:
-    """A distill trial's DAgger iterations (each collects its episodes, then fits the
-    whole buffer `epochs` times), its periodic validations and its held-out evaluation."""
+def _distill_seconds(trial: DistillTrial, iterations_done: int = 0) -> float:
+    """A distill trial's DAgger iterations left after `iterations_done` (each collects its
+    episodes, then fits the whole buffer `epochs` times; counterfactual boxes render, label
+    and fit each visited state 1 + K times), its periodic validations among them and its
+    held-out evaluation."""
     c = trial.config
-    scale = (c.image_size / 64) ** 2
-    collect = c.iterations * c.episodes_per_iteration * DAGGER_EPISODE_S * max(scale, 0.1)
-    samples = c.episodes_per_iteration * DAGGER_SAMPLES_PER_EPISODE
-    fitted = c.epochs * samples * c.iterations * (c.iterations + 1) / 2
-    validations = (c.iterations // c.eval_every if c.eval_every else 0) * c.eval_episodes
-    evaluate = (validations + trial.eval_episodes) * STUDENT_EPISODE_S * max(scale, 0.1)
-    return STARTUP_S["rgbd"] + collect + fitted * max(scale, 0.1) / STUDENT_FIT_RATE + evaluate
+    scale = max((c.image_size / 64) ** 2, 0.1)
+    per_state = 1 + c.counterfactual_boxes
+    left = range(iterations_done, c.iterations)
+    collect = len(left) * c.episodes_per_iteration * DAGGER_EPISODE_S * scale * per_state
+    samples = c.episodes_per_iteration * DAGGER_SAMPLES_PER_EPISODE * per_state
+    fitted = c.epochs * samples * sum(i + 1 for i in left)
+    validations = sum(c.eval_every > 0 and (i + 1) % c.eval_every == 0 for i in left)
+    evaluate = (validations * c.eval_episodes + trial.eval_episodes) * STUDENT_EPISODE_S * scale
+    return STARTUP_S["rgbd"] + collect + fitted * scale / STUDENT_FIT_RATE + evaluate
 
 
 def estimate_seconds(trial: Planned, steps_done: int = 0) -> float:
     """Wall time left to the trial on one core of a shared 2-core CPU (constants above) once
-    `steps_done` env steps are trained (0: the whole trial)."""
+    `steps_done` env steps are trained (a distill trial: DAgger iterations done; 0: the whole
+    trial)."""
     if isinstance(trial, DistillTrial):
-        return _distill_seconds(trial)
+        return _distill_seconds(trial, steps_done)
     if isinstance(trial, EvalTrial):
         episode_s = CLUTTER_EPISODE_S["full" if trial.depends else trial.arm]
         return STARTUP_S["clutter"] + trial.eval_episodes * episode_s

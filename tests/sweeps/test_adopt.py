@@ -152,3 +152,112 @@ def test_a_fine_tuning_is_adopted_only_from_its_own_student(tmp_path, monkeypatc
     assert adopted == {tuned.trial_id} and lines == [
         f"adopted {ours.name} as CE1 student_rl seed 0 [{tuned.trial_id}]"
     ]
+
+
+def distill_plan(storage: Path):
+    """The smoke plan's student trial, its teacher trial done (a run with its config)."""
+    from cfrs.sweeps import clutter_trials as C
+    from cfrs.sweeps.trials import DistillTrial
+
+    (student,) = (t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, DistillTrial))
+    teacher = runner.trial_folder(storage, student.teacher) / "Reach__cfrs_pg_all__0__then"
+    teacher.mkdir(parents=True)
+    (teacher / "config.toml").write_text(to_toml(student.teacher.config))
+    (teacher.parent / runner.RESULT).write_text("{}")
+    return student, teacher
+
+
+def hand_student(root: Path, student, teacher: Path, done: int | None = None, wrapped=False,
+                 **changes) -> Path:  # fmt: skip
+    """A `cfrs distill` run of `student`'s config as a user would have run it: resolved
+    against its teacher as `cfrs distill` does, its own folder, name, checkpoints and buffer
+    capacity, a dataset; `done` DAgger iterations of 30 samples each (`wrapped`: the buffer
+    dropped some)."""
+    from cfrs.saved_runs.distill_config import resolve
+
+    named = dataclasses.replace(student.config, teacher=str(teacher))
+    config = resolve(named, A.read_config(teacher))
+    fields = {"out": root, "exp_name": "distill_x_cf", "checkpoint_every": 3,
+              "final_eval_episodes": 20, "buffer_size": 5000, **changes}  # fmt: skip
+    config = dataclasses.replace(config, **fields)
+    run = root / f"ClutteredReach-v0__distill_x_cf__{config.seed}__20261224-000000"
+    (run / "dataset").mkdir(parents=True)
+    (run / "config.toml").write_text(to_toml(config))
+    done = student.config.iterations if done is None else done
+    rows = [{"iteration": i + 1, "new_samples": 30, "buffer_size": min(30 * (i + 1),
+             20 if wrapped else 10**6)} for i in range(done)]  # fmt: skip
+    (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    (run / "dataset" / "iter_000000.npz").write_bytes(b"x" * 1000)
+    (run / "student.npz").write_bytes(b"weights")
+    return run
+
+
+def test_a_distilled_student_is_adopted_from_its_own_teacher_and_evaluated(tmp_path, monkeypatch):
+    """A `cfrs distill` run becomes the distill trial it distilled (the teacher's run however
+    the path is written; out, name, checkpoints, final evaluation and an unwrapped buffer may
+    differ), copied without its dataset, then evaluated and never distilled again."""
+    monkeypatch.chdir(tmp_path)
+    storage = Path("trials")
+    student, teacher = distill_plan(storage)
+    run = hand_student(Path("runs"), student, teacher.absolute())
+    (line,), adopted = A.adopt([student], storage, (str(run),))
+    assert adopted == {student.trial_id}
+    assert line == f"adopted {run.name} as CE1 student seed 0 [{student.trial_id}]"
+    folder = runner.trial_folder(storage, student)
+    copied = folder / run.name
+    assert (copied / "student.npz").read_bytes() == b"weights"
+    assert not (copied / "dataset").exists()  # only a resume to more iterations reads it
+    record = json.loads((folder / runner.ADOPTED).read_text())
+    assert set(record["differs_in"]) == {
+        "buffer_size", "checkpoint_every", "exp_name", "final_eval_episodes", "out", "teacher"
+    }  # fmt: skip
+    outcome = runner.run_trial(student, storage, None, fakes.evaluate, fakes.distill)
+    assert outcome["status"] == "done"
+    (call,) = [json.loads(x) for x in (folder / "calls.jsonl").read_text().splitlines()]
+    assert call["resume"] == str(copied)  # resumed (complete: kept), not distilled afresh
+    assert json.loads((folder / runner.RESULT).read_text())["adopted_from"] == str(run)
+
+
+@pytest.mark.parametrize(
+    ("changes", "named"),
+    [
+        ({"counterfactual_boxes": 2}, "counterfactual_boxes 2 (trial: "),
+        ({"learning_rate": 1e-3}, "learning_rate 0.001 (trial: 0.0003)"),
+        ({"teacher": "elsewhere/Reach__x"}, "elsewhere/Reach__x' (trial: "),
+        ({"wrapped": True}, "buffer_size 5000 (trial: 500)"),  # it dropped samples
+        ({"done": 20}, "buffer_size 5000 (trial: 500)"),  # the trial's would drop some
+    ],
+)
+def test_a_student_distilled_differently_is_refused_with_the_difference(tmp_path, changes, named):
+    storage = tmp_path / "trials"
+    student, teacher = distill_plan(storage)
+    changes = dict(changes)
+    other_teacher = changes.pop("teacher", None)
+    if other_teacher is not None:
+        (tmp_path / other_teacher).mkdir(parents=True)
+        (tmp_path / other_teacher / "config.toml").write_text(to_toml(student.teacher.config))
+    run = hand_student(tmp_path / "runs", student, tmp_path / other_teacher if other_teacher
+                       else teacher, **changes)  # fmt: skip
+    (line,), adopted = A.adopt([student], storage, (str(run),))
+    assert adopted == set()
+    assert line.startswith(f"not adopted {run.name}: nearest trial CE1 student differs in ")
+    assert named in line
+    assert not runner.trial_folder(storage, student).exists()
+
+
+def test_an_unfinished_student_or_one_whose_teacher_is_not_done_is_not_adopted(tmp_path):
+    storage = tmp_path / "trials"
+    student, teacher = distill_plan(storage)
+    total = student.config.iterations
+    half = hand_student(tmp_path / "half", student, teacher, done=total - 1)
+    assert A.adopt([student], storage, (str(half),)) == (
+        [f"not adopted {half.name}: not finished ({total - 1} of {total} DAgger iterations)"],
+        set(),
+    )
+    run = hand_student(tmp_path / "runs", student, teacher)
+    (teacher.parent / runner.RESULT).unlink()  # the teacher trial is not done
+    (line,), adopted = A.adopt([student], storage, (str(run),))
+    assert adopted == set() and line == (
+        f"not adopted {run.name}: no trial of this plan distils cfrs/ClutteredReach-v0 (rgbd) "
+        "with seed 0 (once its teacher is done)"
+    )

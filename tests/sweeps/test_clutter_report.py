@@ -67,7 +67,8 @@ def test_table6_pools_segments_per_seed_and_seeds_per_row(synthetic):
     assert "| **CFRS, obstacles all** (not run) | – | none | – | – |" in md
     assert "| **full task: chain of the CFRS runs** (CL0) | pooled | none |" in md
     student = "| **end to end: RGB-D student of the obstacle-set reach** (CE1) | pooled "
-    assert student + "| distilled obstacle_aux teacher_cfrs_pg_all | 100.0 % (2/2)" in md
+    aids = "| counterfactual_boxes distilled obstacle_aux teacher_cfrs_pg_all |"
+    assert student + aids + " 100.0 % (2/2)" in md
     # the paper's end-to-end row sits beneath the student's, its baseline row beneath ours
     lines = md.splitlines()
     at = next(i for i, x in enumerate(lines) if x.startswith(student))
@@ -166,11 +167,11 @@ def test_the_report_has_every_section_and_names_aids_on_every_trial(synthetic):
     )
     trial_rows = [x for x in md.splitlines() if x.startswith("| `")]
     assert len(trial_rows) == 51
-    tuned = "| asymcritic ftstudent distilled teacher_cfrs_pg_all obstacle_aux |"
-    aids = ("| none |", "| n/a (not learned) |", "| distilled teacher_cfrs_pg_all obstacle_aux |",
-            tuned)  # fmt: skip
+    distilled = "distilled teacher_cfrs_pg_all obstacle_aux counterfactual_boxes"
+    tuned = f"| asymcritic ftstudent {distilled} |"
+    aids = ("| none |", "| n/a (not learned) |", f"| {distilled} |", tuned)
     assert all(any(a in x for a in aids) for x in trial_rows)
-    assert sum("| distilled teacher_cfrs_pg_all obstacle_aux |" in x for x in trial_rows) == 3
+    assert sum(f"| {distilled} |" in x for x in trial_rows) == 3
     assert sum(tuned in x and "RGB-D student, RL fine-tuned" in x for x in trial_rows) == 3
     assert "| partial (step 30000 of 250000) |" in md
     assert "`CL3__ompl__-__" in md and "PlanningError: no path" in md

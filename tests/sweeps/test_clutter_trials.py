@@ -86,7 +86,9 @@ def test_a_student_distils_its_seeds_obstacle_set_reach(cpu_plan):
         assert spec["teacher"] == teacher.trial_id and "teacher" not in spec["distill"]
         assert spec["eval"]["episodes"] == 1000
         aids = student.describe()["learning_aids"]
-        assert aids == ["distilled", "teacher_cfrs_pg_all", "obstacle_aux"]  # its teacher: pure RL
+        assert aids == [
+            "distilled", "teacher_cfrs_pg_all", "obstacle_aux", "counterfactual_boxes"
+        ]  # its teacher: pure RL  # fmt: skip
         assert student.folder_name == f"CE1__student__{student.seed}__{student.trial_id}"
     assert len({s.trial_id for s in students}) == 3
 
@@ -113,7 +115,7 @@ def test_a_fine_tuning_trains_its_seeds_student_on_by_rl(cpu_plan):
         assert spec["student"] == student.trial_id and "init_student" not in spec["train"]
         aids = t.describe()["learning_aids"]
         assert aids == ["asymcritic", "ftstudent", "distilled", "teacher_cfrs_pg_all",
-                        "obstacle_aux"]  # fmt: skip
+                        "obstacle_aux", "counterfactual_boxes"]  # fmt: skip
         assert t.folder_name == f"CE1__student_rl__{t.seed}__{t.trial_id}"
     assert len({t.trial_id for t in tuned}) == 3
     smoke = next(t for t in C.clutter_plan("smoke", CONFIGS) if isinstance(t, T.FineTuneTrial))
@@ -225,11 +227,18 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     chain = next(t for t in cpu_plan if t.arm == "chain")
     assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
     student = next(t for t in cpu_plan if t.arm == "student")
-    c = student.config  # 64 x 64 px: 20 x 20 episodes of 1 s; 5 fits of 880 i samples
+    c = student.config  # 64 x 64 px: 20 x 20 episodes of 1 s; 5 fits of 880 i samples; each
+    # visited state labelled twice (a counterfactual each): twice the collection and the fits
     assert (c.iterations, c.episodes_per_iteration, c.epochs, c.image_size) == (20, 20, 5, 64)
-    fitted = 5 * 880 * sum(range(1, 21)) / 650
+    assert c.counterfactual_boxes == 1
+    fitted = 2 * 5 * 880 * sum(range(1, 21)) / 650
     evaluations = (10 * c.eval_episodes + 1000) * 0.7
-    assert T.estimate_seconds(student) == pytest.approx(8 + 400 * 1.0 + fitted + evaluations)
+    assert T.estimate_seconds(student) == pytest.approx(8 + 2 * 400 + fitted + evaluations)
+    # 15 iterations done: 5 to collect and fit (16-20), 3 validations (after 16, 18, 20)
+    fitted = 2 * 5 * 880 * sum(range(16, 21)) / 650
+    left = 8 + 2 * 100 + fitted + (3 * c.eval_episodes + 1000) * 0.7
+    assert T.estimate_seconds(student, 15) == pytest.approx(left)
+    assert T.estimate_seconds(student, 20) == pytest.approx(8 + 1000 * 0.7)  # adopted: its eval
     tuned = next(t for t in cpu_plan if t.arm == "student_rl")
     # 18 s start, 1000 of the student's own steps at 20/s, 9000 learned at 8/s, 1000 episodes
     assert T.estimate_seconds(tuned) == pytest.approx(18 + 1000 / 20 + 9000 / 8 + 1000 * 0.7)

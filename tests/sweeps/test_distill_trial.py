@@ -48,7 +48,9 @@ def test_a_student_waits_for_its_teacher_then_distils_its_run(student_and_storag
     assert [r["seed"] for r in evaluation["records"]] == [10_000_000 + k for k in range(5)]
     assert [r["n_obstacles"] for r in evaluation["records"]] == [3, 4, 5, 6, 7]
     result = json.loads((folder / runner.RESULT).read_text())
-    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all", "obstacle_aux"]
+    assert result["learning_aids"] == [
+        "distilled", "teacher_cfrs_pg_all", "obstacle_aux", "counterfactual_boxes"
+    ]  # fmt: skip
     assert result["training"]["env_steps"] == read_jsonl(run / "metrics.jsonl")[0]["env_steps"]
     assert result["evaluation"]["episodes"] == 5 and result["teacher"] == teacher_folder.name
 
@@ -137,6 +139,7 @@ def test_a_fine_tuning_waits_for_its_student_then_trains_it_on_by_rl(student_and
     assert read_checkpoint(run / "model.zip").num_timesteps == 200
     result = json.loads((folder / runner.RESULT).read_text())
     assert result["learning_aids"] == ["asymcritic", "ftstudent", "distilled",
-                                       "teacher_cfrs_pg_all", "obstacle_aux"]  # fmt: skip
+                                       "teacher_cfrs_pg_all", "obstacle_aux",
+                                       "counterfactual_boxes"]  # fmt: skip
     assert result["student"] == student.folder_name and result["evaluation"]["episodes"] == 5
     assert [e["seed"] for e in result["episodes"]] == [10_000_000 + k for k in range(5)]

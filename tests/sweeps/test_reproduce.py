@@ -233,7 +233,9 @@ def test_the_cluttered_cell_end_to_end_its_chain_after_its_runs(tmp_path):
     assert [c["teacher"] for c in calls(folder)] == [str(teacher)]
     assert teacher.name.split("__")[1] == "cfrs_pg_all"
     result = json.loads((folder / runner.RESULT).read_text())
-    assert result["learning_aids"] == ["distilled", "teacher_cfrs_pg_all", "obstacle_aux"]
+    assert result["learning_aids"] == [
+        "distilled", "teacher_cfrs_pg_all", "obstacle_aux", "counterfactual_boxes"
+    ]  # fmt: skip
     assert result["training"]["seconds"] == 4.0 and result["training"]["env_steps"] == 40
     assert result["dagger_validation"][0]["success_rate"] == 0.9
     assert json.loads((folder / runner.EVAL).read_text())["policy"] == str(runner.find_run(folder))
