@@ -332,6 +332,14 @@ class Progress:
         self.started: dict[str, float] = {}
         self.finished: dict[str, str] = {}
         self.actual = self.estimated = 0.0  # of the trials finished in this sweep
+        self.at_start: dict[str, float] = {}  # estimates of the queued trials, when queued
+
+    def left(self, trial_id: str) -> float:
+        """Estimated wall time still to a trial from how far its run got (`run_progress`: an
+        adopted or interrupted run counts what it has done)."""
+        t = self.trials[trial_id]
+        run_dir = runner.find_run(runner.trial_folder(self.storage, t))
+        return estimate_seconds(t, runner.run_progress(t, run_dir))
 
     def say(self, text: str) -> None:
         print(text, file=self.stream, flush=True)
@@ -364,7 +372,7 @@ class Progress:
         took = time.monotonic() - self.started.get(trial_id, time.monotonic())
         if status == "done":
             self.actual += took
-            self.estimated += estimate_seconds(t)
+            self.estimated += self.at_start.get(trial_id, estimate_seconds(t))
             result = runner.read_json(runner.trial_folder(self.storage, t) / runner.RESULT)
             e = (result or {}).get("evaluation", {})
             self.say(
@@ -400,7 +408,7 @@ class Progress:
             self.say(
                 f"running  {_name(t)}  step {step}/{t.total_steps}  {speed}  ETA {_duration(eta)}"
             )
-        left += [estimate_seconds(self.trials[i]) * k for i in queued]
+        left += [self.at_start.get(i, estimate_seconds(self.trials[i])) * k for i in queued]
         done = sum(s in ("done", "skipped") for s in self.finished.values())
         failed = sum(s == "failed" for s in self.finished.values())
         self.say(
@@ -457,7 +465,8 @@ def sweep(
             progress.finished[t.trial_id] = "skipped"
         else:
             (held if t.depends else pending).append(t)
-            progress.say(f"queued   {_name(t)}  est. {_duration(estimate_seconds(t))}")
+            progress.at_start[t.trial_id] = progress.left(t.trial_id)
+            progress.say(f"queued   {_name(t)}  est. {_duration(progress.at_start[t.trial_id])}")
     skipped = len(trials) - len(pending) - len(held)
     if skipped:
         progress.say(f"skipped  {skipped} trials done before (their result.json)")

@@ -7,11 +7,13 @@ import json
 import os
 from pathlib import Path
 
+import pytest
+
 from cfrs.cli import main as cli_main
 from cfrs.saved_runs.train_config import read_run_config
 from cfrs.sweeps import reproduce as R
 from cfrs.sweeps import trial_runner as runner
-from cfrs.sweeps.trials import EvalTrial
+from cfrs.sweeps.trials import EvalTrial, estimate_seconds
 from tests.sweeps import reproduce_fakes as fakes
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
@@ -397,3 +399,21 @@ def test_progress_says_evaluating_of_a_complete_run_before_any_progress_file(tmp
     (folder / runner.ATTEMPTS).write_text(json.dumps(record) + "\n")
     progress.report([tuned.trial_id], [])
     assert "step 4000/10000  starting" in stream.getvalue().splitlines()[2]
+
+
+def test_a_queued_trial_is_estimated_from_how_far_its_run_got(tmp_path):
+    """An adopted student (every DAgger iteration in its run) is estimated at its evaluation
+    alone, a half-distilled one at the iterations left, a new one whole."""
+    cfg = R.ReproduceConfig(cell="cluttered", scale="cpu", out=tmp_path, configs=CONFIGS)
+    student = next(t for t in R.selected_plan(cfg) if t.arm == "student")
+    progress = R.Progress([student], tmp_path, workers=1, stream=None)
+    whole = estimate_seconds(student)
+    assert progress.left(student.trial_id) == whole
+    run = runner.trial_folder(tmp_path, student) / "ClutteredReach-v0__student__0__then"
+    run.mkdir(parents=True)
+    (run / "config.toml").write_text("")
+    for done in (10, student.config.iterations):
+        rows = [{"iteration": i + 1} for i in range(done)]
+        (run / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+        assert progress.left(student.trial_id) == estimate_seconds(student, done) < whole
+    assert progress.left(student.trial_id) == pytest.approx(8 + 1000 * 0.7)  # its evaluation
