@@ -555,18 +555,18 @@ fine-tuning run's are the student's own, rendered)."""
 EVAL_RATE = {"state": 500.0, "rgbd16": 60.0, "rgbd": 25.0}
 """Env steps/s of a deterministic evaluation (policy + env; RGB-D renders three cameras)."""
 CLUTTER_EPISODE_S = {
-    "reach": 2.0,
-    "transfer": 2.5,
-    "return": 1.4,
-    "full": 6.0,
-    "route": 1.0,
-    "ompl": 1.3,
+    "reach": 0.4,
+    "transfer": 1.0,
+    "return": 0.8,
+    "full": 2.5,
+    "route": 0.05,
+    "ompl": 0.2,
 }
-"""Wall time (s) of one held-out episode in the cluttered cell beside another job, where a
-reset's layout draw (1.0-1.5 resets/s under a second process) outweighs the steps: a trained
-run per segment (the reach and the return measured, benchmarks/clutter_*_table6.json; the
-transfer's longer carry assumed 2.5 s; a chain of the three 6 s) and the built-in policies
-on any segment (no reward field; ompl plans 20-70 ms a query)."""
+"""Wall time (s) of one held-out episode in the cluttered cell beside other jobs (layouts
+from the disk store): the sweep's trials measured (mean_episode_wall_s of their result.json,
+session 35): a trained reach 0.23-0.36 s, a return 0.12-0.83 s; the transfer's longer carry
+assumed 1.0 s, a chain of the three 2.5 s; the built-in policies 0.03-0.05 s (route) and
+0.06-0.19 s (ompl, on the transfer the slowest)."""
 STARTUP_S = {"state": 12.0, "rgbd16": 6.0, "rgbd": 8.0, "clutter": 18.0, "clutter_rgbd": 18.0}
 """Per-trial fixed cost: building the env and learner, JIT compiling SBX (measured: 11 s;
 the cluttered cell adds the arm's reachability mask, 4-6 s, for arm_geodesic)."""

@@ -222,10 +222,12 @@ def test_the_scales_of_the_cluttered_cell():
 
 def test_estimates_use_the_cluttered_rates(cpu_plan):
     reach = next(t for t in cpu_plan if (t.label, t.arm, t.seed) == ("CL1", "cfrs_pg", 0))
-    # 18 s start, 2000 random steps at 400/s, 38 000 learned at 30/s, 1000 episodes at 2.0 s
-    assert T.estimate_seconds(reach) == pytest.approx(18 + 2000 / 400 + 38_000 / 30 + 2000)
+    # 18 s start, 2000 random steps at 400/s, 38 000 learned at 30/s, 1000 episodes at 0.4 s
+    assert T.estimate_seconds(reach) == pytest.approx(18 + 2000 / 400 + 38_000 / 30 + 400)
     chain = next(t for t in cpu_plan if t.arm == "chain")
-    assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 6.0)
+    assert T.estimate_seconds(chain) == pytest.approx(18 + 1000 * 2.5)
+    ompl = next(t for t in cpu_plan if t.arm == "ompl")
+    assert T.estimate_seconds(ompl) == pytest.approx(18 + 1000 * 0.2)
     student = next(t for t in cpu_plan if t.arm == "student")
     c = student.config  # 64 x 64 px: 20 x 20 episodes of 1 s; 5 fits of 880 i samples; each
     # visited state labelled twice (a counterfactual each): twice the collection and the fits
@@ -244,7 +246,7 @@ def test_estimates_use_the_cluttered_rates(cpu_plan):
     assert T.estimate_seconds(tuned) == pytest.approx(18 + 1000 / 20 + 9000 / 8 + 1000 * 0.7)
     assert T.estimate_seconds(tuned, 10_000) == pytest.approx(1000 * 0.7)  # adopted: its eval
     total = [T.estimate_seconds(t) for t in cpu_plan]
-    assert 30 * 3600 <= T.makespan(total, 2) <= 40 * 3600  # a day and a half on 2 cores
+    assert 25 * 3600 <= T.makespan(total, 2) <= 35 * 3600  # more than a day on 2 cores
 
 
 def test_the_cell_option_is_checked_and_picks_its_own_folder():
