@@ -58,8 +58,8 @@ def main() -> None:
     result = {"first": str(args.first), "second": str(args.second), "all": compare(first, second)}
     counts = sorted({int(r["n_obstacles"]) for r in first})
     for n in counts:
-        pick = lambda rs: [r for r in rs if int(r["n_obstacles"]) == n]  # noqa: E731
-        result[str(n)] = compare(pick(first), pick(second))
+        at_n = [[r for r in rs if int(r["n_obstacles"]) == n] for rs in (first, second)]
+        result[str(n)] = compare(*at_n)
     for name in ("all", *map(str, counts)):
         r = result[name]
         print(
