@@ -167,7 +167,7 @@ def _wanted(trial: Adoptable, storage: Path) -> RunConfig:
     and resolved against that run as `cfrs distill` resolves it."""
     if not isinstance(trial, DistillTrial):
         return runner.trial_config(trial, storage)
-    teacher = runner.teacher_run(trial, storage)
+    teacher = runner.as_local(runner.teacher_run(trial, storage))  # as the trial names it
     config = dataclasses.replace(trial.config, teacher=str(teacher))
     return distill_cfg.resolve(config, read_config(teacher))
 

@@ -246,7 +246,7 @@ def student_run(trial: FineTuneTrial, storage: Path) -> Path:
     run_dir = find_run(folder)
     if trial_state(folder) != "done" or run_dir is None:
         raise RuntimeError(f"its student {trial.student.folder_name} is not done")
-    return _as_local(run_dir)
+    return as_local(run_dir)
 
 
 def trial_config(trial: Trial, storage: Path) -> TrainConfig:
@@ -257,7 +257,7 @@ def trial_config(trial: Trial, storage: Path) -> TrainConfig:
     return trial.config
 
 
-def _as_local(path: Path) -> Path:
+def as_local(path: Path) -> Path:
     """`path` relative to the working folder where it lies under it: a local sweep's run
     configs and models (which git keeps) name no machine path; a Ray worker, whose working
     folder is not the sweep's, keeps the absolute one."""
@@ -282,8 +282,8 @@ def _distill(
     _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
     if run_dir is not None:
         return Path(distill_fn(DistillConfig(resume=run_dir)))
-    teacher = _as_local(teacher_run(trial, storage))
-    config = dataclasses.replace(trial.config, teacher=str(teacher), out=_as_local(folder))
+    teacher = as_local(teacher_run(trial, storage))
+    config = dataclasses.replace(trial.config, teacher=str(teacher), out=as_local(folder))
     return Path(distill_fn(config))
 
 
@@ -422,7 +422,7 @@ def _train(trial: Trial, folder: Path, storage: Path, train_fn: TrainFn) -> Path
     )
     if not complete:  # a complete run (killed in its evaluation, or adopted) is kept
         callbacks = [_progress_callback(folder / PROGRESS, trial.config.total_steps)]
-        config = dataclasses.replace(trial_config(trial, storage), out=_as_local(folder))
+        config = dataclasses.replace(trial_config(trial, storage), out=as_local(folder))
         if run_dir is not None:
             config = dataclasses.replace(config, resume=run_dir)
         run_dir = Path(train_fn(config, callbacks=callbacks))
