@@ -583,7 +583,8 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
             optimizer.load_state_dict(tree["optimizer"])
         obstacle_dim = OBSTACLE_TARGETS if config.obstacle_aux_weight > 0 else 0
         buffer = Buffer(space, config.buffer_size, obstacle_dim)
-        complete = done >= config.iterations and (run_dir / "student.npz").is_file()
+        final = run_dir / "student.npz"
+        complete = done >= config.iterations and final.is_file()
         if not complete:  # a complete run only reports: no buffer to read
             _refill(run_dir, buffer, done, config.look_weight)
         history = read_jsonl(run_dir / "metrics.jsonl")
@@ -698,8 +699,7 @@ def distill(config: DistillConfig, *, given: Sequence[str] = ()) -> Path:
                     path.unlink(missing_ok=True)
         if writer is not None:
             writer.close()
-        final = run_dir / "student.npz"
-        if done < config.iterations or not final.is_file():
+        if not complete:
             state = {
                 **meta,
                 "iterations_done": config.iterations,

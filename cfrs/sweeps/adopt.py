@@ -191,15 +191,12 @@ def _key(config: RunConfig) -> tuple[str, str, int]:
 
 def _unfinished(trial: Adoptable, run_dir: Path) -> str | None:
     """Why `run_dir` is not a finished run of `trial`'s length, or None."""
-    if isinstance(trial, DistillTrial):
-        done, total = len(read_jsonl(run_dir / "metrics.jsonl")), trial.config.iterations
-        if (run_dir / "student.npz").is_file() and done >= total:
-            return None
-        return f"not finished ({done} of {total} DAgger iterations)"
-    steps, total = runner.trained_steps(run_dir), trial.config.total_steps
-    if (run_dir / "model.zip").is_file() and steps >= total:
+    done, total = runner.run_progress(trial, run_dir), runner.run_length(trial)
+    distill = isinstance(trial, DistillTrial)
+    final, unit = ("student.npz", "DAgger iterations") if distill else ("model.zip", "steps")
+    if (run_dir / final).is_file() and done >= total:
         return None
-    return f"not finished ({steps} of {total} steps)"
+    return f"not finished ({done} of {total} {unit})"
 
 
 def run_folders(patterns: tuple[str, ...]) -> list[Path]:

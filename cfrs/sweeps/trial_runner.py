@@ -278,7 +278,7 @@ def _distill(
 
     _drop_unstarted_runs(folder)
     run_dir = find_run(folder)
-    done = len(read_jsonl(run_dir / "metrics.jsonl")) if run_dir is not None else 0
+    done = run_progress(trial, run_dir)
     _attempt(folder, done)  # a distill trial counts DAgger iterations, not env steps
     if run_dir is not None:
         return Path(distill_fn(DistillConfig(resume=run_dir)))
